@@ -1,0 +1,258 @@
+"""The message bus a robot talks over: the ``Bus`` interface and ``LocalBus``, its in-process twin.
+
+``LocalBus`` has the semantics the zenoh bus has (DESIGN.md §4): key expressions with ``*`` (one
+chunk) and ``**`` (any number of chunks), no delivery to the publishing session itself, liveliness
+tokens, and optionally latency and loss, all on an injected clock so a simulation stays lock-step.
+"""
+
+from __future__ import annotations
+
+import abc
+import heapq
+import itertools
+import random
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Literal, Self
+
+Callback = Callable[[str, bytes], None]
+LivelinessCallback = Callable[[str, bool], None]
+Kind = Literal["state", "cmd"]
+
+
+def key_matches(expr: str, key: str) -> bool:
+    """Zenoh key-expression matching: ``*`` is exactly one chunk, ``**`` zero or more chunks."""
+    return _match(expr.split("/"), key.split("/"))
+
+
+def _match(pat: list[str], chunks: list[str]) -> bool:
+    if not pat:
+        return not chunks
+    head, rest = pat[0], pat[1:]
+    if head == "**":
+        return any(_match(rest, chunks[i:]) for i in range(len(chunks) + 1))
+    if not chunks:
+        return False
+    if head == "*" or head == chunks[0]:
+        return _match(rest, chunks[1:])
+    return False
+
+
+class Subscription(abc.ABC):
+    """A declared subscriber or token; ``undeclare()`` is idempotent."""
+
+    @abc.abstractmethod
+    def undeclare(self) -> None: ...
+
+
+class Bus(abc.ABC):
+    """What a robot needs from the network. Callbacks run on the bus's threads: keep them short."""
+
+    @abc.abstractmethod
+    def open(self) -> None: ...
+
+    @abc.abstractmethod
+    def close(self) -> None: ...
+
+    @abc.abstractmethod
+    def put(self, key: str, payload: bytes, *, kind: Kind = "state") -> None:
+        """Publish; ``state`` may be dropped under congestion and never blocks, ``cmd`` is reliable."""
+
+    @abc.abstractmethod
+    def subscribe(self, key_expr: str, callback: Callback) -> Subscription:
+        """Receive (key, payload) of every put by *another* session matching ``key_expr``."""
+
+    @abc.abstractmethod
+    def declare_token(self, key: str) -> Subscription:
+        """Announce liveliness under ``key`` until undeclared or the session ends."""
+
+    @abc.abstractmethod
+    def watch_liveliness(self, key_expr: str, callback: LivelinessCallback) -> Subscription:
+        """``callback(key, alive)`` for tokens matching ``key_expr``, current ones first."""
+
+    def __enter__(self) -> Self:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+@dataclass
+class _Sub(Subscription):
+    owner: LocalBus
+    key_expr: str
+    callback: Callable
+    liveliness: bool = False
+    active: bool = True
+
+    def undeclare(self) -> None:
+        self.active = False
+
+
+@dataclass
+class _Token(Subscription):
+    owner: LocalBus
+    key: str
+    active: bool = True
+
+    def undeclare(self) -> None:
+        if self.active:
+            self.active = False
+            self.owner.hub._token_changed(self.owner, self.key, False)
+
+
+@dataclass(order=True)
+class _Pending:
+    due: float
+    order: int
+    target: _Sub = field(compare=False)
+    key: str = field(compare=False)
+    payload: bytes = field(compare=False)
+
+
+class LocalHub:
+    """The shared medium of a set of LocalBus sessions (one per simulated robot or tool).
+
+    ``latency_s`` and ``loss`` apply to ``state`` puts; commands are reliable. With latency the
+    message is queued and delivered by ``pump()`` once the injected clock has passed its due time.
+    """
+
+    def __init__(
+        self,
+        *,
+        clock: Callable[[], float] | None = None,
+        latency_s: float = 0.0,
+        loss: float = 0.0,
+        seed: int = 0,
+    ) -> None:
+        if latency_s < 0 or not 0.0 <= loss < 1.0:
+            raise ValueError("latency_s must be >= 0 and loss in [0, 1)")
+        self.clock = clock or (lambda: 0.0)
+        self.latency_s = latency_s
+        self.loss = loss
+        self._rng = random.Random(seed)
+        self._lock = threading.RLock()
+        self._sessions: list[LocalBus] = []
+        self._queue: list[_Pending] = []
+        self._order = itertools.count()
+        self.sent = 0
+        self.lost = 0
+
+    def _attach(self, bus: LocalBus) -> None:
+        with self._lock:
+            self._sessions.append(bus)
+
+    def _detach(self, bus: LocalBus) -> None:
+        with self._lock:
+            for tok in list(bus._tokens):
+                tok.undeclare()
+            if bus in self._sessions:
+                self._sessions.remove(bus)
+
+    def _targets(self, sender: LocalBus, key: str, liveliness: bool) -> list[_Sub]:
+        with self._lock:
+            return [
+                s
+                for bus in self._sessions
+                if bus is not sender
+                for s in bus._subs
+                if s.active and s.liveliness == liveliness and key_matches(s.key_expr, key)
+            ]
+
+    def _put(self, sender: LocalBus, key: str, payload: bytes, kind: Kind) -> None:
+        for target in self._targets(sender, key, liveliness=False):
+            self.sent += 1
+            if kind == "state" and self.loss and self._rng.random() < self.loss:
+                self.lost += 1
+                continue
+            if kind == "state" and self.latency_s > 0:
+                due = self.clock() + self.latency_s
+                with self._lock:
+                    heapq.heappush(self._queue, _Pending(due, next(self._order), target, key, payload))
+            else:
+                target.callback(key, payload)
+
+    def pump(self) -> int:
+        """Deliver every queued message whose due time has come; returns how many."""
+        now = self.clock()
+        ready = []
+        with self._lock:
+            while self._queue and self._queue[0].due <= now:
+                ready.append(heapq.heappop(self._queue))
+        for item in ready:
+            if item.target.active:
+                item.target.callback(item.key, item.payload)
+        return len(ready)
+
+    def _token_changed(self, sender: LocalBus, key: str, alive: bool) -> None:
+        for target in self._targets(sender, key, liveliness=True):
+            target.callback(key, alive)
+
+    def _live_tokens(self, viewer: LocalBus, key_expr: str) -> list[str]:
+        with self._lock:
+            return [
+                t.key
+                for bus in self._sessions
+                if bus is not viewer
+                for t in bus._tokens
+                if t.active and key_matches(key_expr, t.key)
+            ]
+
+
+class LocalBus(Bus):
+    """One session on a LocalHub. Same contract as the zenoh bus, in one process."""
+
+    def __init__(self, hub: LocalHub) -> None:
+        self.hub = hub
+        self._subs: list[_Sub] = []
+        self._tokens: list[_Token] = []
+        self._open = False
+
+    def open(self) -> None:
+        if not self._open:
+            self._open = True
+            self.hub._attach(self)
+
+    def close(self) -> None:
+        if self._open:
+            self._open = False
+            self.hub._detach(self)
+            for s in self._subs:
+                s.undeclare()
+
+    def _require_open(self) -> None:
+        if not self._open:
+            raise RuntimeError("bus is not open")
+
+    def put(self, key: str, payload: bytes, *, kind: Kind = "state") -> None:
+        self._require_open()
+        self.hub._put(self, key, payload, kind)
+
+    def subscribe(self, key_expr: str, callback: Callback) -> Subscription:
+        self._require_open()
+        sub = _Sub(self, key_expr, callback)
+        self._subs.append(sub)
+        return sub
+
+    def declare_token(self, key: str) -> Subscription:
+        self._require_open()
+        tok = _Token(self, key)
+        self._tokens.append(tok)
+        self.hub._token_changed(self, key, True)
+        return tok
+
+    def watch_liveliness(self, key_expr: str, callback: LivelinessCallback) -> Subscription:
+        self._require_open()
+        sub = _Sub(self, key_expr, callback, liveliness=True)
+        self._subs.append(sub)
+        for key in self.hub._live_tokens(self, key_expr):
+            callback(key, True)
+        return sub

@@ -1,0 +1,208 @@
+"""Config loading helpers: YAML in, validated values out, every error naming its key path.
+
+A config error is a ``ConfigError`` (a ``ValueError``) whose message starts with the dotted key
+path, e.g. ``base.baudrat: unknown option (did you mean 'baudrate'?)``. Loading never opens a port.
+"""
+
+from __future__ import annotations
+
+import difflib
+import inspect
+import math
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+import drivers
+from drivers.base import Driver
+
+T = TypeVar("T")
+
+#: the project's configs/ folder (the repository is installed in editable mode)
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+class ConfigError(ValueError):
+    """A config value is missing, unknown or out of range; the message names the key path."""
+
+    def __init__(self, path: str, message: str) -> None:
+        self.path = path
+        super().__init__(f"{path}: {message}" if path else message)
+
+
+def join(path: str, key: str | int) -> str:
+    """Dotted key path: ``join('base', 'port') == 'base.port'``; list items as ``[i]``."""
+    if isinstance(key, int):
+        return f"{path}[{key}]"
+    return f"{path}.{key}" if path else key
+
+
+def load_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a YAML mapping; a missing file or a YAML syntax error is a ConfigError."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(str(p), f"cannot read: {exc.strerror or exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(p), f"invalid YAML: {exc}") from exc
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(str(p), "the top level must be a mapping")
+    return data
+
+
+def check_keys(mapping: Mapping[str, Any], allowed: Iterable[str], path: str) -> None:
+    """Fail on the first key not in ``allowed``, suggesting the closest allowed one."""
+    allowed = list(allowed)
+    for key in mapping:
+        if key not in allowed:
+            close = difflib.get_close_matches(str(key), allowed, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(join(path, str(key)), f"unknown option{hint}")
+
+
+def section(mapping: Mapping[str, Any], key: str, path: str, *, required: bool = False) -> dict:
+    """A nested mapping (empty when absent and not required)."""
+    value = mapping.get(key)
+    if value is None:
+        if required:
+            raise ConfigError(join(path, key), "missing")
+        return {}
+    if not isinstance(value, Mapping):
+        raise ConfigError(join(path, key), f"must be a mapping, got {type(value).__name__}")
+    return dict(value)
+
+
+def number(
+    mapping: Mapping[str, Any],
+    key: str,
+    path: str,
+    default: float | None = None,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    strict_lo: bool = False,
+) -> float:
+    """A finite real number, optionally bounded; ``lo`` is exclusive when ``strict_lo``."""
+    value = mapping.get(key, default)
+    where = join(path, key)
+    if value is None:
+        raise ConfigError(where, "missing")
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(where, f"must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(where, f"must be finite, got {value!r}")
+    if lo is not None and (value <= lo if strict_lo else value < lo):
+        raise ConfigError(where, f"must be {'>' if strict_lo else '>='} {lo}, got {value}")
+    if hi is not None and value > hi:
+        raise ConfigError(where, f"must be <= {hi}, got {value}")
+    return value
+
+
+def integer(
+    mapping: Mapping[str, Any], key: str, path: str, default: int | None = None, *, lo: int = 0
+) -> int:
+    """An integer >= ``lo``."""
+    value = mapping.get(key, default)
+    where = join(path, key)
+    if value is None:
+        raise ConfigError(where, "missing")
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(where, f"must be an integer, got {value!r}")
+    if value < lo:
+        raise ConfigError(where, f"must be >= {lo}, got {value}")
+    return value
+
+
+def boolean(mapping: Mapping[str, Any], key: str, path: str, default: bool) -> bool:
+    value = mapping.get(key, default)
+    if not isinstance(value, bool):
+        raise ConfigError(join(path, key), f"must be true or false, got {value!r}")
+    return value
+
+
+def string(
+    mapping: Mapping[str, Any],
+    key: str,
+    path: str,
+    default: str | None = None,
+    *,
+    choices: Iterable[str] | None = None,
+) -> str:
+    value = mapping.get(key, default)
+    where = join(path, key)
+    if value is None:
+        raise ConfigError(where, "missing")
+    if not isinstance(value, str):
+        raise ConfigError(where, f"must be a string, got {value!r}")
+    if choices is not None:
+        options = list(choices)
+        if value not in options:
+            close = difflib.get_close_matches(value, options, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(where, f"must be one of {', '.join(options)}, got {value!r}{hint}")
+    return value
+
+
+def points(value: Any, path: str, *, min_count: int = 1) -> list[tuple[float, float]]:
+    """A list of [x, y] pairs of finite numbers."""
+    if not isinstance(value, list | tuple) or len(value) < min_count:
+        raise ConfigError(path, f"must be a list of at least {min_count} [x, y] points")
+    out = []
+    for i, item in enumerate(value):
+        if (
+            not isinstance(item, list | tuple)
+            or len(item) != 2
+            or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in item)
+            or not all(math.isfinite(float(c)) for c in item)
+        ):
+            raise ConfigError(join(path, i), f"must be [x, y] with finite numbers, got {item!r}")
+        out.append((float(item[0]), float(item[1])))
+    return out
+
+
+def driver_options(cls: type) -> dict[str, inspect.Parameter]:
+    """The keyword-only constructor arguments of a driver class: its configuration."""
+    params = inspect.signature(cls.__init__).parameters
+    return {n: p for n, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY}
+
+
+def driver_spec(kind: str, spec: Any, path: str) -> tuple[type[Driver], dict[str, Any]]:
+    """Validate ``{driver: NAME, ...kwargs}`` against the chosen class; no driver is built.
+
+    Raises ConfigError naming the key for an unknown driver, an unknown option or a missing
+    required option. Values injected by the runtime (e.g. ``clock``) are not config options.
+    """
+    if not isinstance(spec, Mapping):
+        raise ConfigError(path, "must be a mapping with a 'driver' key")
+    name = string(spec, "driver", path, choices=drivers.available(kind))
+    try:
+        cls = drivers.resolve(kind, name)
+    except drivers.DriverUnavailable as exc:
+        raise ConfigError(join(path, "driver"), str(exc)) from exc
+    options = driver_options(cls)
+    injected = set(getattr(cls, "INJECTED", ()))
+    kwargs = {k: v for k, v in spec.items() if k != "driver"}
+    check_keys(kwargs, [n for n in options if n not in injected], path)
+    for n, p in options.items():
+        if p.default is inspect.Parameter.empty and n not in kwargs and n not in injected:
+            raise ConfigError(join(path, n), "missing (required by driver %r)" % name)
+    return cls, kwargs
+
+
+def parse_or_exit(fn: Callable[[], T]) -> T:
+    """Run a config-loading function; on ConfigError print it and exit 2."""
+    import sys
+
+    try:
+        return fn()
+    except ConfigError as exc:
+        print(f"config error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from exc

@@ -1,0 +1,1 @@
+"""Operator and developer tools: the ``adacov`` command line and its subcommands."""

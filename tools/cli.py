@@ -1,0 +1,61 @@
+"""The ``adacov`` command: one subcommand per module in tools/ (or runtime/ for the daemon).
+
+Each subcommand module defines ``add_arguments(parser)`` and ``run(args) -> int`` and keeps heavy
+imports (numpy, zenoh, matplotlib) inside ``run`` so that ``adacov --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("tools.demo", "run a loopback fleet of daemons over zenoh on 127.0.0.1 and plot it"),
+    "sim": ("tools.sim", "simulate a scenario in lock-step through the per-robot code"),
+    "daemon": ("runtime.daemon", "run one robot's onboard daemon (what systemd starts)"),
+    "router": ("tools.router", "run a zenoh router for a base station or a laptop"),
+    "monitor": ("tools.monitor", "live terminal view of the fleet"),
+    "fleet": ("tools.fleet", "send start/pause/stop/estop/clear to the fleet and wait for it"),
+    "record": ("tools.record", "record every state message to an MCAP file"),
+    "plot": ("tools.plot", "plot a run (MCAP recording or sim/demo output folder)"),
+    "probe": ("tools.probe", "bring-up check of a base or light sensor"),
+    "arcos-emulator": ("tools.arcos_emulator", "a fake P3-AT speaking ARCOS on a pty or TCP"),
+    "bench": ("tools.bench", "benchmarks: tick cost, centroid accuracy, parser, fleet"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="adacov",
+        description="Adaptive decentralized coverage control for Pioneer 3-AT fleets "
+        "(Luna, Fierro, Abdallah, Wood, CDC 2010).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc:  # a half-installed tree should still show the rest
+            p.set_defaults(_unavailable=f"{name}: not available ({exc})")
+            continue
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    if getattr(args, "_unavailable", None):
+        print(args._unavailable, file=sys.stderr)
+        return 2
+    return int(args._run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
