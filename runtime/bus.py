@@ -8,6 +8,7 @@ tokens, and optionally latency and loss, all on an injected clock so a simulatio
 from __future__ import annotations
 
 import abc
+import functools
 import heapq
 import itertools
 import random
@@ -22,6 +23,7 @@ LivelinessCallback = Callable[[str, bool], None]
 Kind = Literal["state", "cmd"]
 
 
+@functools.lru_cache(maxsize=8192)  # a fleet matches the same few (expr, key) pairs every tick
 def key_matches(expr: str, key: str) -> bool:
     """Zenoh key-expression matching: ``*`` is exactly one chunk, ``**`` zero or more chunks."""
     return _match(expr.split("/"), key.split("/"))
@@ -58,7 +60,7 @@ class Bus(abc.ABC):
 
     @abc.abstractmethod
     def put(self, key: str, payload: bytes, *, kind: Kind = "state") -> None:
-        """Publish; ``state`` may be dropped under congestion and never blocks, ``cmd`` is reliable."""
+        """Publish. ``state`` never blocks and may be dropped; ``cmd`` is reliable."""
 
     @abc.abstractmethod
     def subscribe(self, key_expr: str, callback: Callback) -> Subscription:
@@ -176,7 +178,8 @@ class LocalHub:
             if kind == "state" and self.latency_s > 0:
                 due = self.clock() + self.latency_s
                 with self._lock:
-                    heapq.heappush(self._queue, _Pending(due, next(self._order), target, key, payload))
+                    item = _Pending(due, next(self._order), target, key, payload)
+                    heapq.heappush(self._queue, item)
             else:
                 target.callback(key, payload)
 

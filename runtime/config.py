@@ -170,7 +170,7 @@ def points(value: Any, path: str, *, min_count: int = 1) -> list[tuple[float, fl
 
 def driver_options(cls: type) -> dict[str, inspect.Parameter]:
     """The keyword-only constructor arguments of a driver class: its configuration."""
-    params = inspect.signature(cls.__init__).parameters
+    params = inspect.signature(cls).parameters
     return {n: p for n, p in params.items() if p.kind is inspect.Parameter.KEYWORD_ONLY}
 
 
@@ -193,7 +193,7 @@ def driver_spec(kind: str, spec: Any, path: str) -> tuple[type[Driver], dict[str
     check_keys(kwargs, [n for n in options if n not in injected], path)
     for n, p in options.items():
         if p.default is inspect.Parameter.empty and n not in kwargs and n not in injected:
-            raise ConfigError(join(path, n), "missing (required by driver %r)" % name)
+            raise ConfigError(join(path, n), f"missing (required by driver {name!r})")
     return cls, kwargs
 
 

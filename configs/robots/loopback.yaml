@@ -1,0 +1,47 @@
+# The lab fleet of p3at-*.yaml with loopback drivers on 127.0.0.1: a whole fleet on one laptop.
+# One robot per process: `adacov daemon --config configs/robots/loopback.yaml --robot loop-1`
+# (and loop-2 ... loop-4, plus `adacov router` for monitors). `adacov demo` writes a time-compressed
+# copy of this file with free ports instead.
+fleet: loopback
+coverage:
+  region: [[0.0, 0.0], [4.7, 0.0], [4.7, 6.6], [0.0, 6.6]]
+  basis: {grid: [8, 8], sigma2: 0.7}
+  steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}
+  estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, f_term: true, projection: active_set}
+  dt: 0.1
+  limits: {v_m_s: 0.4, omega_rad_s: 1.5}
+# the lab's light (section V): one source, moved at 108 s; time zero is --epoch or daemon start
+truth:
+  kind: light_sources
+  beta: 0.1
+  height: 10.0
+  sigma2: 0.7
+  sources:
+    - {at: 0.0, source: [1.2, 1.6]}
+    - {at: 108.0, source: [3.5, 5.0]}
+base:
+  driver: loopback          # unicycle on the monotonic clock; odometry in the world frame
+  v_max_m_s: 0.4
+  omega_max_rad_s: 1.5
+light:
+  driver: loopback          # reads the truth at the base's true pose
+bus:
+  mode: peer
+  connect: ["tcp/127.0.0.1:7447", "tcp/127.0.0.1:7451"]   # the router and loop-1; gossip meshes
+  lease_ms: 3000
+daemon:
+  autostart: true
+  stale_after_s: 1.0
+robots:
+  loop-1:
+    base: {start_pose: [0.5, 0.5, 0.0]}
+    bus: {listen: ["tcp/127.0.0.1:7451"], connect: ["tcp/127.0.0.1:7447"]}
+  loop-2:
+    base: {start_pose: [1.0, 0.5, 0.0]}
+    bus: {listen: ["tcp/127.0.0.1:7452"]}
+  loop-3:
+    base: {start_pose: [0.5, 1.0, 0.0]}
+    bus: {listen: ["tcp/127.0.0.1:7453"]}
+  loop-4:
+    base: {start_pose: [1.0, 1.0, 0.0]}
+    bus: {listen: ["tcp/127.0.0.1:7454"]}

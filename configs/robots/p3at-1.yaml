@@ -1,0 +1,38 @@
+# Pioneer 3-AT number 1 of the paper's lab experiment (section V): install as /etc/adacov/p3at-1.yaml
+# and start with `systemctl enable --now adacov@p3at-1`. Check with `adacov daemon --check --config FILE`.
+fleet: lab
+robot:
+  id: p3at-1
+  # where the robot stands (world frame, metres, rad) when the base powers up: ARCOS odometry
+  # starts at (0, 0, 0) there
+  odom_origin: [0.5, 0.5, 0.0]
+  # the 1127 reads 0-1000 lux: 100 lux per density unit puts the lab's peak (~10) near full scale
+  lux_per_unit: 100.0
+coverage:
+  region: [[0.0, 0.0], [4.7, 0.0], [4.7, 6.6], [0.0, 6.6]]   # the 4.7 x 6.6 m lab, CCW
+  basis: {grid: [8, 8], sigma2: 0.7}                          # Gaussians at the 8 x 8 cell centres
+  steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}       # law (16); rho_min = 1e-3 sqrt(|Q|)
+  estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, f_term: true, projection: active_set}
+  dt: 0.1
+  limits: {v_m_s: 0.4, omega_rad_s: 1.5}                      # a P3-AT indoors
+base:
+  driver: arcos
+  port: /dev/ttyUSB0
+  baudrate: 9600
+light:
+  driver: phidgets
+  model: "1127"        # Precision Light Sensor on the InterfaceKit's analog input 0
+  channel: 0
+bus:
+  mode: peer
+  zenoh_config: robot.json5                                   # configs/zenoh/robot.json5
+  listen: ["tcp/0.0.0.0:7450"]
+  connect: ["tcp/192.168.1.10:7447", "tcp/192.168.1.104:7450"]
+  lease_ms: 3000
+daemon:
+  autostart: false        # wait for `adacov fleet start`
+  stale_after_s: 1.0
+  odom_max_age_s: 0.5
+  overrun_limit_s: 0.5
+  peer_loss_hold: true
+  fault_exit_s: 5.0

@@ -1,0 +1,30 @@
+# The experiment of section V: four P3-AT robots in a 4.7 m x 6.6 m room, one light source that moves
+# at 108 s (DESIGN.md §3). Speed limits of a P3-AT indoors.
+scenario: lab
+fleet: lab
+duration_s: 200.0
+
+coverage:
+  region: [[0, 0], [4.7, 0], [4.7, 6.6], [0, 6.6]]
+  basis: {grid: [8, 8], sigma2: 0.7}
+  steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}   # 1e-3 sqrt(|Q|) = 5.6 mm
+  estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, f_term: true,
+              projection: active_set}
+  dt: 0.1
+  limits: {v_m_s: 0.4, omega_rad_s: 1.5}
+
+truth:
+  kind: light_sources          # a_j = beta + height exp(-|mu_j - s|^2 / (2 sigma2))
+  beta: 0.1
+  height: 10.0
+  sigma2: 0.7
+  sources:
+    - {at: 0.0, source: [1.2, 1.6]}
+    - {at: 108.0, source: [3.5, 5.0]}
+
+robots:
+  poses: [[0.5, 0.5, 0.0], [1.0, 0.5, 0.0], [0.5, 1.0, 0.0], [1.0, 1.0, 0.0]]
+sensor: {noise_std: 0.0}
+# P3-AT-like base (ARCOS defaults: 0.3 m/s^2 up, 0.6 m/s^2 down, ~100 deg/s^2 turning)
+base: {v_max_m_s: 0.4, omega_max_rad_s: 1.5, accel_m_s2: 0.3, decel_m_s2: 0.6, alpha_rad_s2: 1.74}
+bus: {latency_s: 0.0, loss: 0.0}

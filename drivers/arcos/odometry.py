@@ -1,0 +1,113 @@
+"""Wrap-safe ARCOS odometry: raw SIP counters in, metres and radians out (arcos.md §10.2).
+
+XPOS/YPOS are 15-bit counters (32.768 m at DistConv 1.0) and THPOS is 4096 per turn; the pose
+integrated here from their wrapped differences is unbounded in x and y.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from drivers.arcos.protocol import ConvFactors, Sip
+from drivers.base import Odometry
+
+_XY_MOD = 0x8000  # only the low 15 bits of XPOS/YPOS are valid
+_XY_HALF = 0x4000
+_TH_MOD = 4096
+_TH_HALF = 2048
+
+
+def wrap_delta_xy(new: int, last: int) -> int:
+    """Step of a 15-bit position counter, correct for any true step under 16 384 units."""
+    return ((new - last + _XY_HALF) % _XY_MOD) - _XY_HALF
+
+
+def wrap_delta_th(new: int, last: int) -> int:
+    """Step of the heading counter (4096 units per turn), taking the shorter way round."""
+    return ((new - last + _TH_HALF) % _TH_MOD) - _TH_HALF
+
+
+def wrap_angle(theta_rad: float) -> float:
+    """Angle in [-pi, pi)."""
+    return (theta_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True, slots=True)
+class Pose:
+    """Integrated odometry in the robot's odometry frame, SI units."""
+
+    x_m: float
+    y_m: float
+    heading_rad: float
+    v_m_s: float
+    omega_rad_s: float
+
+
+class WrapSafeOdometry:
+    """Integrates SIP counters (§10.2) with the conversion factors of the reported subclass.
+
+    The first SIP sets the pose from the counters (read as signed 15-bit, so a robot just behind
+    its origin is at -16 mm, not at +32.75 m). ``rebase()`` makes the next SIP a new baseline
+    without moving the pose: used after a reconnect, when the controller may have reset its
+    counters.
+    """
+
+    def __init__(self, factors: ConvFactors) -> None:
+        self.factors = factors
+        self._last: tuple[int, int, int] | None = None
+        self._started = False
+        self.x_m = 0.0
+        self.y_m = 0.0
+        self.heading_rad = 0.0
+        self.v_m_s = 0.0
+        self.omega_rad_s = 0.0
+
+    def rebase(self) -> None:
+        self._last = None
+
+    def update(self, sip: Sip) -> Pose:
+        f = self.factors
+        x, y, th = sip.x & 0x7FFF, sip.y & 0x7FFF, sip.th
+        m_per_unit = f.dist_mm / 1000.0
+        if self._last is None:
+            if not self._started:
+                self.x_m = wrap_delta_xy(x, 0) * m_per_unit
+                self.y_m = wrap_delta_xy(y, 0) * m_per_unit
+                self.heading_rad = wrap_angle(wrap_delta_th(th, 0) * f.angle_rad)
+                self._started = True
+        else:
+            lx, ly, lth = self._last
+            self.x_m += wrap_delta_xy(x, lx) * m_per_unit
+            self.y_m += wrap_delta_xy(y, ly) * m_per_unit
+            self.heading_rad = wrap_angle(self.heading_rad + wrap_delta_th(th, lth) * f.angle_rad)
+        self._last = (x, y, th)
+        left = sip.lvel * f.vel_mm_s
+        right = sip.rvel * f.vel_mm_s
+        self.v_m_s = (left + right) / 2000.0
+        if sip.rotvel is not None:
+            self.omega_rad_s = math.radians(sip.rotvel / 10.0)
+        else:
+            self.omega_rad_s = (right - left) / 2.0 * f.diff
+        return Pose(self.x_m, self.y_m, self.heading_rad, self.v_m_s, self.omega_rad_s)
+
+
+def odometry_from_sip(
+    stamp: float, sip: Sip, pose: Pose, factors: ConvFactors, sonar_mm: dict[int, float]
+) -> Odometry:
+    """The driver-level snapshot; ``sonar_mm`` (updated in place) keeps ranges of earlier SIPs."""
+    sonar_mm.update((num, r * factors.range_mm) for num, r in sip.sonar)
+    battery = sip.battery_x10 if sip.battery_x10 is not None else sip.battery
+    return Odometry(
+        stamp=stamp,
+        x_m=pose.x_m,
+        y_m=pose.y_m,
+        heading_rad=pose.heading_rad,
+        v_m_s=pose.v_m_s,
+        omega_rad_s=pose.omega_rad_s,
+        battery_v=battery / 10.0,  # §10.1 item 7: real volts from BATTERYX10 when present
+        stall=sip.left_stall or sip.right_stall,
+        motors_enabled=sip.motors_enabled,
+        bumpers=sip.stall_bumpers & 0xFEFE,  # the bump-switch bits, without the stall bits
+        extra={"sonar_mm": sonar_mm, "sip_type": sip.type, "flags": sip.flags},
+    )

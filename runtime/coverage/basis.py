@@ -1,0 +1,85 @@
+"""Gaussian basis K(q) of the matching condition (4) and the paper's (24).
+
+K_j(q) = exp(-|q - mu_j|^2 / (2 sigma^2)), unnormalised; phi(q) = K(q)^T a. Evaluated separably in
+float64: exp of the x part times exp of the y part, over the distinct mean coordinates only.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from runtime.coverage.geometry import Region
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class GaussianBasis:
+    """m Gaussians of common variance ``sigma2`` centred at ``means`` (m, 2), eq. (24)."""
+
+    def __init__(self, means: npt.ArrayLike, sigma2: float) -> None:
+        mu = np.array(means, dtype=np.float64)
+        if mu.ndim != 2 or mu.shape[1] != 2 or mu.shape[0] < 1:
+            raise ValueError(f"means must be an (m, 2) array, got shape {mu.shape}")
+        if not np.all(np.isfinite(mu)):
+            raise ValueError("means must be finite")
+        if not (np.isfinite(sigma2) and sigma2 > 0):
+            raise ValueError(f"sigma2 must be positive, got {sigma2}")
+        mu.setflags(write=False)
+        self.means: FloatArray = mu
+        self.sigma2 = float(sigma2)
+        # Distinct mean coordinates: a grid basis has 8 + 8 of them instead of 64 + 64, so the
+        # expensive exp runs on (N, 8) arrays and K is an outer product gathered by index.
+        self._ux, self._ix = np.unique(mu[:, 0], return_inverse=True)
+        self._uy, self._iy = np.unique(mu[:, 1], return_inverse=True)
+        self._inv2s2 = 1.0 / (2.0 * self.sigma2)
+
+    @classmethod
+    def grid(cls, region: Region, nx: int, ny: int, sigma2: float) -> GaussianBasis:
+        """Means at the cell centres of an nx-by-ny grid over the region's bounding box.
+
+        Row-major: index = r * nx + c with x = xmin + (c + 0.5) w / nx, y = ymin + (r + 0.5) h / ny.
+        """
+        if nx < 1 or ny < 1:
+            raise ValueError(f"grid must be at least 1x1, got {nx}x{ny}")
+        xmin, ymin, xmax, ymax = region.bounds
+        xs = xmin + (np.arange(nx) + 0.5) * (xmax - xmin) / nx
+        ys = ymin + (np.arange(ny) + 0.5) * (ymax - ymin) / ny
+        gx, gy = np.meshgrid(xs, ys)  # gx[r, c] = xs[c]
+        return cls(np.column_stack([gx.ravel(), gy.ravel()]), sigma2)
+
+    @property
+    def m(self) -> int:
+        return int(self.means.shape[0])
+
+    def K_xy(self, x: npt.ArrayLike, y: npt.ArrayLike) -> FloatArray:
+        """K at the points (x[n], y[n]) as an (N, m) array, evaluated separably."""
+        xa = np.asarray(x, dtype=np.float64).reshape(-1)
+        ya = np.asarray(y, dtype=np.float64).reshape(-1)
+        ex = np.exp(-self._inv2s2 * (xa[:, None] - self._ux[None, :]) ** 2)
+        ey = np.exp(-self._inv2s2 * (ya[:, None] - self._uy[None, :]) ** 2)
+        return ex[:, self._ix] * ey[:, self._iy]
+
+    def K(self, q: npt.ArrayLike) -> FloatArray:
+        """K(q) (m,) at one point q = (x, y), eq. (24)."""
+        qa = np.asarray(q, dtype=np.float64)
+        return self.K_xy(qa[0:1], qa[1:2])[0]
+
+    def K_many(self, Q: npt.ArrayLike) -> FloatArray:
+        """K at many points: Q (N, 2) -> (N, m)."""
+        qa = np.asarray(Q, dtype=np.float64).reshape(-1, 2)
+        return self.K_xy(qa[:, 0], qa[:, 1])
+
+    def phi(self, q: npt.ArrayLike, a: npt.ArrayLike) -> float:
+        """Density phi(q) = K(q)^T a of the matching condition (4)."""
+        return float(self.K(q) @ np.asarray(a, dtype=np.float64))
+
+    def to_json(self) -> dict[str, object]:
+        """Plain data for fingerprints and traces."""
+        return {"means": self.means.tolist(), "sigma2": self.sigma2}
+
+    def __repr__(self) -> str:
+        return f"GaussianBasis(m={self.m}, sigma2={self.sigma2})"

@@ -1,0 +1,197 @@
+"""Adaptation law (8)-(13) discretised as a stable form of (28)-(31), with forgetting (II-D).
+
+As printed, (30) has a plus sign and no time step; explicit Euler of (9) at dt = 0.1 s with
+xi = 1000 diverges (xi * eig(Lambda) ~ 1e4 / s). The stiff term is therefore taken implicitly:
+(I + dt xi Gamma Lambda) a_pre = a + dt Gamma (xi lambda - f_i - zeta sum_j (a - a_j)),
+then the projection (31) onto a >= beta, done as an exact active set by default.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+from scipy.linalg import lapack
+
+FloatArray = npt.NDArray[np.float64]
+
+PROJECTIONS = ("active_set", "clip", "off")
+#: a primal-dual active set settles in a few sweeps; the bound only guards against cycling
+MAX_ACTIVE_SET_ITER = 50
+
+
+class EstimatorGains(Protocol):
+    """What the estimator needs from CoverageParams."""
+
+    @property
+    def Gamma(self) -> FloatArray: ...
+    @property
+    def xi(self) -> float: ...
+    @property
+    def zeta(self) -> float: ...
+    @property
+    def delta(self) -> float: ...
+    @property
+    def beta(self) -> float: ...
+    @property
+    def dt(self) -> float: ...
+    @property
+    def f_term(self) -> bool: ...
+    @property
+    def projection(self) -> str: ...
+
+
+@dataclass(frozen=True, eq=False)
+class EstimatorState:
+    """Robot i's estimate a_hat (m,), Lambda (m, m) of (11)/(29) and lambda (m,) of (12)/(28)."""
+
+    a_hat: FloatArray
+    Lambda: FloatArray
+    lam: FloatArray
+
+    @classmethod
+    def initial(cls, m: int, beta: float) -> EstimatorState:
+        """a_hat = beta (the lower bound of Assumption 2), Lambda = 0, lambda = 0."""
+        return cls(np.full(m, float(beta)), np.zeros((m, m)), np.zeros(m))
+
+
+def _excitation(
+    params: EstimatorGains, state: EstimatorState, K_p: FloatArray, phi_meas: float | None
+) -> tuple[FloatArray, FloatArray]:
+    """(11)-(12) with w(t, tau) = e^{-delta (t - tau)}: the forgetting form of (28)-(29)."""
+    decay = math.exp(-params.delta * params.dt)
+    Lambda = decay * state.Lambda
+    lam = decay * state.lam
+    if phi_meas is not None and math.isfinite(phi_meas):  # w = 0 for a missing or bad reading
+        Lambda += params.dt * np.outer(K_p, K_p)
+        lam += (params.dt * phi_meas) * K_p
+    return Lambda, lam
+
+
+def _drift(
+    params: EstimatorGains,
+    a: FloatArray,
+    g: FloatArray,
+    velocity: npt.ArrayLike,
+    neighbour_a: Sequence[npt.ArrayLike],
+) -> FloatArray:
+    """f_i + zeta sum_{j in N_i} (a_i - a_j): the explicit part of (9)."""
+    out = np.zeros_like(a)
+    if params.f_term:
+        out += np.asarray(g, dtype=np.float64) @ np.asarray(velocity, dtype=np.float64)
+    if len(neighbour_a):
+        others = np.asarray(neighbour_a, dtype=np.float64).reshape(len(neighbour_a), -1)
+        out += params.zeta * (len(others) * a - others.sum(axis=0))
+    return out
+
+
+def _solve_spd(S: FloatArray, c: FloatArray) -> FloatArray:
+    """Solve S x = c for symmetric positive definite S (Cholesky; LU if S is not SPD)."""
+    _, x, info = lapack.dposv(S, c)
+    if info != 0:
+        x = np.linalg.solve(S, c)
+    return np.asarray(x, dtype=np.float64)
+
+
+def project_active_set(
+    S: FloatArray, c: FloatArray, beta: float, start: npt.NDArray[np.bool_] | None = None
+) -> FloatArray:
+    """argmin 1/2 x^T S x - c^T x subject to x >= beta, S symmetric positive definite.
+
+    Primal-dual active set: the entries held at beta are those whose multiplier
+    mu = (S x - c)_j is positive, and free entries below beta join them; it stops when the set
+    repeats, which is an exact KKT point. ``start`` warm-starts the set (the entries at beta last
+    tick), so a step usually costs one reduced solve.
+    """
+    active = np.linalg.solve(S, c) < beta if start is None else start.copy()
+    x = np.full_like(c, beta)
+    for _ in range(MAX_ACTIVE_SET_ITER):
+        free = np.flatnonzero(~active)
+        x = np.full_like(c, beta)
+        if free.size:
+            S_f = S[free]
+            rhs = c[free] - S_f[:, active].sum(axis=1) * beta
+            x[free] = _solve_spd(S_f[:, free], rhs)
+        mu = S @ x - c
+        new_active = np.where(active, mu > 0.0, x < beta)
+        if np.array_equal(new_active, active):
+            return x
+        active = new_active
+    return np.maximum(x, beta)
+
+
+def estimator_step(
+    params: EstimatorGains,
+    state: EstimatorState,
+    K_p: FloatArray,
+    phi_meas: float | None,
+    g: FloatArray,
+    velocity: npt.ArrayLike,
+    neighbour_a: Sequence[npt.ArrayLike],
+) -> EstimatorState:
+    """One semi-implicit step of (8)-(12) (the corrected (28)-(31)); returns the new state.
+
+    Solved in the symmetric form (Gamma^-1 + dt xi Lambda) a_pre = Gamma^-1 b, which is the
+    minimiser of a strictly convex quadratic; the projection (31) is that minimiser over a >= beta
+    ("active_set"), the element-wise max of the unconstrained one ("clip"), or nothing ("off").
+    """
+    Lambda, lam = _excitation(params, state, K_p, phi_meas)
+    a = state.a_hat
+    inv_gamma = 1.0 / params.Gamma
+    drift = _drift(params, a, g, velocity, neighbour_a)
+    b = a + params.dt * params.Gamma * (params.xi * lam - drift)
+    S = (params.dt * params.xi) * Lambda
+    S.flat[:: len(a) + 1] += inv_gamma
+    c = inv_gamma * b
+    if params.projection == "active_set":
+        a_new = project_active_set(S, c, params.beta, start=a <= params.beta)
+    else:
+        a_new = _solve_spd(S, c)
+        if params.projection == "clip":
+            a_new = np.maximum(a_new, params.beta)
+    return EstimatorState(a_new, Lambda, lam)
+
+
+def explicit_euler_step(
+    params: EstimatorGains,
+    state: EstimatorState,
+    K_p: FloatArray,
+    phi_meas: float | None,
+    g: FloatArray,
+    velocity: npt.ArrayLike,
+    neighbour_a: Sequence[npt.ArrayLike],
+) -> EstimatorState:
+    """The naive discretisation a + dt Gamma (-xi (Lambda a - lambda) - f - zeta sum), then (31).
+
+    Kept for the tests that show why it is not used: at xi = 1000, dt = 0.1 it diverges, or with
+    the clip flips every tick between beta and huge values. No clip when projection is "off".
+    """
+    Lambda, lam = _excitation(params, state, K_p, phi_meas)
+    a = state.a_hat
+    rate = -params.xi * (Lambda @ a - lam) - _drift(params, a, g, velocity, neighbour_a)
+    a_new = a + params.dt * params.Gamma * rate
+    if params.projection != "off":
+        a_new = np.maximum(a_new, params.beta)
+    return EstimatorState(a_new, Lambda, lam)
+
+
+def consensus_gain_warning(zeta: float, dt: float, max_degree: int) -> str | None:
+    """A warning when the explicit consensus step of (9) can be unstable, else None.
+
+    The fleet's consensus update is a <- (I - dt zeta L) a for the graph Laplacian L of the
+    Voronoi neighbours, stable iff dt zeta lambda_max(L) < 2. Gershgorin gives
+    lambda_max(L) <= 2 max_degree; a planar Voronoi graph of n robots has max_degree <= n - 1
+    (one robot ringed by all others). Pass zeta * max(Gamma) as ``zeta`` when Gamma != I.
+    """
+    bound = 2.0 * zeta * dt * max_degree
+    if bound >= 2.0:
+        return (
+            f"consensus gain: zeta * dt * lambda_max(Laplacian) can reach {bound:.3g} >= 2 "
+            f"(lambda_max <= 2 * max_degree = {2 * max_degree}); the consensus term may "
+            f"oscillate; keep zeta * dt below {1.0 / max(max_degree, 1):.3g}"
+        )
+    return None

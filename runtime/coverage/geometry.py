@@ -1,0 +1,209 @@
+"""Convex region Q and bounded Voronoi cells (Definition 1) by half-plane clipping.
+
+A robot's cell V_i = Q ∩ {q : |q - p_i| <= |q - p_j|} is Q clipped by the bisector of every fresh
+peer (Sutherland–Hodgman on a convex polygon); its Voronoi neighbours N_i (used by (9) and (30))
+are the peers whose bisector contributes an edge of positive length to V_i.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from runtime.config import ConfigError, points
+
+FloatArray = npt.NDArray[np.float64]
+
+#: relative tolerance (times the region's size) for "on the line" and "edge of positive length"
+REL_TOL = 1e-9
+
+
+class Region:
+    """A convex polygon with counter-clockwise vertices (k, 2), in metres."""
+
+    def __init__(self, vertices: FloatArray) -> None:
+        v = np.array(vertices, dtype=np.float64)
+        v.setflags(write=False)
+        self.vertices: FloatArray = v
+        x, y = v[:, 0], v[:, 1]
+        self.area = float(0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+        self.bounds = (float(x.min()), float(y.min()), float(x.max()), float(y.max()))
+        self.scale = math.sqrt(self.area)
+        # Inward unit normals n_e and offsets c_e: q is inside iff n_e . q >= c_e for every edge.
+        edges = np.roll(v, -1, axis=0) - v
+        lengths = np.hypot(edges[:, 0], edges[:, 1])
+        self._normals = np.column_stack([-edges[:, 1], edges[:, 0]]) / lengths[:, None]
+        self._offsets = np.einsum("ij,ij->i", self._normals, v)
+
+    @classmethod
+    def from_points(cls, pts: Any, path: str = "coverage.region") -> Region:
+        """Validate config points: >= 3, distinct, no collinear triple, strictly convex, CCW."""
+        if isinstance(pts, np.ndarray):
+            pts = pts.tolist()
+        v = np.array(points(pts, path, min_count=3), dtype=np.float64)
+        k = len(v)
+        span = float(np.max(np.ptp(v, axis=0)))
+        if span <= 0.0:
+            raise ConfigError(path, "degenerate region: all points coincide")
+        for i in range(k):
+            for j in range(i + 1, k):
+                if np.hypot(*(v[i] - v[j])) <= REL_TOL * span:
+                    raise ConfigError(path, f"degenerate region: points {i} and {j} coincide")
+        e_in = v - np.roll(v, 1, axis=0)  # edge arriving at vertex i
+        e_out = np.roll(v, -1, axis=0) - v  # edge leaving vertex i
+        cross = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
+        norms = np.hypot(*e_in.T) * np.hypot(*e_out.T)
+        turn = cross / norms  # sine of the turning angle at each vertex
+        if np.any(np.abs(turn) <= 1e-9):
+            i = int(np.argmin(np.abs(turn)))
+            raise ConfigError(path, f"degenerate region: collinear points around point {i}")
+        area = 0.5 * float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
+        if np.all(turn < 0) and area < 0:
+            raise ConfigError(path, "points are clockwise; list them counter-clockwise")
+        angles = np.arctan2(cross, np.einsum("ij,ij->i", e_in, e_out))
+        # All left turns that add up to one full turn: convex and simple (a pentagram turns twice).
+        if not (np.all(turn > 0) and abs(float(np.sum(angles)) - 2 * math.pi) < 1e-6):
+            raise ConfigError(path, "region must be a convex polygon (counter-clockwise)")
+        return cls(v)
+
+    def contains(self, x: float, y: float, tol: float = 0.0) -> bool:
+        """True when (x, y) is inside Q or within ``tol`` metres of it."""
+        s = self._normals[:, 0] * x + self._normals[:, 1] * y - self._offsets
+        return bool(np.all(s >= -tol))
+
+    def closest_point(self, p: npt.ArrayLike) -> FloatArray:
+        """The point of Q nearest to p (p itself when inside)."""
+        q = np.asarray(p, dtype=np.float64)
+        if self.contains(float(q[0]), float(q[1])):
+            return q.copy()
+        v = self.vertices
+        d = np.roll(v, -1, axis=0) - v
+        t = np.clip(np.einsum("ij,ij->i", q - v, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
+        cand = v + t[:, None] * d
+        return cand[int(np.argmin(np.hypot(*(cand - q).T)))]
+
+    def to_json(self) -> list[list[float]]:
+        return self.vertices.tolist()
+
+    def __repr__(self) -> str:
+        return f"Region({self.vertices.tolist()})"
+
+
+def _clip(
+    poly: list[tuple[float, float]],
+    labels: list[object],
+    nx: float,
+    ny: float,
+    c: float,
+    label: object,
+    tol: float,
+) -> tuple[list[tuple[float, float]], list[object]]:
+    """Keep the part of a convex polygon with nx*x + ny*y <= c (Sutherland–Hodgman).
+
+    labels[i] names the constraint that made the edge poly[i] -> poly[i+1]; the edge cut along the
+    new line gets ``label``. Pure floats: cells have ~6 vertices, where numpy calls cost more.
+    """
+    s = [nx * x + ny * y - c for x, y in poly]
+    if max(s) <= tol:
+        return poly, labels
+    out: list[tuple[float, float]] = []
+    out_labels: list[object] = []
+    k = len(poly)
+    for i in range(k):
+        j = i + 1 if i + 1 < k else 0
+        sp, sq = s[i], s[j]
+        if sp <= tol:
+            out.append(poly[i])
+            if sq > tol:
+                if sp >= -tol:  # P lies on the line: its outgoing edge runs along it
+                    out_labels.append(label)
+                else:
+                    out_labels.append(labels[i])
+                    t = sp / (sp - sq)
+                    (px, py), (qx, qy) = poly[i], poly[j]
+                    out.append((px + t * (qx - px), py + t * (qy - py)))
+                    out_labels.append(label)
+            else:
+                out_labels.append(labels[i])
+        elif sq < -tol:  # entering: the intersection starts the rest of edge i
+            t = sp / (sp - sq)
+            (px, py), (qx, qy) = poly[i], poly[j]
+            out.append((px + t * (qx - px), py + t * (qy - py)))
+            out_labels.append(labels[i])
+    return out, out_labels
+
+
+def voronoi_cell(
+    region: Region, p: npt.ArrayLike, peers: Mapping[str, npt.ArrayLike]
+) -> tuple[FloatArray, list[str]]:
+    """Bounded Voronoi cell V_i of p (Definition 1) and its Voronoi neighbours N_i.
+
+    Returns the cell as a (k, 2) counter-clockwise array ((0, 2) when empty, e.g. p far outside Q)
+    and the names of the peers whose bisector contributes an edge longer than REL_TOL * sqrt|Q|.
+    A peer at p's own position has no bisector and is ignored (no NaN, the cell is not split).
+    """
+    px, py = float(np.asarray(p)[0]), float(np.asarray(p)[1])
+    tol = REL_TOL * region.scale
+    poly: list[tuple[float, float]] = [(float(x), float(y)) for x, y in region.vertices]
+    labels: list[object] = list(range(len(poly)))  # region edges are labelled by their index
+    names = list(peers)
+    if names:
+        d = np.array([peers[n] for n in names], dtype=np.float64).reshape(len(names), -1)[:, :2]
+        d -= (px, py)
+        dist = np.hypot(d[:, 0], d[:, 1])
+        order = np.argsort(dist).tolist()
+        dist_l, dx_l, dy_l = dist.tolist(), d[:, 0].tolist(), d[:, 1].tolist()
+        r2 = max((x - px) ** 2 + (y - py) ** 2 for x, y in poly)
+        for idx in order:
+            dj = dist_l[idx]
+            if dj <= tol:
+                continue
+            # A bisector at distance dj/2 cannot cut a cell whose farthest vertex is nearer.
+            if 0.25 * dj * dj > r2 + tol * tol:
+                break
+            nx, ny = dx_l[idx] / dj, dy_l[idx] / dj
+            c = nx * px + ny * py + 0.5 * dj
+            new_poly, labels = _clip(poly, labels, nx, ny, c, names[idx], tol)
+            if new_poly is not poly:
+                if len(new_poly) < 3:
+                    return np.zeros((0, 2)), []
+                poly = new_poly
+                r2 = max((x - px) ** 2 + (y - py) ** 2 for x, y in poly)
+    if polygon_area(poly) <= tol * region.scale:
+        return np.zeros((0, 2)), []
+    neighbours: list[str] = []
+    k = len(poly)
+    for i, lab in enumerate(labels):
+        if isinstance(lab, str) and lab not in neighbours:
+            (x0, y0), (x1, y1) = poly[i], poly[(i + 1) % k]
+            if math.hypot(x1 - x0, y1 - y0) > tol:
+                neighbours.append(lab)
+    return np.array(poly, dtype=np.float64), neighbours
+
+
+def voronoi_partition(region: Region, positions: npt.ArrayLike) -> list[FloatArray]:
+    """The bounded Voronoi diagram {V_i} of Definition 1: one cell per position, in order."""
+    P = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    labels = [str(i) for i in range(len(P))]
+    cells = []
+    for i in range(len(P)):
+        others = {labels[j]: P[j] for j in range(len(P)) if j != i}
+        cells.append(voronoi_cell(region, P[i], others)[0])
+    return cells
+
+
+def polygon_area(cell: Sequence[Sequence[float]] | FloatArray) -> float:
+    """Signed area (shoelace), positive for counter-clockwise vertices."""
+    pts = [(float(v[0]), float(v[1])) for v in cell]
+    k = len(pts)
+    if k < 3:
+        return 0.0
+    s = 0.0
+    for i in range(k):
+        (x0, y0), (x1, y1) = pts[i], pts[(i + 1) % k]
+        s += x0 * y1 - x1 * y0
+    return 0.5 * s

@@ -1,0 +1,187 @@
+"""Coverage parameters from the ``coverage:`` config section, validated with key paths.
+
+Defaults are the paper's simulation gains (section IV): gamma = 3, k = h = 1, Gamma = I,
+xi = 1000, zeta = 1, delta = 1, beta = 0.1, dt = 0.1 s; rho_min defaults to 1e-3 sqrt(|Q|).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from runtime.config import (
+    ConfigError,
+    boolean,
+    check_keys,
+    join,
+    number,
+    points,
+    section,
+    string,
+)
+from runtime.coverage.basis import GaussianBasis
+from runtime.coverage.estimator import PROJECTIONS, consensus_gain_warning
+from runtime.coverage.geometry import Region
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Voronoi degree assumed by the load-time consensus check when the fleet size is not given;
+#: a spread-out planar fleet rarely has a cell with more than 8 neighbours.
+DEFAULT_MAX_DEGREE = 8
+#: rho_min = RHO_MIN_REL * sqrt(|Q|) unless set (1 mm in the unit square, 5.6 mm in the lab)
+RHO_MIN_REL = 1e-3
+
+
+@dataclass(frozen=True, eq=False)
+class CoverageParams:
+    """Everything one robot's coverage tick needs; identical across a fleet (see fingerprint)."""
+
+    region: Region
+    basis: GaussianBasis
+    gamma: float
+    k: float
+    h: float
+    rho_min: float  # metres
+    Gamma: FloatArray  # (m,) diagonal of the adaptation gain matrix of (8)
+    xi: float
+    zeta: float
+    delta: float
+    beta: float
+    dt: float  # seconds
+    f_term: bool
+    projection: str
+    v_max_m_s: float
+    omega_max_rad_s: float
+
+    @classmethod
+    def from_config(
+        cls, mapping: Mapping[str, Any], path: str = "coverage", *, n_robots: int | None = None
+    ) -> CoverageParams:
+        """Parse and validate; ConfigError names the key. Warns on a risky consensus gain.
+
+        ``n_robots`` (when known) sharpens the consensus check: max Voronoi degree <= n - 1.
+        """
+        if not isinstance(mapping, Mapping):
+            raise ConfigError(path, "must be a mapping")
+        check_keys(mapping, ["region", "basis", "steering", "estimator", "dt", "limits"], path)
+        if "region" not in mapping:
+            raise ConfigError(join(path, "region"), "missing")
+        region = Region.from_points(mapping["region"], join(path, "region"))
+        basis = _basis(section(mapping, "basis", path, required=True), region, join(path, "basis"))
+        st_path = join(path, "steering")
+        st = section(mapping, "steering", path)
+        check_keys(st, ["gamma", "k", "h", "rho_min"], st_path)
+        rho_min = st.get("rho_min")
+        es_path = join(path, "estimator")
+        es = section(mapping, "estimator", path)
+        check_keys(es, ["Gamma", "xi", "zeta", "delta", "beta", "f_term", "projection"], es_path)
+        lim_path = join(path, "limits")
+        lim = section(mapping, "limits", path)
+        check_keys(lim, ["v_m_s", "omega_rad_s"], lim_path)
+        params = cls(
+            region=region,
+            basis=basis,
+            gamma=number(st, "gamma", st_path, 3.0, lo=0.0, strict_lo=True),
+            k=number(st, "k", st_path, 1.0, lo=0.0, strict_lo=True),
+            h=number(st, "h", st_path, 1.0, lo=0.0, strict_lo=True),
+            rho_min=(
+                RHO_MIN_REL * math.sqrt(region.area)
+                if rho_min is None
+                else number(st, "rho_min", st_path, lo=0.0, strict_lo=True)
+            ),
+            Gamma=_gamma(es.get("Gamma", 1.0), basis.m, join(es_path, "Gamma")),
+            xi=number(es, "xi", es_path, 1000.0, lo=0.0),
+            zeta=number(es, "zeta", es_path, 1.0, lo=0.0),
+            delta=number(es, "delta", es_path, 1.0, lo=0.0),
+            beta=number(es, "beta", es_path, 0.1, lo=0.0, strict_lo=True),
+            dt=number(mapping, "dt", path, 0.1, lo=0.0, strict_lo=True),
+            f_term=boolean(es, "f_term", es_path, True),
+            projection=string(es, "projection", es_path, "active_set", choices=PROJECTIONS),
+            v_max_m_s=_limit(lim, "v_m_s", lim_path, 0.4),
+            omega_max_rad_s=_limit(lim, "omega_rad_s", lim_path, 1.5),
+        )
+        degree = DEFAULT_MAX_DEGREE if n_robots is None else max(int(n_robots) - 1, 0)
+        msg = consensus_gain_warning(params.zeta * float(params.Gamma.max()), params.dt, degree)
+        if msg is not None:
+            warnings.warn(f"{es_path}.zeta: {msg}", RuntimeWarning, stacklevel=2)
+        return params
+
+    def fingerprint(self) -> str:
+        """16 hex chars of sha256 over canonical JSON of region, basis, gains and dt.
+
+        Speed limits are left out: robots with different bases may still share a fleet.
+        """
+        doc = {
+            "region": self.region.to_json(),
+            "basis": self.basis.to_json(),
+            "steering": [self.gamma, self.k, self.h, self.rho_min],
+            "estimator": {
+                "Gamma": self.Gamma.tolist(),
+                "xi": self.xi,
+                "zeta": self.zeta,
+                "delta": self.delta,
+                "beta": self.beta,
+                "f_term": self.f_term,
+                "projection": self.projection,
+            },
+            "dt": self.dt,
+        }
+        text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def _basis(spec: dict[str, Any], region: Region, path: str) -> GaussianBasis:
+    """{grid: [nx, ny], sigma2} or {means: [[x, y], ...], sigma2}."""
+    check_keys(spec, ["grid", "means", "sigma2"], path)
+    sigma2 = number(spec, "sigma2", path, lo=0.0, strict_lo=True)
+    if ("grid" in spec) == ("means" in spec):
+        raise ConfigError(path, "give exactly one of 'grid: [nx, ny]' or 'means: [[x, y], ...]'")
+    if "means" in spec:
+        return GaussianBasis(points(spec["means"], join(path, "means")), sigma2)
+    grid = spec["grid"]
+    gpath = join(path, "grid")
+    if not isinstance(grid, list | tuple) or len(grid) != 2:
+        raise ConfigError(gpath, f"must be [nx, ny], got {grid!r}")
+    nx, ny = (_grid_count(grid[i], f"{gpath}[{i}]") for i in (0, 1))
+    return GaussianBasis.grid(region, nx, ny, sigma2)
+
+
+def _gamma(value: Any, m: int, path: str) -> FloatArray:
+    """Gamma as a scalar (times I) or the m diagonal entries, all positive."""
+    if isinstance(value, list | tuple):
+        if len(value) != m:
+            raise ConfigError(path, f"must have {m} entries (one per basis function)")
+        out = np.array([_real(v, f"{path}[{i}]") for i, v in enumerate(value)])
+    else:
+        out = np.full(m, _real(value, path))
+    if np.any(out <= 0):
+        raise ConfigError(path, "must be positive")
+    out.setflags(write=False)
+    return out
+
+
+def _real(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(where, f"must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _grid_count(value: Any, where: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ConfigError(where, f"must be a positive integer, got {value!r}")
+    return value
+
+
+def _limit(mapping: Mapping[str, Any], key: str, path: str, default: float) -> float:
+    """A positive speed limit; ``null`` means unlimited (ideal unicycle of the paper's sim)."""
+    if key in mapping and mapping[key] is None:
+        return math.inf
+    return number(mapping, key, path, default, lo=0.0, strict_lo=True)

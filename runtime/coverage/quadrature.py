@@ -1,0 +1,135 @@
+"""Integrals over a convex cell: mass, first moment, centroid (2), ∫K and g = ∫K(q)(q - p)^T.
+
+The cell is fanned into triangles around p_i; each triangle is the image of the unit square under
+the collapsed (Duffy) map, where a tensor Gauss–Legendre rule of order n integrates polynomials of
+total degree <= 2n - 2 exactly. All triangles are evaluated in one vectorised pass.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import numpy.typing as npt
+
+from runtime.coverage.basis import GaussianBasis
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Gauss–Legendre order per direction; 5 x 5 gives a centroid error ~1e-9 on the paper's density
+DEFAULT_ORDER = 5
+
+
+@dataclass(frozen=True, eq=False)
+class CellIntegrals:
+    """The moments (2) of phi_hat = K^T a_hat over V_i, plus ∫K and g used by (9)-(10)."""
+
+    mass: float
+    first_moment: FloatArray  # (2,)
+    centroid: FloatArray  # (2,)
+    int_K: FloatArray  # (m,)
+    g: FloatArray  # (m, 2): ∫ K(q) (q - p)^T dq
+
+
+@lru_cache(maxsize=16)
+def _duffy_rule(order: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Coefficients (c1, c2, w) with q = A + c1 (B - A) + c2 (C - A), weight w * 2|ABC|."""
+    x, w = np.polynomial.legendre.leggauss(order)
+    t, wt = 0.5 * (x + 1.0), 0.5 * w
+    u, v = np.meshgrid(t, t, indexing="ij")
+    wu, wv = np.meshgrid(wt, wt, indexing="ij")
+    c1 = (u * (1.0 - v)).ravel()
+    c2 = (u * v).ravel()
+    weights = (wu * wv * u).ravel()  # u is the Jacobian of the collapsed square
+    for arr in (c1, c2, weights):
+        arr.setflags(write=False)
+    return c1, c2, weights
+
+
+def fan_apex(cell: FloatArray, p: npt.ArrayLike) -> FloatArray:
+    """p when it is strictly inside the convex cell, else the vertex mean (always inside)."""
+    pa = np.asarray(p, dtype=np.float64)[:2]
+    e1 = cell - pa
+    e2 = np.concatenate([e1[1:], e1[:1]])
+    cross = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    edge = e2 - e1
+    # cross = 2 * triangle area = edge length * distance of p from the edge line
+    if np.all(cross > 1e-9 * np.hypot(edge[:, 0], edge[:, 1]) * np.sqrt(np.abs(cross).sum())):
+        return pa
+    return np.asarray(cell.mean(axis=0), dtype=np.float64)
+
+
+def quadrature_points(
+    cell: FloatArray, apex: FloatArray, order: int = DEFAULT_ORDER
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Nodes (x, y) and weights of the fan rule over a convex CCW cell, flattened (N,)."""
+    c1, c2, wref = _duffy_rule(order)
+    e1 = cell - apex
+    e2 = np.concatenate([e1[1:], e1[:1]])
+    two_area = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    x = apex[0] + e1[:, 0, None] * c1 + e2[:, 0, None] * c2
+    y = apex[1] + e1[:, 1, None] * c1 + e2[:, 1, None] * c2
+    w = two_area[:, None] * wref
+    return x.ravel(), y.ravel(), w.ravel()
+
+
+def integrate_cell(
+    cell: FloatArray,
+    p: npt.ArrayLike,
+    basis: GaussianBasis,
+    a: npt.ArrayLike,
+    order: int = DEFAULT_ORDER,
+) -> CellIntegrals:
+    """M, L, C of (2) for phi_hat = K^T a over the cell, with ∫K and g = ∫K (q - p)^T dq.
+
+    An empty cell (fewer than 3 vertices) gives zero integrals and the centroid p.
+    """
+    pa = np.asarray(p, dtype=np.float64)[:2]
+    aa = np.asarray(a, dtype=np.float64)
+    if len(cell) < 3:
+        zero_m = np.zeros(basis.m)
+        return CellIntegrals(0.0, np.zeros(2), pa.copy(), zero_m, np.zeros((basis.m, 2)))
+    x, y, w = quadrature_points(cell, fan_apex(cell, pa), order)
+    K = basis.K_xy(x, y)  # (N, m)
+    W = np.stack([w, w * (x - pa[0]), w * (y - pa[1])], axis=1)  # (N, 3)
+    G = K.T @ W  # (m, 3): ∫K, ∫K (x - px), ∫K (y - py)
+    int_K = G[:, 0]
+    g = G[:, 1:]
+    mass = float(aa @ int_K)
+    rel = aa @ g  # ∫ (q - p) phi: relative to p, so C = p + rel / M loses no digits
+    centroid = pa + rel / mass if mass > 0 else pa.copy()
+    return CellIntegrals(mass, rel + mass * pa, centroid, int_K, g)
+
+
+def polygon_integral(
+    cell: FloatArray,
+    f: Callable[[FloatArray, FloatArray], npt.ArrayLike],
+    order: int = 8,
+    apex: npt.ArrayLike | None = None,
+) -> FloatArray:
+    """∫_cell f(x, y) dq for a vectorised f: (N,) x (N,) -> (N,) or (N, ...)."""
+    c = np.asarray(cell, dtype=np.float64).reshape(-1, 2)
+    if len(c) < 3:
+        return np.asarray(0.0)
+    centre = c.mean(axis=0) if apex is None else np.asarray(apex, dtype=np.float64)
+    x, y, w = quadrature_points(c, centre, order)
+    vals = np.asarray(f(x, y), dtype=np.float64)
+    return np.tensordot(w, vals, axes=(0, 0))
+
+
+def polar_moment(
+    cell: FloatArray,
+    p: npt.ArrayLike,
+    basis: GaussianBasis,
+    a: npt.ArrayLike,
+    order: int = DEFAULT_ORDER + 1,
+) -> float:
+    """J_{V,p} of (2): ∫_V |q - p|^2 phi(q) dq, one term of the coverage cost (1)."""
+    pa = np.asarray(p, dtype=np.float64)[:2]
+    if len(cell) < 3:
+        return 0.0
+    x, y, w = quadrature_points(cell, fan_apex(cell, pa), order)
+    phi = basis.K_xy(x, y) @ np.asarray(a, dtype=np.float64)
+    return float(np.sum(w * ((x - pa[0]) ** 2 + (y - pa[1]) ** 2) * phi))

@@ -1,0 +1,245 @@
+"""``adacov daemon``: one robot's onboard process — config, drivers, zenoh, the 10 Hz loop.
+
+Start-up order: validate the whole config (exit 2 before any port is touched), open the drivers
+(exit 3), open zenoh (exit 3), then ``READY=1``. Safety rules of DESIGN.md §6 (modes and the motor
+interlock: runtime/modes.py). Exit codes: 0 clean stop (SIGTERM/SIGINT), 2 config error, 3
+hardware or network unavailable, 4 unrecoverable fault (ticks kept failing; systemd restarts us).
+
+Commands act within 200 ms: the loop applies them at its 10 Hz tick, and an ``estop`` also latches
+the interlock and stops the base from a small safety thread the moment it is received (the zenoh
+callback itself only validates and sets flags, so it never waits on the serial port).
+"""
+
+from __future__ import annotations
+
+import argparse
+import faulthandler
+import logging
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from runtime.daemon_config import DaemonConfig
+
+EXIT_OK, EXIT_CONFIG, EXIT_HARDWARE, EXIT_FAULT = 0, 2, 3, 4
+EPILOG = """\
+exit codes:
+  0  clean stop (SIGTERM or SIGINT; the base was stopped first)
+  2  config error (printed as 'config error: <key path>: ...'; no port was opened)
+  3  hardware or network unavailable (a driver or the zenoh session failed to open)
+  4  unrecoverable fault (ticks kept failing for daemon.fault_exit_s; systemd restarts it)
+"""
+log = logging.getLogger("adacov.daemon")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = EPILOG
+    parser.add_argument("--config", required=True, metavar="FILE", help="robot or fleet YAML")
+    parser.add_argument("--robot", metavar="ID", help="robot of a fleet file (or override id)")
+    parser.add_argument(
+        "--epoch",
+        type=float,
+        metavar="UNIX_TIME",
+        help="time zero of a loopback truth (wall clock; shared by a demo's daemons so their "
+        "light switches at the same moment; default: this daemon's start)",
+    )
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="validate the config, print a summary and exit (0 or 2)",
+    )
+    parser.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING (default INFO)")
+
+
+def run(args: argparse.Namespace) -> int:
+    faulthandler.enable()  # a watchdog abort (SIGABRT) dumps every thread's stack to the journal
+    logging.basicConfig(
+        stream=sys.stderr, level=args.log_level.upper(), format="%(levelname)s %(message)s"
+    )
+    from runtime.config import ConfigError
+    from runtime.daemon_config import load_daemon_config
+
+    try:
+        cfg = load_daemon_config(args.config, args.robot)
+    except ConfigError as exc:
+        print(f"config error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    if args.check:
+        print(f"{cfg.source}: robot {cfg.robot_id} of fleet {cfg.fleet}: config ok")
+        return EXIT_OK
+    return Daemon(cfg, epoch_unix=args.epoch).main()
+
+
+def monotonic_epoch(epoch_unix: float | None) -> float:
+    """A wall-clock time zero converted once to the monotonic clock the drivers run on."""
+    now_mono = time.monotonic()
+    return now_mono if epoch_unix is None else now_mono - (time.time() - epoch_unix)
+
+
+class Daemon:
+    """Owns drivers, bus and robot for one process lifetime; ``main()`` returns the exit code."""
+
+    def __init__(self, cfg: DaemonConfig, *, epoch_unix: float | None = None) -> None:
+        from runtime.modes import ModeMachine
+        from runtime.notify import Notifier
+
+        self.cfg = cfg
+        self.clock = time.monotonic
+        self.epoch = monotonic_epoch(epoch_unix)
+        self.modes = ModeMachine(autostart=cfg.options.autostart)
+        self.notifier = Notifier.from_env()
+        self.stop_requested = threading.Event()
+        self.estop_now = threading.Event()
+        self.commands: deque[Any] = deque(maxlen=64)
+        self.guard: Any = None
+        self.robot: Any = None
+        self.exit_code = EXIT_OK
+        self._failing_since: float | None = None
+        self._foreign_seen: set[str] = set()
+
+    # -- start-up ---------------------------------------------------------------------------
+
+    def build_drivers(self) -> tuple[Any, Any]:
+        """Construct (no I/O) the base and light with the runtime-injected arguments."""
+        cfg = self.cfg
+        base = cfg.base_cls(**cfg.base_kwargs, **self._injected(cfg.base_cls, None))
+        light = cfg.light_cls(**cfg.light_kwargs, **self._injected(cfg.light_cls, base))
+        return base, light
+
+    def _injected(self, cls: type, base: Any) -> dict[str, Any]:
+        available: dict[str, Any] = {"clock": self.clock, "base": base}
+        if self.cfg.truth is not None:
+            from runtime.truth import TrueDensity
+
+            truth = TrueDensity.from_config(self.cfg.truth, self.cfg.params.basis, "truth")
+            epoch = self.epoch
+            available["field"] = lambda x, y, t: truth.phi(x, y, t - epoch)
+        return {n: available[n] for n in getattr(cls, "INJECTED", ()) if n in available}
+
+    def main(self) -> int:
+        from drivers.base import DriverError
+        from runtime.modes import MotorGuard
+
+        self._install_signals()
+        base, light = self.build_drivers()
+        self.guard = MotorGuard(base, odom_max_age_s=self.cfg.options.odom_max_age_s)
+        try:
+            self.guard.open()
+            light.open()
+        except (DriverError, OSError) as exc:
+            print(f"hardware unavailable: {type(exc).__name__}: {exc}", file=sys.stderr)
+            self._close_quietly(light, self.guard)
+            return EXIT_HARDWARE
+        try:
+            return self._with_bus(light)
+        finally:
+            self._close_quietly(light, self.guard)
+
+    def _with_bus(self, light: Any) -> int:
+        from runtime.zenoh_bus import ZenohBus
+
+        bus = ZenohBus(self.cfg.bus)
+        try:
+            bus.open()
+        except Exception as exc:  # zenoh.ZError: bad endpoint, port in use
+            print(f"network unavailable: zenoh: {exc}", file=sys.stderr)
+            return EXIT_HARDWARE
+        try:
+            return self._with_robot(bus, light)
+        finally:
+            bus.close()
+
+    def _with_robot(self, bus: Any, light: Any) -> int:
+        from runtime.daemon_loop import run_loop
+        from runtime.messages import CommandValidator, cmd_expr
+        from runtime.robot import Robot
+
+        cfg = self.cfg
+        self.robot = Robot(
+            robot_id=cfg.robot_id,
+            fleet=cfg.fleet,
+            params=cfg.params,
+            base=self.guard,
+            light=light,
+            bus=bus,
+            clock=self.clock,
+            lux_per_unit=cfg.lux_per_unit,
+            stale_after_s=cfg.options.stale_after_s,
+            odom_origin=cfg.odom_origin,
+        )
+        self.cmd_validator = CommandValidator(cfg.fleet)
+        self.robot.open()
+        bus.subscribe(cmd_expr(cfg.fleet), self._on_command)
+        safety = threading.Thread(target=self._safety_worker, name="estop", daemon=True)
+        safety.start()
+        try:
+            self.notifier.ready(self.status_text())
+            log.info("%s ready: mode %s, fleet %s", cfg.robot_id, self.modes.mode, cfg.fleet)
+            return run_loop(self)
+        finally:
+            self.notifier.stopping("stopping")
+            self.guard.inhibit()
+            log.info(
+                "%s: base stopped (interlock latched, %d stops sent)",
+                cfg.robot_id,
+                self.guard.stops,
+            )
+            self.stop_requested.set()
+            self.estop_now.set()
+            self.robot.close()
+            log.info("%s stopped (exit %d)", cfg.robot_id, self.exit_code)
+
+    # -- threads other than the loop ---------------------------------------------------------
+
+    def _install_signals(self) -> None:
+        def on_signal(signum: int, frame: object) -> None:
+            # only flags here: the loop wakes from its sleep, stops the base and shuts down
+            self.stop_requested.set()
+            if self.guard is not None:
+                self.guard._inhibited.set()
+
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
+
+    def _on_command(self, key: str, payload: bytes) -> None:
+        """Zenoh callback: validate, queue; an estop also latches the interlock at once."""
+        cmd = self.cmd_validator.validate(key, payload)
+        if cmd is None or (cmd.target is not None and cmd.target != self.cfg.robot_id):
+            return
+        if cmd.command == "estop" and self.guard is not None:
+            self.guard._inhibited.set()
+            self.estop_now.set()
+        self.commands.append(cmd)
+
+    def _safety_worker(self) -> None:
+        while True:
+            self.estop_now.wait()
+            self.estop_now.clear()
+            if self.stop_requested.is_set():
+                return
+            try:
+                self.guard.stop()
+            except Exception:
+                log.exception("estop: base.stop() failed; the loop stops it at its next tick")
+
+    # -- helpers -----------------------------------------------------------------------------
+
+    def status_text(self) -> str:
+        peers = len(self.robot.fresh_peers()) if self.robot is not None else 0
+        text = f"{self.modes.mode}, {peers} peers"
+        if self.modes.fault_reason:
+            text += f" ({self.modes.fault_reason})"
+        return text
+
+    @staticmethod
+    def _close_quietly(*drivers: Any) -> None:
+        for d in drivers:
+            try:
+                d.close()
+            except Exception:
+                log.exception("closing %s failed", type(d).__name__)

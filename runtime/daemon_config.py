@@ -1,0 +1,209 @@
+"""The daemon's config file: schema, fleet files, validation of every section before any I/O.
+
+A robot file is one robot; a fleet file adds ``robots: {id: {overrides}}`` deep-merged over the
+rest, one chosen with ``--robot``. Every error is a ConfigError naming its key path (exit 2).
+"""
+
+from __future__ import annotations
+
+import copy
+import inspect
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from drivers.base import BaseDriver, Driver, LightSensor
+from runtime.config import (
+    ConfigError,
+    boolean,
+    check_keys,
+    driver_spec,
+    join,
+    load_yaml,
+    number,
+    section,
+    string,
+)
+from runtime.coverage.params import CoverageParams
+from runtime.messages import valid_id
+from runtime.zenoh_bus import BusSettings
+
+TOP_KEYS = ("fleet", "robot", "coverage", "truth", "base", "light", "bus", "daemon", "robots")
+ROBOT_KEYS = ("id", "odom_origin", "lux_per_unit")
+DAEMON_KEYS = (
+    "autostart",
+    "stale_after_s",
+    "odom_max_age_s",
+    "overrun_limit_s",
+    "peer_loss_hold",
+    "fault_exit_s",
+)
+
+
+@dataclass(frozen=True)
+class DaemonOptions:
+    """``daemon:`` — safety limits and start-up behaviour (DESIGN.md §6)."""
+
+    autostart: bool = False  # drive without waiting for the operator's ``start``
+    stale_after_s: float = 1.0  # a peer whose last state is older is not used
+    odom_max_age_s: float = 0.5  # older odometry is a fault: motors stop
+    overrun_limit_s: float = 0.5  # a tick starting this much later than due is a fault
+    peer_loss_hold: bool = True  # hold position when every peer seen so far is gone
+    fault_exit_s: float = 5.0  # ticks failing this long: exit 4 so systemd restarts us
+
+    @classmethod
+    def from_config(cls, mapping: Mapping[str, Any], path: str = "daemon") -> DaemonOptions:
+        check_keys(mapping, DAEMON_KEYS, path)
+        return cls(
+            autostart=boolean(mapping, "autostart", path, False),
+            stale_after_s=number(mapping, "stale_after_s", path, 1.0, lo=0.0, strict_lo=True),
+            odom_max_age_s=number(mapping, "odom_max_age_s", path, 0.5, lo=0.0, strict_lo=True),
+            overrun_limit_s=number(mapping, "overrun_limit_s", path, 0.5, lo=0.0, strict_lo=True),
+            peer_loss_hold=boolean(mapping, "peer_loss_hold", path, True),
+            fault_exit_s=number(mapping, "fault_exit_s", path, 5.0, lo=0.0, strict_lo=True),
+        )
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    """Everything the daemon needs, validated; ``base_cls(**base_kwargs)`` builds the driver."""
+
+    source: Path
+    fleet: str
+    robot_id: str
+    params: CoverageParams
+    base_cls: type[BaseDriver]
+    base_kwargs: dict[str, Any]
+    light_cls: type[LightSensor]
+    light_kwargs: dict[str, Any]
+    bus: BusSettings
+    options: DaemonOptions
+    odom_origin: tuple[float, float, float]
+    lux_per_unit: float
+    truth: dict[str, Any] | None  # the loopback light's true density (runtime.truth)
+
+    @property
+    def loopback_light(self) -> bool:
+        return "field" in getattr(self.light_cls, "INJECTED", ())
+
+
+def deep_merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """``over`` on top of ``base``; nested mappings merge, anything else replaces."""
+    out = copy.deepcopy(dict(base))
+    for key, value in over.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = deep_merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def select_robot(raw: Mapping[str, Any], robot: str | None) -> dict[str, Any]:
+    """The mapping of one robot: a fleet file's entry merged over its shared part."""
+    robots = raw.get("robots")
+    if robots is None:
+        data = dict(raw)
+        if robot is not None:
+            data["robot"] = {**section(raw, "robot", ""), "id": robot}
+        return data
+    if not isinstance(robots, Mapping) or not robots:
+        raise ConfigError("robots", "must be a mapping of robot id -> overrides")
+    if robot is None:
+        raise ConfigError("robots", f"a fleet file: choose a robot with --robot ({_ids(robots)})")
+    if robot not in robots:
+        raise ConfigError(join("robots", robot), f"no such robot (one of {_ids(robots)})")
+    over = robots[robot] or {}
+    if not isinstance(over, Mapping):
+        raise ConfigError(join("robots", robot), "must be a mapping of overrides")
+    shared = {k: v for k, v in raw.items() if k != "robots"}
+    data = deep_merge(shared, over)
+    data["robot"] = {**section(data, "robot", ""), "id": robot}
+    return data
+
+
+def _ids(robots: Mapping[str, Any]) -> str:
+    return ", ".join(map(str, robots))
+
+
+def _pose(value: Any, path: str) -> tuple[float, float, float]:
+    ok = isinstance(value, list | tuple) and len(value) == 3
+    ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    if not ok or not all(math.isfinite(float(v)) for v in value):
+        raise ConfigError(path, f"must be [x_m, y_m, heading_rad], got {value!r}")
+    return (float(value[0]), float(value[1]), float(value[2]))
+
+
+def check_constructible(cls: type[Driver], kwargs: Mapping[str, Any], path: str) -> None:
+    """Build the driver once (constructors do no I/O) so bad values fail here, with the key path.
+
+    Runtime-injected arguments without a default (the loopback light's base and field) are passed
+    as None: constructors only store them.
+    """
+    params = inspect.signature(cls).parameters
+    placeholders = {
+        n: None
+        for n in getattr(cls, "INJECTED", ())
+        if n in params and params[n].default is inspect.Parameter.empty
+    }
+    try:
+        cls(**kwargs, **placeholders)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(path, str(exc)) from exc
+
+
+def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConfig:
+    """Read and validate a robot or fleet file. Opens no port, builds no session."""
+    raw = load_yaml(path)
+    check_keys(raw, TOP_KEYS, "")
+    data = select_robot(raw, robot)
+    fleet = string(data, "fleet", "")
+    if not valid_id(fleet):
+        raise ConfigError("fleet", f"must match [A-Za-z0-9_-]{{1,64}}, got {fleet!r}")
+    rob = section(data, "robot", "", required=True)
+    check_keys(rob, ROBOT_KEYS, "robot")
+    robot_id = string(rob, "id", "robot")
+    if not valid_id(robot_id):
+        raise ConfigError("robot.id", f"must match [A-Za-z0-9_-]{{1,64}}, got {robot_id!r}")
+    odom_origin = _pose(rob.get("odom_origin", [0.0, 0.0, 0.0]), "robot.odom_origin")
+    lux_per_unit = number(rob, "lux_per_unit", "robot", 1.0, lo=0.0, strict_lo=True)
+    params = CoverageParams.from_config(section(data, "coverage", "", required=True), "coverage")
+    base_cls, base_kwargs = driver_spec("base", data.get("base"), "base")
+    light_cls, light_kwargs = driver_spec("light", data.get("light"), "light")
+    check_constructible(base_cls, base_kwargs, "base")
+    check_constructible(light_cls, light_kwargs, "light")
+    bus = BusSettings.from_config(section(data, "bus", ""), "bus")
+    options = DaemonOptions.from_config(section(data, "daemon", ""), "daemon")
+    truth = _truth(data, light_cls, params)
+    return DaemonConfig(
+        source=Path(path),
+        fleet=fleet,
+        robot_id=robot_id,
+        params=params,
+        base_cls=base_cls,  # type: ignore[arg-type]
+        base_kwargs=base_kwargs,
+        light_cls=light_cls,  # type: ignore[arg-type]
+        light_kwargs=light_kwargs,
+        bus=bus,
+        options=options,
+        odom_origin=odom_origin,
+        lux_per_unit=lux_per_unit,
+        truth=truth,
+    )
+
+
+def _truth(data: Mapping[str, Any], light_cls: type, params: CoverageParams) -> dict | None:
+    """``truth:`` is required by a simulated light sensor and meaningless for a real one."""
+    needs = "field" in getattr(light_cls, "INJECTED", ())
+    truth = section(data, "truth", "")
+    if needs and not truth:
+        raise ConfigError("truth", "missing (the loopback light sensor reads this density)")
+    if not needs and truth:
+        raise ConfigError("truth", "only a simulated light sensor (loopback) reads a truth")
+    if not truth:
+        return None
+    from runtime.truth import TrueDensity
+
+    TrueDensity.from_config(truth, params.basis, "truth")
+    return truth

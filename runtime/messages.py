@@ -1,0 +1,369 @@
+"""Wire schema of the fleet (DESIGN.md §4): key names, state and command messages, validation.
+
+Keys (``<fleet>`` and ``<robot>`` are ``[A-Za-z0-9_-]{1,64}``)::
+
+    adacov/<fleet>/state/<robot>   10 Hz state of one robot (JSON below), dropped when congested
+    adacov/<fleet>/alive/<robot>   liveliness token of one robot's daemon
+    adacov/<fleet>/cmd             operator command to every robot
+    adacov/<fleet>/cmd/<robot>     operator command to one robot
+
+State payload, UTF-8 JSON (encoding ``application/json``)::
+
+    {"schema": "adacov/state/1", "fleet": "lab", "robot": "r1", "seq": 42,
+     "stamp": 1712.5,                      # sender's wall clock, informational only
+     "pose": [x_m, y_m, heading_rad], "velocity": [u_m_s, omega_rad_s],
+     "a_hat": [m floats],                  # the robot's parameter estimate
+     "centroid": [x_m, y_m], "rho": m, "alpha": rad, "theta": rad,
+     "mode": "running", "neighbours": ["r2", ...], "fingerprint": "16 hex chars",
+     "loop": {"period_p50_ms":, "period_p99_ms":, "overruns":, "missed":, "compute_ms":},
+     "battery_v": 13.1 | null, "rejected": {"reason": count}, "phi_meas": 1.7 | null, "peers": 3}
+
+Command payload: ``{"schema": "adacov/cmd/1", "fleet", "command" (one of COMMANDS),
+"target" (robot or null), "sender", "seq", "stamp"}``.
+
+Every received payload is validated and a bad one is dropped and counted in ``.rejected`` by
+reason: json, schema, fleet, key, id, type, nonfinite, length, bounds, seq, fingerprint (and
+command for an unknown command). Freshness is never judged from ``stamp``: receivers use their
+own clock. Decoding is memoised per payload object so an in-process fleet decodes each message
+once; the per-receiver checks (fleet, key, length, bounds, fingerprint, seq) always run.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import re
+from collections import Counter
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+SCHEMA_STATE = "adacov/state/1"
+SCHEMA_CMD = "adacov/cmd/1"
+COMMANDS = ("start", "pause", "stop", "estop", "clear")
+
+_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+def valid_id(name: object) -> bool:
+    """A robot or fleet name usable as one key chunk."""
+    return isinstance(name, str) and _ID.fullmatch(name) is not None
+
+
+def state_key(fleet: str, robot: str) -> str:
+    return f"adacov/{fleet}/state/{robot}"
+
+
+def state_expr(fleet: str) -> str:
+    return f"adacov/{fleet}/state/*"
+
+
+def alive_key(fleet: str, robot: str) -> str:
+    return f"adacov/{fleet}/alive/{robot}"
+
+
+def alive_expr(fleet: str) -> str:
+    return f"adacov/{fleet}/alive/*"
+
+
+def cmd_key(fleet: str, robot: str | None = None) -> str:
+    return f"adacov/{fleet}/cmd" if robot is None else f"adacov/{fleet}/cmd/{robot}"
+
+
+def cmd_expr(fleet: str) -> str:
+    # ``**`` matches zero chunks too, so this also matches the fleet-wide "adacov/<fleet>/cmd".
+    return f"adacov/{fleet}/cmd/**"
+
+
+def robot_of(key: str) -> str:
+    """The last chunk of a state or alive key: the robot id."""
+    return key.rsplit("/", 1)[-1]
+
+
+@dataclass(frozen=True)
+class StateMsg:
+    """One robot's published state (see the module docstring for the JSON form)."""
+
+    robot: str
+    seq: int
+    stamp: float
+    pose: tuple[float, float, float]
+    velocity: tuple[float, float]
+    a_hat: tuple[float, ...]
+    centroid: tuple[float, float]
+    rho: float
+    alpha: float
+    theta: float
+    mode: str
+    neighbours: tuple[str, ...] = ()
+    fingerprint: str = ""
+    loop: dict[str, float] = field(default_factory=dict)
+    battery_v: float | None = None
+    rejected: dict[str, int] = field(default_factory=dict)
+    phi_meas: float | None = None
+    peers: int = 0
+
+    @functools.cached_property
+    def a_hat_array(self) -> npt.NDArray[np.float64]:
+        """``a_hat`` as a read-only float64 array, built once per message (shared by receivers)."""
+        arr = np.array(self.a_hat, dtype=np.float64)
+        arr.setflags(write=False)
+        return arr
+
+    @functools.cached_property
+    def position_array(self) -> npt.NDArray[np.float64]:
+        """(x, y) of ``pose`` as a read-only float64 array, built once per message."""
+        arr = np.array(self.pose[:2], dtype=np.float64)
+        arr.setflags(write=False)
+        return arr
+
+
+_STATE_FIELDS = tuple(f.name for f in fields(StateMsg))
+
+
+def encode_state(fleet: str, msg: StateMsg) -> bytes:
+    """UTF-8 JSON with the schema and fleet fields first."""
+    body = {name: getattr(msg, name) for name in _STATE_FIELDS}  # asdict() deep-copies: slow
+    return json.dumps({"schema": SCHEMA_STATE, "fleet": fleet, **body}).encode()
+
+
+class _Invalid(Exception):
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+
+
+def _real(value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise _Invalid("type")
+    if not math.isfinite(value):
+        raise _Invalid("nonfinite")
+    return float(value)
+
+
+def _opt_real(value: Any) -> float | None:
+    return None if value is None else _real(value)
+
+
+def _reals(value: Any, n: int | None = None) -> tuple[float, ...]:
+    if not isinstance(value, list):
+        raise _Invalid("type")
+    if not all(type(v) is float or type(v) is int for v in value):  # bool is not a number here
+        raise _Invalid("type")
+    out = tuple(float(v) for v in value)
+    if not all(map(math.isfinite, out)):
+        raise _Invalid("nonfinite")
+    if n is not None and len(out) != n:
+        raise _Invalid("length")
+    return out
+
+
+def _int(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise _Invalid("type")
+    return value
+
+
+def _str(value: Any) -> str:
+    if not isinstance(value, str):
+        raise _Invalid("type")
+    return value
+
+
+def _json_object(payload: bytes) -> dict[str, Any]:
+    try:
+        data = json.loads(payload)
+    except (ValueError, UnicodeDecodeError, TypeError) as exc:
+        raise _Invalid("json") from exc
+    if not isinstance(data, dict):
+        raise _Invalid("json")
+    return data
+
+
+def _state_from(data: dict[str, Any]) -> StateMsg:
+    try:
+        robot = data["robot"]
+        if not valid_id(robot):
+            raise _Invalid("id")
+        loop = data.get("loop", {})
+        rejected = data.get("rejected", {})
+        neighbours = data.get("neighbours", [])
+        if not isinstance(loop, dict) or not isinstance(rejected, dict):
+            raise _Invalid("type")
+        if not isinstance(neighbours, list):
+            raise _Invalid("type")
+        return StateMsg(
+            robot=robot,
+            seq=_int(data["seq"]),
+            stamp=_real(data["stamp"]),
+            pose=_reals(data["pose"], 3),  # type: ignore[arg-type]
+            velocity=_reals(data["velocity"], 2),  # type: ignore[arg-type]
+            a_hat=_reals(data["a_hat"]),
+            centroid=_reals(data["centroid"], 2),  # type: ignore[arg-type]
+            rho=_real(data["rho"]),
+            alpha=_real(data["alpha"]),
+            theta=_real(data["theta"]),
+            mode=_str(data["mode"]),
+            neighbours=tuple(_str(n) for n in neighbours),
+            fingerprint=_str(data.get("fingerprint", "")),
+            loop={_str(k): _real(v) for k, v in loop.items()},
+            battery_v=_opt_real(data.get("battery_v")),
+            rejected={_str(k): _int(v) for k, v in rejected.items()},
+            phi_meas=_opt_real(data.get("phi_meas")),
+            peers=_int(data.get("peers", 0)),
+        )
+    except KeyError as exc:
+        raise _Invalid("type") from exc
+
+
+@functools.lru_cache(maxsize=4096)
+def _decode_state(payload: bytes) -> tuple[str, StateMsg | None, str]:
+    """Context-free part of validation: (fleet, message or None, reason). Memoised per payload."""
+    try:
+        data = _json_object(payload)
+        if data.get("schema") != SCHEMA_STATE:
+            raise _Invalid("schema")
+        fleet = data.get("fleet")
+        if not isinstance(fleet, str):
+            raise _Invalid("fleet")
+        return fleet, _state_from(data), ""
+    except _Invalid as bad:
+        return "", None, bad.reason
+
+
+class StateValidator:
+    """Validates received state payloads for one receiver; counts rejections by reason.
+
+    ``bounds`` is the region's bounding box (xmin, ymin, xmax, ymax); a pose or centroid more than
+    ``margin_m`` outside it is rejected. ``fingerprint`` (if given) must match the sender's; robots
+    with another one are listed in ``foreign``. A sequence number not above the last accepted one
+    from the same robot is rejected, until ``forget(robot)`` (its liveliness token went away).
+    """
+
+    def __init__(
+        self,
+        fleet: str,
+        m: int,
+        bounds: tuple[float, float, float, float],
+        margin_m: float = 0.5,
+        fingerprint: str | None = None,
+    ) -> None:
+        self.fleet = fleet
+        self.m = m
+        self.bounds = bounds
+        self.margin_m = margin_m
+        self.fingerprint = fingerprint
+        self.rejected: Counter[str] = Counter()
+        self.foreign: dict[str, str] = {}
+        self.accepted = 0
+        self._last_seq: dict[str, int] = {}
+        self._key_prefix = state_key(fleet, "")
+        xmin, ymin, xmax, ymax = bounds
+        self._box = (xmin - margin_m, ymin - margin_m, xmax + margin_m, ymax + margin_m)
+
+    def _check(self, key: str, payload: bytes) -> StateMsg:
+        # Hot path: a fleet of n receives n - 1 messages per robot per tick, so this stays flat.
+        fleet, msg, reason = _decode_state(payload if type(payload) is bytes else bytes(payload))
+        if msg is None:
+            raise _Invalid(reason)
+        if fleet != self.fleet:
+            raise _Invalid("fleet")
+        robot = msg.robot
+        if key != self._key_prefix + robot:
+            raise _Invalid("key")
+        if len(msg.a_hat) != self.m:
+            raise _Invalid("length")
+        x0, y0, x1, y1 = self._box
+        px, py = msg.pose[0], msg.pose[1]
+        cx, cy = msg.centroid
+        if not (x0 <= px <= x1 and y0 <= py <= y1 and x0 <= cx <= x1 and y0 <= cy <= y1):
+            raise _Invalid("bounds")
+        if self.fingerprint is not None and msg.fingerprint != self.fingerprint:
+            self.foreign[robot] = msg.fingerprint
+            raise _Invalid("fingerprint")
+        last = self._last_seq.get(robot)
+        if last is not None and msg.seq <= last:
+            raise _Invalid("seq")
+        return msg
+
+    def validate(self, key: str, payload: bytes) -> StateMsg | None:
+        """The message, or None (and one more count under its reason). Never raises."""
+        try:
+            msg = self._check(key, payload)
+        except _Invalid as bad:
+            self.rejected[bad.reason] += 1
+            return None
+        except Exception:  # not bytes-like, or a validator bug: never into the control loop
+            self.rejected["json"] += 1
+            return None
+        self._last_seq[msg.robot] = msg.seq
+        if self.foreign:
+            self.foreign.pop(msg.robot, None)
+        self.accepted += 1
+        return msg
+
+    def forget(self, robot: str) -> None:
+        """Drop what is known about ``robot`` (its daemon restarted: seq may start again at 0)."""
+        self._last_seq.pop(robot, None)
+        self.foreign.pop(robot, None)
+
+
+@dataclass(frozen=True)
+class CommandMsg:
+    """An operator command; ``target`` None means the whole fleet."""
+
+    command: str
+    target: str | None = None
+    sender: str = "operator"
+    seq: int = 0
+    stamp: float = 0.0
+
+
+def encode_command(fleet: str, cmd: CommandMsg) -> bytes:
+    return json.dumps({"schema": SCHEMA_CMD, "fleet": fleet, **asdict(cmd)}).encode()
+
+
+class CommandValidator:
+    """Validates command payloads (JSON, schema, fleet, key/target match, known command)."""
+
+    def __init__(self, fleet: str) -> None:
+        self.fleet = fleet
+        self.rejected: Counter[str] = Counter()
+
+    def _check(self, key: str, payload: bytes) -> CommandMsg:
+        data = _json_object(bytes(payload))
+        if data.get("schema") != SCHEMA_CMD:
+            raise _Invalid("schema")
+        if data.get("fleet") != self.fleet:
+            raise _Invalid("fleet")
+        command, target = data.get("command"), data.get("target")
+        if not isinstance(command, str):
+            raise _Invalid("type")
+        if command not in COMMANDS:
+            raise _Invalid("command")
+        if target is not None and not valid_id(target):
+            raise _Invalid("id")
+        if key != cmd_key(self.fleet, target):
+            raise _Invalid("key")
+        try:
+            return CommandMsg(
+                command=command,
+                target=target,
+                sender=_str(data.get("sender", "")),
+                seq=_int(data.get("seq", 0)),
+                stamp=_real(data.get("stamp", 0.0)),
+            )
+        except KeyError as exc:
+            raise _Invalid("type") from exc
+
+    def validate(self, key: str, payload: bytes) -> CommandMsg | None:
+        """The command, or None (counted under its reason). Never raises."""
+        try:
+            return self._check(key, payload)
+        except _Invalid as bad:
+            self.rejected[bad.reason] += 1
+        except Exception:
+            self.rejected["json"] += 1
+        return None

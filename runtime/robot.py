@@ -1,0 +1,284 @@
+"""One robot: drivers + bus + the coverage tick (DESIGN.md §2, §4, §6), one call per control period.
+
+Each ``tick()`` reads pose and light, takes the fresh peers' states (judged by *local* receive time),
+runs ``coverage_tick``, drives the base (or stops it) and publishes its state. A driver failure or a
+stale reading stops the base and raises ``RobotFault``; the daemon catches it and decides.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from drivers.base import BaseDriver, DriverError, LightSensor, Odometry
+from runtime.bus import Bus, Subscription
+from runtime.coverage.estimator import EstimatorState
+from runtime.coverage.params import CoverageParams
+from runtime.coverage.tick import Peer, TickInput, TickResult, coverage_tick
+from runtime.messages import (
+    StateMsg,
+    StateValidator,
+    alive_expr,
+    alive_key,
+    encode_state,
+    robot_of,
+    state_expr,
+    state_key,
+)
+
+Clock = Callable[[], float]
+#: a received pose may lie this far (relative to the region's size) outside the region
+BOUNDS_MARGIN_REL = 0.1
+
+
+class RobotFault(RuntimeError):
+    """The tick could not run safely (stale or failed driver, non-finite command); base stopped.
+
+    ``reason`` is one of "odometry", "light", "command".
+    """
+
+    def __init__(self, reason: str, message: str) -> None:
+        self.reason = reason
+        super().__init__(f"{reason}: {message}")
+
+
+@dataclass(frozen=True, eq=False)
+class TickReport:
+    """What one tick did: the coverage result, the published message and the inputs used."""
+
+    result: TickResult
+    msg: StateMsg
+    pose: tuple[float, float, float]  # region frame
+    peers: dict[str, Peer]
+    phi_meas: float | None
+    odometry: Odometry
+    drove: bool
+
+
+class Robot:
+    """Owns a base, a light sensor and a bus session; ``open()`` opens whichever is not yet open.
+
+    Pose in the region frame = ``odom_origin`` composed with the base's odometry. Peers are used
+    while their newest state is younger than ``stale_after_s`` and their liveliness token lives;
+    peers with another coverage fingerprint are ignored and listed in ``validator.foreign``.
+    """
+
+    def __init__(
+        self,
+        *,
+        robot_id: str,
+        fleet: str,
+        params: CoverageParams,
+        base: BaseDriver,
+        light: LightSensor,
+        bus: Bus,
+        clock: Clock,
+        lux_per_unit: float = 1.0,
+        stale_after_s: float = 1.0,
+        odom_origin: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        wall_clock: Clock = time.time,
+    ) -> None:
+        if not lux_per_unit > 0 or not stale_after_s > 0:
+            raise ValueError("lux_per_unit and stale_after_s must be > 0")
+        self.robot_id, self.fleet, self.params = robot_id, fleet, params
+        self.base, self.light, self.bus = base, light, bus
+        self.clock, self.wall_clock = clock, wall_clock
+        self.lux_per_unit = float(lux_per_unit)
+        self.stale_after_s = float(stale_after_s)
+        self.odom_origin = tuple(float(c) for c in odom_origin)
+        self.fingerprint = params.fingerprint()
+        xmin, ymin, xmax, ymax = params.region.bounds
+        margin = BOUNDS_MARGIN_REL * max(xmax - xmin, ymax - ymin)
+        self.validator = StateValidator(
+            fleet, params.basis.m, (xmin, ymin, xmax, ymax), margin, self.fingerprint
+        )
+        self.state = EstimatorState.initial(params.basis.m, params.beta)
+        self.parked = False
+        self.seq = 0
+        self.peers_seen = False
+        self.publish_errors = 0
+        self.bad_light = 0
+        # robot -> (local receive time, newest accepted state); freshness is judged by the
+        # receiver's clock, never by the sender's stamp
+        self._peers: dict[str, tuple[float, StateMsg]] = {}
+        self._lock = threading.Lock()
+        self._handles: list[Subscription] = []
+        self._key = state_key(fleet, robot_id)
+
+    # -- life cycle -------------------------------------------------------------------------
+    def open(self) -> None:
+        for dev in (self.base, self.light):
+            if not dev.is_open:
+                dev.open()
+        self.bus.open()
+        self._handles = [
+            self.bus.subscribe(state_expr(self.fleet), self._on_state),
+            self.bus.watch_liveliness(alive_expr(self.fleet), self._on_alive),
+            self.bus.declare_token(alive_key(self.fleet, self.robot_id)),
+        ]
+
+    def close(self) -> None:
+        """Stop the base first, withdraw subscriptions and token, close drivers. Idempotent."""
+        try:
+            if self.base.is_open:
+                self.base.stop()
+        finally:
+            for h in self._handles:
+                h.undeclare()
+            self._handles = []
+            self.base.close()
+            self.light.close()
+            self.bus.close()
+
+    def __enter__(self) -> Robot:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- bus callbacks: validate and swap a dict entry under the lock, nothing else ----------
+    def _on_state(self, key: str, payload: bytes) -> None:
+        with self._lock:
+            msg = self.validator.validate(key, payload)
+            if msg is None:
+                return
+            if msg.robot == self.robot_id:  # another daemon claims our id: never our peer
+                self.validator.rejected["id"] += 1
+                return
+            self._peers[msg.robot] = (self.clock(), msg)
+            self.peers_seen = True
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        robot = robot_of(key)
+        with self._lock:
+            # a new or vanished token is a new session: its seq may start again at 0
+            self.validator.forget(robot)
+            if not alive:
+                self._peers.pop(robot, None)
+
+    def fresh_peers(self) -> dict[str, Peer]:
+        """Peers whose newest state arrived within ``stale_after_s`` of now (local clock)."""
+        now = self.clock()
+        with self._lock:
+            stale = [r for r, (t, _) in self._peers.items() if now - t > self.stale_after_s]
+            for r in stale:
+                del self._peers[r]
+            return {r: Peer(m.position_array, m.a_hat_array) for r, (_, m) in self._peers.items()}
+
+    def peer_states(self) -> dict[str, StateMsg]:
+        """The newest accepted state of every peer currently held (fresh or not yet dropped)."""
+        with self._lock:
+            return {r: m for r, (_, m) in self._peers.items()}
+
+    # -- the tick -----------------------------------------------------------------------------
+    def _halt(self) -> None:
+        try:
+            self.base.stop()
+        except Exception:  # already failing: the original error is the one to report
+            pass
+
+    def _fault(self, reason: str, message: str, cause: BaseException | None = None) -> RobotFault:
+        self._halt()
+        fault = RobotFault(reason, message)
+        fault.__cause__ = cause
+        return fault
+
+    def _read(self, now: float) -> tuple[Odometry, float | None]:
+        try:
+            odo = self.base.read()
+        except DriverError as exc:
+            raise self._fault("odometry", str(exc), exc) from exc
+        if now - odo.stamp > self.stale_after_s:
+            raise self._fault("odometry", f"odometry is {now - odo.stamp:.2f} s old")
+        try:
+            reading = self.light.read()
+        except DriverError as exc:
+            raise self._fault("light", str(exc), exc) from exc
+        if now - reading.stamp > self.stale_after_s:
+            raise self._fault("light", f"light reading is {now - reading.stamp:.2f} s old")
+        phi: float | None = reading.lux / self.lux_per_unit
+        if not (math.isfinite(reading.lux) and reading.lux >= 0):
+            self.bad_light += 1  # w = 0 this tick: the estimator does not learn from it
+            phi = None
+        return odo, phi
+
+    def pose(self, odo: Odometry) -> tuple[float, float, float]:
+        """Odometry composed with ``odom_origin``: the pose in the region frame."""
+        ox, oy, opsi = self.odom_origin
+        c, s = math.cos(opsi), math.sin(opsi)
+        heading = math.atan2(math.sin(opsi + odo.heading_rad), math.cos(opsi + odo.heading_rad))
+        return ox + c * odo.x_m - s * odo.y_m, oy + s * odo.x_m + c * odo.y_m, heading
+
+    def tick(
+        self, *, drive: bool = True, mode: str = "running", loop_stats: dict | None = None
+    ) -> TickReport:
+        """One control period. Raises RobotFault (base stopped) when it must not drive."""
+        try:
+            return self._tick(drive, mode, loop_stats)
+        except RobotFault:
+            raise
+        except Exception:
+            self._halt()  # DESIGN §6: any exception in a tick stops the motors
+            raise
+
+    def _tick(self, drive: bool, mode: str, loop_stats: dict | None) -> TickReport:
+        now = self.clock()
+        odo, phi = self._read(now)
+        x, y, heading = self.pose(odo)
+        peers = self.fresh_peers()
+        result = coverage_tick(
+            self.params, self.state, TickInput(x, y, heading, phi, peers, self.parked)
+        )
+        st = result.steering
+        if not (math.isfinite(st.u) and math.isfinite(st.omega)):
+            raise self._fault("command", f"non-finite command ({st.u}, {st.omega})")
+        self.state, self.parked = result.state, st.parked
+        if drive:
+            self.base.drive(st.u, st.omega)
+        else:
+            self.base.stop()
+        msg = self._message(result, (x, y, heading), phi, odo, peers, drive, mode, loop_stats)
+        try:
+            self.bus.put(self._key, encode_state(self.fleet, msg), kind="state")
+        except Exception:  # a lost network must not stop the loop; peers-lost handling does that
+            self.publish_errors += 1
+        return TickReport(result, msg, (x, y, heading), peers, phi, odo, drive)
+
+    def _message(
+        self,
+        result: TickResult,
+        pose: tuple[float, float, float],
+        phi: float | None,
+        odo: Odometry,
+        peers: dict[str, Peer],
+        drove: bool,
+        mode: str,
+        loop_stats: dict | None,
+    ) -> StateMsg:
+        self.seq += 1
+        st = result.steering
+        centroid = result.integrals.centroid if result.integrals.mass > 0 else pose[:2]
+        return StateMsg(
+            robot=self.robot_id,
+            seq=self.seq,
+            stamp=self.wall_clock(),
+            pose=pose,
+            velocity=(st.u, st.omega) if drove else (0.0, 0.0),
+            a_hat=tuple(result.state.a_hat.tolist()),
+            centroid=(float(centroid[0]), float(centroid[1])),
+            rho=st.rho,
+            alpha=st.alpha,
+            theta=st.theta,
+            mode=mode,
+            neighbours=tuple(result.neighbours),
+            fingerprint=self.fingerprint,
+            loop=dict(loop_stats or {}),
+            battery_v=odo.battery_v if math.isfinite(odo.battery_v) else None,
+            rejected=dict(self.validator.rejected),
+            phi_meas=phi,
+            peers=len(peers),
+        )

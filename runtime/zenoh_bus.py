@@ -1,0 +1,234 @@
+"""``ZenohBus``: the Bus interface over an Eclipse Zenoh session (DESIGN.md §4).
+
+Peer mode, multicast scouting off and explicit ``tcp/`` endpoints by default; state puts never block
+(``CongestionControl.DROP``), commands are reliable (``BLOCK`` at ``INTERACTIVE_HIGH``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import threading
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from runtime.bus import Bus, Callback, Kind, LivelinessCallback, Subscription
+from runtime.config import CONFIG_DIR, ConfigError, check_keys, integer, join, string
+
+BUS_KEYS = ("mode", "listen", "connect", "zenoh_config", "lease_ms", "multicast_scouting")
+ENDPOINT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
+
+
+@dataclass(frozen=True)
+class BusSettings:
+    """The validated ``bus:`` section of a robot config."""
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    zenoh_config: Path | None = None
+    lease_ms: int = 3000
+    multicast_scouting: bool = False
+
+    @classmethod
+    def from_config(cls, mapping: Mapping[str, Any], path: str = "bus") -> BusSettings:
+        check_keys(mapping, BUS_KEYS, path)
+        mode = string(mapping, "mode", path, "peer", choices=("peer", "client", "router"))
+        listen = _endpoints(mapping.get("listen"), join(path, "listen"))
+        connect = _endpoints(mapping.get("connect"), join(path, "connect"))
+        if mode == "client" and not connect:
+            raise ConfigError(join(path, "connect"), "a client needs at least one endpoint")
+        zc = mapping.get("zenoh_config")
+        zpath = None
+        if zc is not None:
+            if not isinstance(zc, str):
+                raise ConfigError(join(path, "zenoh_config"), f"must be a path, got {zc!r}")
+            zpath = Path(zc) if Path(zc).is_absolute() else CONFIG_DIR / "zenoh" / zc
+            if not zpath.is_file():
+                raise ConfigError(join(path, "zenoh_config"), f"no such file: {zpath}")
+        lease_ms = integer(mapping, "lease_ms", path, 3000, lo=100)
+        scouting = mapping.get("multicast_scouting", False)
+        if not isinstance(scouting, bool):
+            raise ConfigError(join(path, "multicast_scouting"), "must be true or false")
+        return cls(mode, listen, connect, zpath, lease_ms, scouting)
+
+    def zenoh_config_json(self) -> dict[str, str]:
+        """The json5 values this section inserts into the zenoh config (they override the file)."""
+        out = {
+            "mode": json.dumps(self.mode),
+            "scouting/multicast/enabled": json.dumps(self.multicast_scouting),
+            "transport/link/tx/lease": str(self.lease_ms),
+        }
+        if self.listen:
+            out["listen/endpoints"] = json.dumps(list(self.listen))
+        if self.connect:
+            out["connect/endpoints"] = json.dumps(list(self.connect))
+        return out
+
+
+def _endpoints(value: Any, path: str) -> tuple[str, ...]:
+    if value is None:
+        return ()
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list):
+        raise ConfigError(path, "must be a list of endpoints like 'tcp/127.0.0.1:7447'")
+    for i, ep in enumerate(value):
+        proto, _, addr = str(ep).partition("/")
+        if not isinstance(ep, str) or proto not in ENDPOINT_PROTOCOLS or not addr:
+            raise ConfigError(join(path, i), f"not an endpoint (e.g. 'tcp/127.0.0.1:7447'): {ep!r}")
+    return tuple(value)
+
+
+def make_config(settings: BusSettings) -> Any:
+    """A ``zenoh.Config``: the json5 file if any, then the section's values on top."""
+    import zenoh
+
+    if settings.zenoh_config is not None:
+        cfg = zenoh.Config.from_file(str(settings.zenoh_config))
+    else:
+        cfg = zenoh.Config()
+    for key, value in settings.zenoh_config_json().items():
+        cfg.insert_json5(key, value)
+    return cfg
+
+
+@dataclass
+class _ZSub(Subscription):
+    handle: Any
+    active: bool = True
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def undeclare(self) -> None:
+        with self.lock:
+            if not self.active:
+                return
+            self.active = False
+        with contextlib.suppress(Exception):  # the session may already be closed
+            self.handle.undeclare()
+
+
+class ZenohBus(Bus):
+    """One zenoh session. Callbacks get ``(key, payload bytes)``; their exceptions are counted.
+
+    Zenoh runs each callback subscriber on its own thread and one slow callback stalls the rest, so
+    the callbacks handed in must only validate and swap a dict entry (the Robot's do exactly that).
+    """
+
+    def __init__(self, settings: BusSettings) -> None:
+        self.settings = settings
+        self.errors: Counter[str] = Counter()  # callback exceptions and failed puts, by where
+        self._stack: contextlib.ExitStack | None = None
+        self._session: Any = None
+        self._publishers: dict[tuple[str, str], Any] = {}
+        self._own_tokens: set[str] = set()
+        self._subs: list[_ZSub] = []
+        self._lock = threading.Lock()
+
+    @property
+    def session(self) -> Any:
+        if self._session is None:
+            raise RuntimeError("bus is not open")
+        return self._session
+
+    def open(self) -> None:
+        if self._session is not None:
+            return
+        import zenoh
+
+        stack = contextlib.ExitStack()
+        self._session = stack.enter_context(zenoh.open(make_config(self.settings)))
+        self._stack = stack
+
+    def close(self) -> None:
+        stack, self._stack = self._stack, None
+        if stack is None:
+            return
+        for sub in self._subs:
+            sub.undeclare()
+        for pub in self._publishers.values():
+            with contextlib.suppress(Exception):
+                pub.undeclare()
+        self._publishers.clear()
+        self._subs.clear()
+        self._own_tokens.clear()
+        stack.close()  # leaves the session's ``with``: zenoh closes it and joins its threads
+        self._session = None
+
+    def peer_zids(self) -> list[str]:
+        """Zenoh ids of the sessions this one has a transport to (peers and routers)."""
+        info = self.session.info
+        return [str(z) for z in list(info.peers_zid()) + list(info.routers_zid())]
+
+    def _publisher(self, key: str, kind: Kind) -> Any:
+        import zenoh
+
+        pub = self._publishers.get((key, kind))
+        if pub is None:
+            if kind == "state":
+                cc, prio = zenoh.CongestionControl.DROP, zenoh.Priority.DATA
+            else:
+                cc, prio = zenoh.CongestionControl.BLOCK, zenoh.Priority.INTERACTIVE_HIGH
+            pub = self.session.declare_publisher(
+                key,
+                encoding=zenoh.Encoding.APPLICATION_JSON,
+                congestion_control=cc,
+                priority=prio,
+                express=kind == "cmd",  # a command is not held back to be batched
+            )
+            self._publishers[(key, kind)] = pub
+        return pub
+
+    def put(self, key: str, payload: bytes, *, kind: Kind = "state") -> None:
+        with self._lock:
+            pub = self._publisher(key, kind)
+        pub.put(payload)
+
+    def _guard(self, where: str, fn: Any) -> Any:
+        def run(*args: Any) -> None:
+            try:
+                fn(*args)
+            except Exception:  # a callback must never take a zenoh thread down
+                self.errors[where] += 1
+
+        return run
+
+    def subscribe(self, key_expr: str, callback: Callback) -> Subscription:
+        import zenoh
+
+        def on_sample(sample: Any) -> None:
+            callback(str(sample.key_expr), sample.payload.to_bytes())
+
+        handle = self.session.declare_subscriber(
+            key_expr, self._guard("subscriber", on_sample), allowed_origin=zenoh.Locality.REMOTE
+        )
+        sub = _ZSub(handle)
+        self._subs.append(sub)
+        return sub
+
+    def declare_token(self, key: str) -> Subscription:
+        handle = self.session.liveliness().declare_token(key)
+        self._own_tokens.add(key)
+        sub = _ZSub(handle)
+        self._subs.append(sub)
+        return sub
+
+    def watch_liveliness(self, key_expr: str, callback: LivelinessCallback) -> Subscription:
+        """Current tokens first (``history=True``), then changes; this session's own are skipped."""
+        import zenoh
+
+        def on_sample(sample: Any) -> None:
+            key = str(sample.key_expr)
+            if key in self._own_tokens:
+                return
+            callback(key, sample.kind == zenoh.SampleKind.PUT)
+
+        handle = self.session.liveliness().declare_subscriber(
+            key_expr, self._guard("liveliness", on_sample), history=True
+        )
+        sub = _ZSub(handle)
+        self._subs.append(sub)
+        return sub

@@ -1,0 +1,152 @@
+"""One daemon process at a time: config errors (exit 2, no port touched), hardware missing (exit 3),
+sd_notify READY/WATCHDOG/STATUS/STOPPING on a fake socket, SIGTERM -> base stopped and exit 0."""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from runtime.config import CONFIG_DIR, load_yaml
+from tools.demo_fleet import Processes, adacov_cmd, daemon_cmd, free_ports
+from tools.demo_watch import Observer, poll
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture
+def listener() -> Iterator[socket.socket]:
+    """A TCP port standing in for the robot's serial link: it records any connection."""
+    srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(4)
+    srv.settimeout(0.0)
+    yield srv
+    srv.close()
+
+
+def lab_config(tmp_path: Path, port_url: str, **changes: dict) -> Path:
+    data = load_yaml(CONFIG_DIR / "robots" / "p3at-1.yaml")
+    data["base"]["port"] = port_url
+    for key, value in changes.items():
+        data[key] = {**data.get(key, {}), **value}
+    path = tmp_path / "p3at.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def accepted(srv: socket.socket) -> bool:
+    try:
+        conn, _ = srv.accept()
+    except BlockingIOError:
+        return False
+    conn.close()
+    return True
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"base": {"baudrat": 9600}}, "base.baudrat: unknown option (did you mean 'baudrate'?)"),
+        ({"daemon": {"autostrat": True}}, "daemon.autostrat: unknown option"),
+        ({"coverage": {"dt": -0.1}}, "coverage.dt"),
+    ],
+)
+def test_config_error_exits_2_before_any_port_is_opened(
+    tmp_path: Path, listener: socket.socket, changes: dict, message: str
+) -> None:
+    url = f"socket://127.0.0.1:{listener.getsockname()[1]}"
+    cfg = lab_config(tmp_path, url, **changes)
+    proc = subprocess.run(
+        adacov_cmd("daemon", "--config", str(cfg)), capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert f"config error: {message}" in proc.stderr
+    assert not accepted(listener)  # the "serial port" was never touched
+
+
+def test_missing_hardware_exits_3(tmp_path: Path) -> None:
+    dead = free_ports(1)[0]  # nothing listens there
+    cfg = lab_config(
+        tmp_path,
+        f"socket://127.0.0.1:{dead}",
+        base={"connect_timeout_s": 1.0, "reconnect": False},
+    )
+    proc = subprocess.run(
+        adacov_cmd("daemon", "--config", str(cfg)), capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 3, proc.stderr
+    assert "hardware unavailable" in proc.stderr
+
+
+@pytest.fixture
+def notify_socket() -> Iterator[tuple[str, socket.socket]]:
+    name = f"adacov-itest-{uuid.uuid4().hex}"
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(b"\0" + name.encode())
+    yield "@" + name, sock
+    sock.close()
+
+
+def test_notify_ready_watchdog_status_and_sigterm(
+    tmp_path: Path,
+    procs: Processes,
+    observer: Observer,
+    fleet_file: Any,
+    notify_socket: tuple[str, socket.socket],
+) -> None:
+    address, sock = notify_socket
+    config, ids = fleet_file(1)
+    env = {"NOTIFY_SOCKET": address, "WATCHDOG_USEC": "400000"}  # ping every 0.2 s
+    procs.start(ids[0], daemon_cmd(config, ids[0]), env=env)
+    sock.settimeout(30.0)
+    first = sock.recv(4096).decode().split("\n")
+    t_ready = time.monotonic()
+    assert first[0] == "READY=1"
+    assert any(line.startswith("STATUS=running, 0 peers") for line in first)
+    pings, stopping = [], []
+    sock.settimeout(0.05)
+    while time.monotonic() - t_ready < 2.0:
+        try:
+            lines = sock.recv(4096).decode().split("\n")
+        except TimeoutError:
+            continue
+        if "WATCHDOG=1" in lines:
+            pings.append(time.monotonic())
+    # 2 s at one ping per 0.2 s from the 10 Hz loop: about 10 (scheduling jitter allowed)
+    assert 7 <= len(pings) <= 12, pings
+    gaps = [b - a for a, b in zip(pings, pings[1:], strict=False)]
+    assert all(0.15 <= g <= 0.5 for g in gaps), gaps
+    # the daemon is publishing: its state is visible to the observer
+    assert observer.wait_for(lambda s: ids[0] in s, 10.0) is not None
+    t_term = time.monotonic()
+    procs.signal(ids[0], signal.SIGTERM)
+    sock.settimeout(5.0)
+    while not stopping:
+        lines = sock.recv(4096).decode().split("\n")
+        stopping = [line for line in lines if line == "STOPPING=1"]
+    assert procs.wait(ids[0], 5.0) == 0
+    elapsed = time.monotonic() - t_term
+    log = procs.log_text(ids[0])
+    assert "base stopped (interlock latched" in log
+    assert elapsed < 5.0  # the 1 s target is measured by `adacov bench fleet`
+    # its liveliness token went with it
+    assert poll(lambda: observer.alive.get(ids[0]) is False, 5.0)
+
+
+def test_sigint_also_stops_cleanly(
+    procs: Processes, observer: Observer, fleet_file: Any) -> None:
+    config, ids = fleet_file(1)
+    procs.start(ids[0], daemon_cmd(config, ids[0]))
+    assert observer.wait_for(lambda s: ids[0] in s, 30.0) is not None
+    procs.signal(ids[0], signal.SIGINT)
+    assert procs.wait(ids[0], 5.0) == 0
+    assert "base stopped" in procs.log_text(ids[0])

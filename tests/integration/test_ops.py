@@ -1,0 +1,148 @@
+"""Operator tools against real daemons over zenoh on 127.0.0.1: monitor snapshot, fleet command
+round trips, and the recorder killed with SIGKILL mid-run."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from runtime.zenoh_bus import BusSettings, ZenohBus
+from tools.demo_fleet import (
+    Processes,
+    adacov_cmd,
+    daemon_cmd,
+    endpoint,
+    fleet_config,
+    free_ports,
+    write_config,
+)
+from tools.demo_watch import Observer, poll
+from tools.recording import read_mcap, recorded_states
+
+pytestmark = pytest.mark.integration
+FLEET = "opstest"
+ROBOTS = ("loop-1", "loop-2", "loop-3")
+M = 64  # the lab basis of configs/robots/loopback.yaml is 8 x 8
+
+
+@dataclass
+class Fleet:
+    config: Path
+    seed: str
+    observer: Observer
+    procs: Processes
+    tmp: Path
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
+    tmp = tmp_path_factory.mktemp("ops")
+    seed_port, *ports = free_ports(1 + len(ROBOTS))
+    seed = endpoint(seed_port)
+    cfg = fleet_config(n=len(ROBOTS), ports=ports, seeds=[seed], fleet=FLEET)
+    path = write_config(tmp / "fleet.yaml", cfg)
+    procs = Processes(tmp / "logs")
+    seed_bus = ZenohBus(BusSettings(mode="peer", listen=(seed,), lease_ms=3000))
+    with Observer(seed_bus, FLEET, M) as obs:
+        try:
+            for robot in ROBOTS:
+                procs.start(robot, daemon_cmd(path, robot))
+            up = obs.wait_for(lambda s: len(s) == len(ROBOTS), 45.0)
+            assert up is not None, procs.log_text("loop-1")
+            yield Fleet(path, seed, obs, procs, tmp)
+        finally:
+            procs.stop_all(timeout_s=5.0)
+
+
+def adacov(*args: str, timeout_s: float = 30.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        adacov_cmd(*args), capture_output=True, text=True, timeout=timeout_s, check=False
+    )
+
+
+def test_monitor_once_json_shows_every_robot(fleet: Fleet) -> None:
+    out = adacov(
+        "monitor", "--once", "--json", "--wait", "2.5", "--connect", fleet.seed,
+        "--config", str(fleet.config),
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    snap = json.loads(out.stdout)
+    rows = {r["robot"]: r for r in snap["robots"]}
+    assert sorted(rows) == list(ROBOTS)
+    for r in rows.values():
+        assert r["status"] == "ok" and r["mode"] == "running"  # the loopback file autostarts
+        assert 7.0 < r["rate_hz"] < 13.0 and r["age_s"] < 1.0
+        assert r["period_p99_ms"] is not None and r["battery_v"] is not None
+        assert set(r["neighbours"]) <= set(ROBOTS) - {r["robot"]}
+    assert snap["alive"] == len(ROBOTS) and snap["rejected"] == {}
+    assert snap["rho_bar"] is not None and snap["c_a"] is not None
+    assert snap["H"] is not None and snap["H"] > 0  # --config gives the region and basis
+
+
+def test_fleet_estop_then_clear_round_trip(fleet: Fleet) -> None:
+    out = adacov("fleet", "estop", "--connect", fleet.seed, "--fleet", FLEET, "--timeout", "5")
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert all(f"{r}" in out.stdout for r in ROBOTS)
+    held = fleet.observer.wait_for(lambda s: {m.mode for m in s.values()} == {"estop"}, 2.0)
+    assert held is not None and len(held) == len(ROBOTS)  # an independent subscriber agrees
+    out = adacov("fleet", "start", "--connect", fleet.seed, "--fleet", FLEET, "--timeout", "1.5")
+    assert out.returncode == 1 and "send clear first" in out.stdout  # estop is latched
+    out = adacov("fleet", "clear", "--connect", fleet.seed, "--fleet", FLEET, "--json")
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert {r["mode"] for r in json.loads(out.stdout)["robots"]} == {"paused"}
+
+
+def test_recorder_killed_mid_run_keeps_all_but_the_last_second(fleet: Fleet) -> None:
+    out = fleet.tmp / "killed.mcap"
+    rec = subprocess.Popen(
+        adacov_cmd("record", "--out", str(out), "--connect", fleet.seed, "--fleet", FLEET),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        assert poll(lambda: out.exists() and len(read_mcap(out).messages) >= 30 * len(ROBOTS), 30.0)
+        time.sleep(1.0)  # a run in progress, not a wait for a clock: the kill lands mid-stream
+        seen = {r: m.seq for r, (_, m) in fleet.observer.snapshot().items()}
+        rec.send_signal(signal.SIGKILL)
+        rec.wait(5.0)
+    finally:
+        if rec.poll() is None:
+            rec.kill()
+            rec.wait()
+    contents = read_mcap(out)
+    assert contents.truncated  # no footer: the recorder never got to close the file
+    recorded: dict[str, list[int]] = {}
+    for _, msg in recorded_states(contents):
+        recorded.setdefault(msg.robot, []).append(msg.seq)
+    assert sorted(recorded) == list(ROBOTS)
+    for robot, seqs in recorded.items():
+        assert seqs == sorted(seqs)
+        assert seqs[-1] >= seen[robot] - 10 - 1, (robot, seqs[-1], seen[robot])  # <= 1 s at 10 Hz
+        observed = {m.seq for _, _, m in fleet.observer.since(0.0) if m.robot == robot} & set(
+            range(seqs[0], seqs[-1] + 1)
+        )
+        assert observed <= set(seqs)  # nothing the other subscriber saw is missing in between
+
+
+def test_fleet_start_names_the_robot_that_was_killed(fleet: Fleet) -> None:
+    fleet.procs.procs["loop-3"].send_signal(signal.SIGKILL)
+    fleet.procs.wait("loop-3", 5.0)
+    assert poll(lambda: fleet.observer.alive.get("loop-3") is False, 5.0)
+    out = adacov(
+        "fleet", "start", "--config", str(fleet.config), "--connect", fleet.seed,
+        "--timeout", "2",
+    )  # fmt: skip
+    assert out.returncode == 1
+    assert "loop-3" in out.stderr and "loop-1" not in out.stderr and "loop-2" not in out.stderr
+    running = fleet.observer.wait_for(
+        lambda s: {r: m.mode for r, m in s.items()} == {"loop-1": "running", "loop-2": "running"},
+        3.0,
+    )
+    assert running is not None

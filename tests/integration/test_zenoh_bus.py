@@ -1,0 +1,116 @@
+"""ZenohBus against real zenoh sessions on 127.0.0.1: delivery, no self-delivery, liveliness,
+commands, callback errors counted, config from a json5 file."""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from runtime.zenoh_bus import BusSettings, ZenohBus, make_config
+from tools.demo_fleet import endpoint, free_ports
+from tools.demo_watch import poll
+
+pytestmark = pytest.mark.integration
+
+
+class Inbox:
+    def __init__(self) -> None:
+        self.items: list[tuple[str, object]] = []
+        self.lock = threading.Lock()
+
+    def __call__(self, key: str, value: object) -> None:
+        with self.lock:
+            self.items.append((key, value))
+
+    def snapshot(self) -> list[tuple[str, object]]:
+        with self.lock:
+            return list(self.items)
+
+
+@pytest.fixture
+def pair() -> Iterator[tuple[ZenohBus, ZenohBus]]:
+    pa, pb = free_ports(2)
+    a = ZenohBus(BusSettings(listen=(endpoint(pa),)))
+    b = ZenohBus(BusSettings(listen=(endpoint(pb),), connect=(endpoint(pa),)))
+    with a, b:
+        assert poll(lambda: a.peer_zids() and b.peer_zids(), 10.0)
+        yield a, b
+
+
+def test_state_and_command_delivery_without_self_delivery(pair: tuple[ZenohBus, ZenohBus]) -> None:
+    a, b = pair
+    at_a, at_b = Inbox(), Inbox()
+    a.subscribe("adacov/t/**", at_a)
+    b.subscribe("adacov/t/**", at_b)
+    # a subscriber may take a moment to propagate: repeat the put until it lands
+    assert poll(lambda: a.put("adacov/t/state/a", b'{"n": 1}') or bool(at_b.snapshot()), 5.0)
+    a.put("adacov/t/cmd", b'{"c": "estop"}', kind="cmd")
+    assert poll(lambda: ("adacov/t/cmd", b'{"c": "estop"}') in at_b.snapshot(), 5.0)
+    assert all(v == b'{"n": 1}' for k, v in at_b.snapshot() if k == "adacov/t/state/a")
+    assert at_a.snapshot() == []  # Locality.REMOTE: a never hears itself
+
+
+def test_liveliness_history_changes_and_own_token_skipped(pair: tuple[ZenohBus, ZenohBus]) -> None:
+    a, b = pair
+    tok = a.declare_token("adacov/t/alive/a")
+    b.declare_token("adacov/t/alive/b")
+    seen_b, seen_a = Inbox(), Inbox()
+    # declared after the token: history delivers the current one
+    b.watch_liveliness("adacov/t/alive/*", seen_b)
+    a.watch_liveliness("adacov/t/alive/*", seen_a)
+    assert poll(lambda: ("adacov/t/alive/a", True) in seen_b.snapshot(), 5.0)
+    assert poll(lambda: ("adacov/t/alive/b", True) in seen_a.snapshot(), 5.0)
+    tok.undeclare()
+    assert poll(lambda: ("adacov/t/alive/a", False) in seen_b.snapshot(), 5.0)
+    assert all(k != "adacov/t/alive/a" for k, _ in seen_a.snapshot())  # own token never
+    assert all(k != "adacov/t/alive/b" for k, _ in seen_b.snapshot())
+
+
+def test_callback_exceptions_are_counted_not_raised(pair: tuple[ZenohBus, ZenohBus]) -> None:
+    a, b = pair
+    good = Inbox()
+
+    def bad(key: str, payload: bytes) -> None:
+        raise ValueError("a buggy callback")
+
+    b.subscribe("adacov/t/state/*", bad)
+    b.subscribe("adacov/t/state/*", good)
+
+    def sent_enough() -> bool:
+        a.put("adacov/t/state/a", b"{}")
+        return len(good.snapshot()) >= 3
+
+    assert poll(sent_enough, 5.0)
+    # the raising subscriber kept receiving (each one counted) and did not stall the other
+    assert b.errors["subscriber"] >= 3
+
+
+def test_settings_endpoints_and_json5_file(tmp_path: Path) -> None:
+    f = tmp_path / "z.json5"
+    f.write_text(
+        '{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:1"] }, '
+        "transport: { link: { tx: { lease: 9000 } } } }"
+    )
+    s = BusSettings.from_config(
+        {"zenoh_config": str(f), "listen": ["tcp/127.0.0.1:7000"], "lease_ms": 2000}
+    )
+    cfg = make_config(s)
+    # the YAML section overrides the file: peer mode, its lease, multicast off
+    assert json.loads(cfg.get_json("mode")) == "peer"
+    assert json.loads(cfg.get_json("transport/link/tx/lease")) == 2000
+    assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(cfg.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7000"]
+    assert json.loads(cfg.get_json("connect/endpoints")) == ["tcp/127.0.0.1:1"]
+
+
+def test_close_is_idempotent_and_put_after_close_fails() -> None:
+    bus = ZenohBus(BusSettings(listen=(endpoint(free_ports(1)[0]),)))
+    bus.open()
+    bus.close()
+    bus.close()
+    with pytest.raises(RuntimeError):
+        bus.put("adacov/t/state/x", b"{}")

@@ -1,0 +1,62 @@
+"""Gaussian basis (24): grid layout and separable evaluation vs the direct formula."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from runtime.coverage.basis import GaussianBasis
+from runtime.coverage.geometry import Region
+
+LAB = Region.from_points([[0, 0], [4.7, 0], [4.7, 6.6], [0, 6.6]])
+
+
+def direct_K(means: np.ndarray, sigma2: float, q: np.ndarray) -> np.ndarray:
+    d2 = ((q[:, None, :] - means[None, :, :]) ** 2).sum(axis=-1)
+    return np.exp(-d2 / (2 * sigma2))
+
+
+def test_grid_layout_is_row_major_cell_centres() -> None:
+    b = GaussianBasis.grid(LAB, 8, 8, 0.7)
+    assert b.m == 64
+    for r in range(8):
+        for c in range(8):
+            mx, my = b.means[r * 8 + c]
+            assert mx == pytest.approx((c + 0.5) * 4.7 / 8)
+            assert my == pytest.approx((r + 0.5) * 6.6 / 8)
+    b2 = GaussianBasis.grid(LAB, 3, 2, 0.7)
+    assert b2.m == 6
+    assert np.allclose(b2.means[1], [1.5 * 4.7 / 3, 0.25 * 6.6])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_separable_equals_direct(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    # a grid and an irregular basis (every mean coordinate distinct)
+    for b in (GaussianBasis.grid(LAB, 8, 8, 0.7), GaussianBasis(rng.uniform(0, 5, (17, 2)), 0.3)):
+        q = rng.uniform(-1, 7, (25, 2))
+        ref = direct_K(b.means, b.sigma2, q)
+        assert np.allclose(b.K_many(q), ref, rtol=1e-13, atol=1e-300)
+        assert np.allclose(b.K(q[3]), ref[3], rtol=1e-13)
+        a = rng.uniform(0.1, 3, b.m)
+        assert b.phi(q[0], a) == pytest.approx(float(ref[0] @ a), rel=1e-13)
+
+
+def test_peak_value_and_float64() -> None:
+    b = GaussianBasis.grid(LAB, 8, 8, 0.7)
+    K = b.K(b.means[9])
+    assert K.dtype == np.float64
+    assert K[9] == 1.0
+    assert np.all(K <= 1.0) and np.all(K > 0)
+
+
+@pytest.mark.parametrize(
+    ("means", "sigma2"),
+    [([[0, 0, 0]], 1.0), ([], 1.0), ([[0, 0]], 0.0), ([[0, 0]], -1.0), ([[0, np.nan]], 1.0)],
+)
+def test_rejects_bad_arguments(means: list, sigma2: float) -> None:
+    with pytest.raises(ValueError):
+        GaussianBasis(means, sigma2)

@@ -1,0 +1,227 @@
+"""Adaptation law: the printed/explicit form fails, the semi-implicit form is bounded and correct."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import lsq_linear
+
+from runtime.coverage.estimator import (
+    EstimatorState,
+    consensus_gain_warning,
+    estimator_step,
+    explicit_euler_step,
+    project_active_set,
+)
+from runtime.coverage.params import CoverageParams
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    PAPER = CoverageParams.from_config(
+        {"region": [[0, 0], [1, 0], [1, 1], [0, 1]], "basis": {"grid": [8, 8], "sigma2": 0.05}}
+    )
+BASIS = PAPER.basis
+M = BASIS.m
+ZERO_G = np.zeros((M, 2))
+
+
+def true_a() -> np.ndarray:
+    """A two-bump density on the paper's grid (values 0.1 .. ~6)."""
+    d1 = np.sum((BASIS.means - (0.3, 0.3)) ** 2, axis=1)
+    d2 = np.sum((BASIS.means - (0.7, 0.8)) ** 2, axis=1)
+    return 0.1 + 5 * np.exp(-d1 / 0.02) + 3 * np.exp(-d2 / 0.05)
+
+
+def with_(**kw: object) -> CoverageParams:
+    return dataclasses.replace(PAPER, **kw)
+
+
+def run_fixed_point(step, params: CoverageParams, n: int = 40) -> list[np.ndarray]:
+    """A parked robot sensing phi at one point: the stiffest case for (30)."""
+    p = np.array([0.4, 0.55])
+    K = BASIS.K(p)
+    phi = float(K @ true_a())
+    state = EstimatorState.initial(M, params.beta)
+    out = []
+    for _ in range(n):
+        state = step(params, state, K, phi, ZERO_G, (0.0, 0.0), [])
+        out.append(state.a_hat.copy())
+    return out
+
+
+def test_explicit_euler_diverges_without_projection() -> None:
+    hist = run_fixed_point(explicit_euler_step, with_(projection="off"), n=20)
+    assert np.max(np.abs(hist[-1])) > 1e12
+
+
+def test_explicit_euler_with_clip_flips_every_tick() -> None:
+    hist = run_fixed_point(explicit_euler_step, with_(projection="clip"), n=40)
+    peaks = np.array([np.max(a) for a in hist[10:]])
+    at_beta = np.array([np.allclose(a, PAPER.beta) for a in hist[10:]])
+    # alternates between beta everywhere and huge values: never settles
+    assert at_beta.sum() >= 10 and np.max(peaks) > 1e3
+    assert np.all(at_beta[1:] != at_beta[:-1]) or np.any(np.diff(at_beta.astype(int)) != 0)
+
+
+@pytest.mark.parametrize("projection", ["off", "clip", "active_set"])
+def test_semi_implicit_is_bounded_and_fits_the_reading(projection: str) -> None:
+    params = with_(projection=projection)
+    hist = run_fixed_point(estimator_step, params, n=300)
+    assert max(np.max(np.abs(a)) for a in hist) < 20 * np.max(true_a())
+    K = BASIS.K((0.4, 0.55))
+    assert float(K @ hist[-1]) == pytest.approx(float(K @ true_a()), rel=1e-6)
+    if projection != "off":
+        assert np.min(hist[-1]) >= PAPER.beta
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.1, 3.0), st.floats(0.02, 0.5))
+def test_forgetting_bounds_lambda(seed: int, delta: float, dt: float) -> None:
+    params = with_(delta=delta, dt=dt)
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(0, 1, (150, 2))
+    k_max2 = max(float(BASIS.K(q) @ BASIS.K(q)) for q in pts)
+    bound = dt * k_max2 / (1 - math.exp(-delta * dt))
+    state = EstimatorState.initial(M, params.beta)
+    for q in pts:
+        K = BASIS.K(q)
+        state = estimator_step(params, state, K, float(K @ true_a()), ZERO_G, (0, 0), [])
+        assert np.linalg.norm(state.Lambda, 2) <= bound * (1 + 1e-12)
+        assert np.allclose(state.Lambda, state.Lambda.T)
+    # constant excitation fills the geometric series: the bound is attained in the limit
+    K = BASIS.K(pts[0])
+    for _ in range(int(40 / (delta * dt))):
+        state = estimator_step(params, state, K, 1.0, ZERO_G, (0, 0), [])
+    limit = dt * float(K @ K) / (1 - math.exp(-delta * dt))
+    assert np.linalg.norm(state.Lambda, 2) == pytest.approx(limit, rel=1e-6)
+
+
+def test_bad_reading_means_no_excitation() -> None:
+    state = run_fixed_point(estimator_step, PAPER, n=5)
+    s0 = EstimatorState(state[-1], np.eye(M), np.ones(M))
+    decay = math.exp(-PAPER.delta * PAPER.dt)
+    for bad in (None, float("nan"), float("inf")):
+        s1 = estimator_step(PAPER, s0, BASIS.K((0.5, 0.5)), bad, ZERO_G, (0, 0), [])
+        assert np.allclose(s1.Lambda, decay * np.eye(M))
+        assert np.allclose(s1.lam, decay * np.ones(M))
+        assert np.all(np.isfinite(s1.a_hat))
+
+
+def test_consensus_pulls_estimates_together() -> None:
+    params = with_(f_term=False, projection="off")
+    rng = np.random.default_rng(3)
+    n = 6
+    ring = [[(i - 1) % n, (i + 1) % n] for i in range(n)]
+    states = [EstimatorState(rng.uniform(0.1, 5, M), np.zeros((M, M)), np.zeros(M)) for _ in range(n)]
+    mean0 = np.mean([s.a_hat for s in states], axis=0)
+
+    def disagreement(sts: list[EstimatorState]) -> float:
+        A = np.array([s.a_hat for s in sts])
+        return float(np.sum((A - A.mean(axis=0)) ** 2))
+
+    d_prev = disagreement(states)
+    for _ in range(60):
+        states = [
+            estimator_step(
+                params, s, BASIS.K((0.5, 0.5)), None, ZERO_G, (0, 0), [states[j].a_hat for j in nb]
+            )
+            for s, nb in zip(states, ring, strict=True)
+        ]
+        d = disagreement(states)
+        assert d < d_prev
+        d_prev = d
+    assert d_prev < 1e-3 * disagreement([EstimatorState(mean0, states[0].Lambda, states[0].lam)]) + 1e-2
+    assert np.allclose(np.mean([s.a_hat for s in states], axis=0), mean0)  # the sum is conserved
+
+
+def test_sweep_learns_the_density_at_visited_points() -> None:
+    """Theorem 2: K(p(tau))^T (a_hat - a) -> 0 wherever the robot sensed."""
+    a = true_a()
+    path = []
+    for row, y in enumerate(np.linspace(0.05, 0.95, 7)):
+        xs = np.arange(0.05, 0.95, 0.03)
+        path += [(x, y) for x in (xs if row % 2 == 0 else xs[::-1])]
+    state = EstimatorState.initial(M, PAPER.beta)
+    for _ in range(3):  # three passes over the lawnmower path
+        for q in path:
+            K = BASIS.K(q)
+            state = estimator_step(PAPER, state, K, float(K @ a), ZERO_G, (0, 0), [])
+    K = BASIS.K_many(np.array(path))
+    rel = np.abs(K @ (state.a_hat - a)) / (K @ a)
+    assert np.max(rel) < 1e-2 and np.median(rel) < 1e-3
+    assert np.min(state.a_hat) >= PAPER.beta
+
+
+def qp_oracle(S: np.ndarray, c: np.ndarray, beta: float) -> np.ndarray:
+    """min 1/2 x^T S x - c^T x, x >= beta, as bounded least squares: |R x - R^-T c|^2 / 2."""
+    R = np.linalg.cholesky(S).T
+    d = np.linalg.solve(R.T, c)
+    return lsq_linear(R, d, bounds=(beta, np.inf), method="bvls", tol=1e-14).x
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 20))
+def test_active_set_is_the_kkt_point(seed: int, m: int) -> None:
+    rng = np.random.default_rng(seed)
+    Kmat = rng.uniform(0, 1, (rng.integers(1, m + 3), m))
+    S = np.diag(rng.uniform(0.5, 2.0, m)) + rng.uniform(1, 100) * Kmat.T @ Kmat
+    c = rng.normal(0, 3, m)
+    beta = 0.1
+    x = project_active_set(S, c, beta)
+    mu = S @ x - c
+    assert np.all(x >= beta - 1e-12)
+    free = x > beta + 1e-9
+    scale = 1 + np.max(np.abs(c))
+    assert np.all(np.abs(mu[free]) <= 1e-8 * scale)  # stationary in the free entries
+    assert np.all(mu[~free] >= -1e-8 * scale)  # clipped entries are pushed against beta
+    assert np.allclose(x, qp_oracle(S, c, beta), atol=1e-7 * scale)
+    warm = project_active_set(S, c, beta, start=rng.uniform(size=m) < 0.5)
+    assert np.allclose(warm, x, atol=1e-9 * scale)
+
+
+def test_estimator_step_active_set_solves_the_projected_step() -> None:
+    rng = np.random.default_rng(5)
+    state = EstimatorState.initial(M, PAPER.beta)
+    a = true_a()
+    for q in rng.uniform(0, 1, (30, 2)):
+        K = BASIS.K(q)
+        nb = [np.maximum(a + rng.normal(0, 0.5, M), 0.1)]
+        v = rng.normal(0, 0.2, 2)
+        g = rng.normal(0, 0.01, (M, 2))
+        new = estimator_step(PAPER, state, K, float(K @ a), g, v, nb)
+        # the same quadratic written out from (9): implicit in Lambda, explicit elsewhere
+        drift = g @ v + PAPER.zeta * (state.a_hat - nb[0])
+        b = state.a_hat + PAPER.dt * PAPER.Gamma * (PAPER.xi * new.lam - drift)
+        S = np.diag(1 / PAPER.Gamma) + PAPER.dt * PAPER.xi * new.Lambda
+        assert np.allclose(new.a_hat, qp_oracle(S, b / PAPER.Gamma, PAPER.beta), atol=1e-7)
+        state = new
+
+
+def test_f_term_switch() -> None:
+    s0 = EstimatorState(np.full(M, 2.0), np.zeros((M, M)), np.zeros(M))
+    g = np.random.default_rng(1).normal(0, 0.1, (M, 2))
+    v = np.array([0.3, -0.2])
+    on = estimator_step(with_(projection="off"), s0, BASIS.K((0, 0)), None, g, v, [])
+    off = estimator_step(with_(projection="off", f_term=False), s0, BASIS.K((0, 0)), None, g, v, [])
+    assert np.allclose(off.a_hat, 2.0)
+    assert np.allclose(on.a_hat, 2.0 - PAPER.dt * (g @ v))
+
+
+def test_consensus_gain_warning() -> None:
+    assert consensus_gain_warning(1.0, 0.1, 8) is None  # 1.6 < 2
+    msg = consensus_gain_warning(1.0, 0.1, 19)
+    assert msg is not None and "3.8" in msg
+    assert consensus_gain_warning(1.0, 0.1, 10) is not None  # exactly 2 can oscillate
+    assert consensus_gain_warning(0.0, 0.1, 100) is None
+
+
+def test_initial_state() -> None:
+    s = EstimatorState.initial(5, 0.3)
+    assert np.all(s.a_hat == 0.3) and s.Lambda.shape == (5, 5) and not s.Lambda.any()
+    assert not s.lam.any()

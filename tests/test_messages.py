@@ -1,0 +1,169 @@
+"""Wire schema: round trips, and every validation reason of DESIGN.md §4 counted, never raised."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from runtime.bus import key_matches
+from runtime.messages import (
+    COMMANDS,
+    SCHEMA_STATE,
+    CommandMsg,
+    CommandValidator,
+    StateMsg,
+    StateValidator,
+    alive_expr,
+    alive_key,
+    cmd_expr,
+    cmd_key,
+    encode_command,
+    encode_state,
+    state_expr,
+    state_key,
+)
+
+M = 4
+BOUNDS = (0.0, 0.0, 1.0, 1.0)
+
+
+def msg(robot: str = "r1", seq: int = 1, **kw: object) -> StateMsg:
+    base: dict = dict(
+        robot=robot,
+        seq=seq,
+        stamp=12.5,
+        pose=(0.5, 0.5, 0.1),
+        velocity=(0.1, -0.2),
+        a_hat=(0.1, 0.2, 0.3, 0.4),
+        centroid=(0.4, 0.6),
+        rho=0.1,
+        alpha=0.2,
+        theta=-0.3,
+        mode="running",
+        neighbours=("r2",),
+        fingerprint="abcd",
+        loop={"period_p50_ms": 100.0},
+        battery_v=13.0,
+        rejected={"json": 1},
+        phi_meas=1.5,
+        peers=2,
+    )
+    base.update(kw)
+    return StateMsg(**base)
+
+
+def validator(**kw: object) -> StateValidator:
+    return StateValidator("f", M, BOUNDS, margin_m=0.1, fingerprint="abcd", **kw)  # type: ignore
+
+
+def raw(data: dict) -> bytes:
+    return json.dumps(data).encode()
+
+
+def good() -> dict:
+    return json.loads(encode_state("f", msg()))
+
+
+def test_keys_and_expressions_match() -> None:
+    assert state_key("f", "r1") == "adacov/f/state/r1"
+    assert key_matches(state_expr("f"), state_key("f", "r1"))
+    assert key_matches(alive_expr("f"), alive_key("f", "r9"))
+    assert key_matches(cmd_expr("f"), cmd_key("f"))
+    assert key_matches(cmd_expr("f"), cmd_key("f", "r2"))
+    assert not key_matches(state_expr("f"), state_key("g", "r1"))
+
+
+def test_state_round_trip() -> None:
+    m = msg()
+    payload = encode_state("f", m)
+    data = json.loads(payload)
+    assert data["schema"] == SCHEMA_STATE and data["fleet"] == "f"
+    out = validator().validate(state_key("f", "r1"), payload)
+    assert out == m
+    assert out is not None and out.a_hat_array.tolist() == list(m.a_hat)
+    assert not out.a_hat_array.flags.writeable
+
+
+@pytest.mark.parametrize(
+    ("mutate", "reason"),
+    [
+        (lambda d: b"{not json", "json"),
+        (lambda d: b"\xff\xfe", "json"),
+        (lambda d: raw([1, 2]), "json"),
+        (lambda d: raw({**d, "schema": "adacov/state/0"}), "schema"),
+        (lambda d: raw({**d, "fleet": "other"}), "fleet"),
+        (lambda d: raw({**d, "robot": "r/2"}), "id"),
+        (lambda d: raw({**d, "seq": "3"}), "type"),
+        (lambda d: raw({k: v for k, v in d.items() if k != "pose"}), "type"),
+        (lambda d: raw({**d, "rho": True}), "type"),
+        (lambda d: json.dumps({**d, "rho": math.nan}).encode(), "nonfinite"),
+        (lambda d: json.dumps({**d, "a_hat": [0.1, math.inf, 0, 0]}).encode(), "nonfinite"),
+        (lambda d: raw({**d, "a_hat": [0.1, 0.2]}), "length"),
+        (lambda d: raw({**d, "pose": [0.5, 0.5]}), "length"),
+        (lambda d: raw({**d, "pose": [1.2, 0.5, 0.0]}), "bounds"),
+        (lambda d: raw({**d, "centroid": [0.5, -0.2]}), "bounds"),
+        (lambda d: raw({**d, "fingerprint": "ffff"}), "fingerprint"),
+    ],
+)
+def test_bad_state_is_counted_by_reason(mutate, reason: str) -> None:  # type: ignore[no-untyped-def]
+    v = validator()
+    assert v.validate(state_key("f", "r1"), mutate(good())) is None
+    assert v.rejected == {reason: 1}
+
+
+def test_key_must_match_robot_and_margin_allows_small_overshoot() -> None:
+    v = validator()
+    assert v.validate(state_key("f", "r2"), encode_state("f", msg())) is None
+    assert v.rejected["key"] == 1
+    inside_margin = encode_state("f", msg(pose=(1.05, -0.05, 0.0)))
+    assert v.validate(state_key("f", "r1"), inside_margin) is not None
+
+
+def test_foreign_fingerprint_is_reported() -> None:
+    v = validator()
+    v.validate(state_key("f", "r1"), encode_state("f", msg(fingerprint="ffff")))
+    assert v.foreign == {"r1": "ffff"}
+    v.validate(state_key("f", "r1"), encode_state("f", msg(seq=2)))
+    assert v.foreign == {}
+
+
+def test_seq_going_back_is_rejected_until_forgotten() -> None:
+    v = validator()
+    key = state_key("f", "r1")
+    assert v.validate(key, encode_state("f", msg(seq=5))) is not None
+    assert v.validate(key, encode_state("f", msg(seq=5))) is None
+    assert v.validate(key, encode_state("f", msg(seq=3))) is None
+    assert v.rejected["seq"] == 2
+    assert v.validate(state_key("f", "r2"), encode_state("f", msg("r2", seq=0))) is not None
+    v.forget("r1")  # r1's liveliness token went away: a restarted daemon counts from 0 again
+    assert v.validate(key, encode_state("f", msg(seq=0))) is not None
+    assert v.accepted == 3
+
+
+def test_without_fingerprint_any_is_accepted() -> None:
+    v = StateValidator("f", M, BOUNDS)
+    assert v.validate(state_key("f", "r1"), encode_state("f", msg(fingerprint="zz"))) is not None
+
+
+def test_non_bytes_payload_never_raises() -> None:
+    v = validator()
+    assert v.validate(state_key("f", "r1"), None) is None  # type: ignore[arg-type]
+    assert sum(v.rejected.values()) == 1
+
+
+def test_command_round_trip_and_reasons() -> None:
+    v = CommandValidator("f")
+    for c in COMMANDS:
+        cmd = CommandMsg(command=c, target=None, sender="op", seq=1, stamp=2.0)
+        assert v.validate(cmd_key("f"), encode_command("f", cmd)) == cmd
+    one = CommandMsg(command="estop", target="r3", sender="op", seq=2, stamp=3.0)
+    assert v.validate(cmd_key("f", "r3"), encode_command("f", one)) == one
+    assert v.validate(cmd_key("f"), encode_command("f", one)) is None  # key/target mismatch
+    assert v.validate(cmd_key("f"), encode_command("g", CommandMsg("stop"))) is None
+    assert v.validate(cmd_key("f"), encode_command("f", CommandMsg("dance"))) is None
+    assert v.validate(cmd_key("f"), b"[]") is None
+    bad_schema = raw({"schema": "x", "fleet": "f", "command": "stop"})
+    assert v.validate(cmd_key("f"), bad_schema) is None
+    assert v.rejected == {"key": 1, "fleet": 1, "command": 1, "json": 1, "schema": 1}

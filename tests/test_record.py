@@ -1,0 +1,189 @@
+"""The MCAP recorder: round trip, readable when cut anywhere, bounded loss at every moment."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+from mcap.reader import make_reader
+
+from runtime.messages import StateMsg, encode_state, state_key
+from tools.recording import (
+    CONFIG_METADATA,
+    McapRecorder,
+    read_mcap,
+    recorded_states,
+)
+from tools.state_schema import STATE_SCHEMA
+
+FLEET = "lab"
+
+
+def make_state(robot: str, seq: int, m: int = 4) -> StateMsg:
+    return StateMsg(
+        robot=robot,
+        seq=seq,
+        stamp=1000.0 + seq * 0.1,
+        pose=(0.5 + 0.01 * seq, 1.0, 0.25),
+        velocity=(0.1, -0.2),
+        a_hat=tuple(0.1 + 0.01 * j + 0.001 * seq for j in range(m)),
+        centroid=(0.7, 1.1),
+        rho=0.2,
+        alpha=-0.3,
+        theta=0.4,
+        mode="running",
+        neighbours=("r2",),
+        fingerprint="0123456789abcdef",
+        loop={"period_p50_ms": 100.0, "period_p99_ms": 103.5, "overruns": 0, "missed": 1},
+        battery_v=12.9,
+        rejected={"seq": 2},
+        phi_meas=1.5,
+        peers=1,
+    )
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def record(
+    path: Path, n: int, robots: tuple[str, ...] = ("r1", "r2")
+) -> list[tuple[float, str, bytes]]:
+    clock = FakeClock()
+    sent = []
+    with McapRecorder(
+        path, clock=clock, fsync=False, metadata={CONFIG_METADATA: {"fleet": FLEET}}
+    ) as rec:
+        for seq in range(n):
+            clock.t = seq * 0.1
+            for r in robots:
+                item = (
+                    1.7e9 + clock.t,
+                    state_key(FLEET, r),
+                    encode_state(FLEET, make_state(r, seq)),
+                )
+                rec.write(*item)
+                sent.append(item)
+    return sent
+
+
+def test_round_trip_through_our_reader_and_mcaps(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    sent = record(path, 30)
+    got = read_mcap(path)
+    assert not got.truncated
+    assert [(m.key, m.payload) for m in got.messages] == [(k, p) for _, k, p in sent]
+    assert [m.recv_time_s for m in got.messages] == pytest.approx([t for t, _, _ in sent], abs=1e-6)
+    assert [m.sequence for m in got.messages[:4]] == [0, 0, 1, 1]
+    assert got.metadata[CONFIG_METADATA] == {"fleet": FLEET}
+    with open(path, "rb") as f:  # the mcap library's own (seeking, summary-based) reader
+        reader = make_reader(f)
+        rows = list(reader.iter_messages())
+        summary = reader.get_summary()
+    assert len(rows) == len(sent)
+    schema, channel, _ = rows[0]
+    assert schema is not None and schema.name == "adacov/state/1"
+    assert schema.encoding == "jsonschema" and json.loads(schema.data)["$id"] == "adacov/state/1"
+    assert channel.message_encoding == "json" and channel.topic == state_key(FLEET, "r1")
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == len(sent)
+
+
+def test_recorded_states_decode_back_to_the_messages(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    record(path, 5)
+    states = recorded_states(read_mcap(path))
+    assert [(s.robot, s.seq) for _, s in states] == [(r, i) for i in range(5) for r in ("r1", "r2")]
+    assert states[3][1] == make_state("r2", 1)
+
+
+def test_a_file_cut_anywhere_reads_a_prefix_of_complete_messages(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    sent = record(path, 12)
+    data = path.read_bytes()
+    cut_path = tmp_path / "cut.mcap"
+    for cut in range(0, len(data), 97):
+        cut_path.write_bytes(data[:cut])
+        got = read_mcap(cut_path)
+        assert got.truncated
+        n = len(got.messages)
+        assert [(m.key, m.payload) for m in got.messages] == [(k, p) for _, k, p in sent[:n]]
+        for m in got.messages:
+            json.loads(m.payload)  # no half-written payload gets through
+    assert len(read_mcap(cut_path).messages) >= len(sent) - 1
+
+
+def test_the_unflushed_tail_is_never_older_than_flush_s(tmp_path: Path) -> None:
+    """What a SIGKILL would leave on disk, checked at every write: all but the last flush_s."""
+    path = tmp_path / "live.mcap"
+    clock = FakeClock()
+    rec = McapRecorder(path, clock=clock, flush_s=0.5, fsync=False)
+    rec.open()
+    written: list[float] = []
+    for i in range(60):  # 10 Hz for 6 s, one small message at a time
+        clock.t = i * 0.1
+        rec.write(clock.t, state_key(FLEET, "r1"), encode_state(FLEET, make_state("r1", i)))
+        written.append(clock.t)
+        on_disk = read_mcap(path)  # the file as another process sees it right now
+        assert on_disk.truncated
+        assert len(on_disk.messages) >= sum(1 for t in written if t <= clock.t - 0.5)
+    rec.close()
+    assert len(read_mcap(path).messages) == 60
+
+
+def test_flush_period_over_one_second_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="one second"):
+        McapRecorder(tmp_path / "x.mcap", flush_s=2.0)
+
+
+def conforms(value: Any, schema: dict[str, Any]) -> bool:
+    """The subset of JSON Schema that the state schema uses, checked independently."""
+    if "const" in schema and value != schema["const"]:
+        return False
+    if "enum" in schema and value not in schema["enum"]:
+        return False
+    types = schema.get("type")
+    if types is not None:
+        names = [types] if isinstance(types, str) else types
+        py = {
+            "object": dict,
+            "array": list,
+            "string": str,
+            "integer": int,
+            "number": (int, float),
+            "null": type(None),
+        }
+        if not any(isinstance(value, py[t]) and not isinstance(value, bool) for t in names):
+            return False
+    if isinstance(value, dict):
+        if any(k not in value for k in schema.get("required", [])):
+            return False
+        props = schema.get("properties", {})
+        extra = schema.get("additionalProperties")
+        for k, v in value.items():
+            sub = props.get(k, extra if isinstance(extra, dict) else None)
+            if sub is not None and not conforms(v, sub):
+                return False
+    if isinstance(value, list):
+        if not schema.get("minItems", 0) <= len(value) <= schema.get("maxItems", len(value)):
+            return False
+        if "items" in schema and not all(conforms(v, schema["items"]) for v in value):
+            return False
+    if "pattern" in schema and not re.fullmatch(schema["pattern"].strip("^$"), value):
+        return False
+    return not ("minimum" in schema and value < schema["minimum"])
+
+
+def test_encoded_states_conform_to_the_registered_schema() -> None:
+    good = json.loads(encode_state(FLEET, make_state("r1", 3)))
+    assert conforms(good, STATE_SCHEMA)
+    assert set(good) <= set(STATE_SCHEMA["properties"])  # every field is described
+    for field, bad in (("pose", [1.0, 2.0]), ("seq", -1), ("mode", "flying"), ("robot", "a/b")):
+        assert not conforms({**good, field: bad}, STATE_SCHEMA), field
