@@ -39,6 +39,9 @@ EXTRAS: dict[str, str] = {"phidgets": "pip install 'adacov[phidgets]'"}
 
 ENTRY_POINT_GROUP = "adacov.drivers"
 
+#: the interface a driver of each kind must implement
+KINDS: dict[str, type[Driver]] = {"base": BaseDriver, "light": LightSensor}
+
 
 def available(kind: str) -> list[str]:
     """Names of the drivers of one kind: built-in plus entry points."""
@@ -65,8 +68,9 @@ def resolve(kind: str, name: str) -> type[Driver]:
         extra = f"; install it with {hint}" if hint else ""
         raise DriverUnavailable(f"{kind} driver {name!r} cannot be imported: {exc}{extra}") from exc
     cls = getattr(module, class_name)
-    if not isinstance(cls, type) or not issubclass(cls, Driver):
-        raise TypeError(f"{target} is not a Driver class")
+    expected = KINDS.get(kind, Driver)
+    if not isinstance(cls, type) or not issubclass(cls, expected):
+        raise TypeError(f"{target} is not a {expected.__name__} (asked for a {kind} driver)")
     return cls
 
 

@@ -19,7 +19,9 @@ Clock = Callable[[], float]
 _RAMP_STEP_S = 0.02
 
 
-def _approach(value: float, target: float, up: float, down: float, dt: float) -> tuple[float, float]:
+def _approach(
+    value: float, target: float, up: float, down: float, dt: float
+) -> tuple[float, float]:
     """Ramp ``value`` toward ``target`` for dt (rate ``up`` speeding up, ``down`` slowing down).
 
     Returns (new value, mean value over the interval): the mean is what moves the robot.
@@ -34,7 +36,9 @@ def _approach(value: float, target: float, up: float, down: float, dt: float) ->
     return target, mean
 
 
-def _arc(x: float, y: float, psi: float, v: float, w: float, dt: float) -> tuple[float, ...]:
+def _arc(
+    x: float, y: float, psi: float, v: float, w: float, dt: float
+) -> tuple[float, float, float]:
     """Exact unicycle motion at constant (v, w) for dt seconds."""
     if abs(w) < 1e-9:
         return x + v * dt * math.cos(psi), y + v * dt * math.sin(psi), psi
@@ -97,7 +101,7 @@ class LoopbackBase(BaseDriver):
         self.stale_after_s = float(stale_after_s)
         self._rng = random.Random(seed)
         x, y, psi = (float(c) for c in start_pose)
-        self._true = (x, y, psi)
+        self._true: tuple[float, float, float] = (x, y, psi)
         self._odom = (x, y, psi)
         self._v = self._w = 0.0
         self._v_cmd = self._w_cmd = 0.0
@@ -168,7 +172,7 @@ class LoopbackBase(BaseDriver):
             return
         self._odom = _arc(*self._odom, v, w + self.drift_rad_m * abs(v), h)
         self.distance_m += abs(v) * h
-        self._stamp = self._t
+        self._stamp = self._t if self._t is not None else self._stamp
 
     def read(self) -> Odometry:
         if not self._is_open:

@@ -107,18 +107,18 @@ class PhidgetsLight(LightSensor):
             raise DriverUnavailable(
                 f"phidget22 cannot load its native library: {_LIBUSB_HINT} ({exc})"
             ) from exc
-        self._address(ch)
-        ch.setOnAttachHandler(self._on_attach)
-        ch.setOnDetachHandler(self._on_detach)
-        ch.setOnErrorHandler(self._on_error)
-        if self.model == "lux1000":
-            ch.setOnIlluminanceChangeHandler(self._on_illuminance)
-        else:
-            ch.setOnVoltageChangeHandler(self._on_voltage)
-            ch.setOnSensorChangeHandler(self._on_sensor)
         try:
+            self._address(ch)
+            ch.setOnAttachHandler(self._on_attach)
+            ch.setOnDetachHandler(self._on_detach)
+            ch.setOnErrorHandler(self._on_error)
+            if self.model == "lux1000":
+                ch.setOnIlluminanceChangeHandler(self._on_illuminance)
+            else:
+                ch.setOnVoltageChangeHandler(self._on_voltage)
+                ch.setOnSensorChangeHandler(self._on_sensor)
             ch.openWaitForAttachment(max(1, round(self.attach_timeout_s * 1000)))
-        except PhidgetException as exc:
+        except PhidgetException as exc:  # a bad address or no device: typed, channel released
             self._safe_close(ch)
             raise self._open_error(exc) from exc
         self._ch = ch
@@ -165,13 +165,14 @@ class PhidgetsLight(LightSensor):
 
     def _open_error(self, exc: Any) -> Exception:
         detail = getattr(exc, "details", "") or getattr(exc, "description", "") or str(exc)
+        detail = " ".join(str(detail).split())  # the library's details span several lines
         if getattr(exc, "code", None) == _TIMEOUT_CODE:
             return DriverTimeout(
                 f"no Phidgets light sensor {self._where()} attached within "
                 f"{self.attach_timeout_s:g} s: plug in the sensor and check the serial number, "
-                f"channel and hub port ({detail.strip()})"
+                f"channel and hub port ({detail})"
             )
-        return DriverUnavailable(f"cannot open light sensor {self._where()}: {detail.strip()}")
+        return DriverUnavailable(f"cannot open light sensor {self._where()}: {detail}")
 
     def _where(self) -> str:
         serial = "any serial" if self.serial_number < 0 else f"serial {self.serial_number}"
@@ -196,14 +197,22 @@ class PhidgetsLight(LightSensor):
     # -- phidget22 callbacks (library thread) -----------------------------------------------
 
     def _on_attach(self, ch: Any) -> None:
-        if self.model in self._sensor_types:
-            try:
-                # the sensor type must be set after attach, or the library resets it
-                ch.setSensorType(self._sensor_types[self.model])
-            except Exception:
-                self.errors += 1
+        # settings made after attach, or the library resets them; a change trigger of 0 makes
+        # the channel report every data interval, so constant light never looks stale
+        if self.model == "lux1000":
+            self._try(ch.setIlluminanceChangeTrigger, 0.0)
+        else:
+            self._try(ch.setSensorType, self._sensor_types[self.model])
+            self._try(ch.setVoltageChangeTrigger, 0.0)
+            self._try(ch.setSensorValueChangeTrigger, 0.0)
         with self._lock:
             self._attached = True
+
+    def _try(self, setter: Callable[[Any], None], value: Any) -> None:
+        try:
+            setter(value)
+        except Exception:  # a callback must never raise into the library's thread
+            self.errors += 1
 
     def _on_detach(self, ch: Any) -> None:
         with self._lock:

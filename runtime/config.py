@@ -185,7 +185,7 @@ def driver_spec(kind: str, spec: Any, path: str) -> tuple[type[Driver], dict[str
     name = string(spec, "driver", path, choices=drivers.available(kind))
     try:
         cls = drivers.resolve(kind, name)
-    except drivers.DriverUnavailable as exc:
+    except (drivers.DriverUnavailable, TypeError) as exc:
         raise ConfigError(join(path, "driver"), str(exc)) from exc
     options = driver_options(cls)
     injected = set(getattr(cls, "INJECTED", ()))

@@ -58,6 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     faulthandler.enable()  # a watchdog abort (SIGABRT) dumps every thread's stack to the journal
+    # zenoh's callback threads decode peers' states; with the default 5 ms GIL switch interval
+    # the loop, waking at its deadline, could wait that long for the GIL
+    sys.setswitchinterval(0.0005)
     logging.basicConfig(
         stream=sys.stderr, level=args.log_level.upper(), format="%(levelname)s %(message)s"
     )
@@ -94,12 +97,14 @@ class Daemon:
         self.modes = ModeMachine(autostart=cfg.options.autostart)
         self.notifier = Notifier.from_env()
         self.stop_requested = threading.Event()
+        self.sleep = self.stop_requested.wait  # the loop's sleep: a stop request wakes it
         self.estop_now = threading.Event()
         self.commands: deque[Any] = deque(maxlen=64)
         self.guard: Any = None
         self.robot: Any = None
         self.exit_code = EXIT_OK
         self._failing_since: float | None = None
+        self.stop_time: float | None = None  # when SIGTERM/SIGINT arrived
         self._foreign_seen: set[str] = set()
 
     # -- start-up ---------------------------------------------------------------------------
@@ -191,8 +196,14 @@ class Daemon:
             )
             self.stop_requested.set()
             self.estop_now.set()
-            self.robot.close()
-            log.info("%s stopped (exit %d)", cfg.robot_id, self.exit_code)
+            self.robot.close()  # stops the base, withdraws the token, closes drivers and zenoh
+            took = time.monotonic() - (self.stop_time or time.monotonic())
+            log.info(
+                "%s stopped (exit %d), %.0f ms after the signal",
+                cfg.robot_id,
+                self.exit_code,
+                took * 1000,
+            )
 
     # -- threads other than the loop ---------------------------------------------------------
 
@@ -200,8 +211,9 @@ class Daemon:
         def on_signal(signum: int, frame: object) -> None:
             # only flags here: the loop wakes from its sleep, stops the base and shuts down
             self.stop_requested.set()
+            self.stop_time = self.stop_time or time.monotonic()
             if self.guard is not None:
-                self.guard._inhibited.set()
+                self.guard.latch()
 
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
@@ -212,7 +224,7 @@ class Daemon:
         if cmd is None or (cmd.target is not None and cmd.target != self.cfg.robot_id):
             return
         if cmd.command == "estop" and self.guard is not None:
-            self.guard._inhibited.set()
+            self.guard.latch()
             self.estop_now.set()
         self.commands.append(cmd)
 
@@ -232,6 +244,9 @@ class Daemon:
     def status_text(self) -> str:
         peers = len(self.robot.fresh_peers()) if self.robot is not None else 0
         text = f"{self.modes.mode}, {peers} peers"
+        foreign = len(self.robot.validator.foreign) if self.robot is not None else 0
+        if foreign:
+            text += f", {foreign} ignored (foreign config fingerprint)"
         if self.modes.fault_reason:
             text += f" ({self.modes.fault_reason})"
         return text

@@ -173,7 +173,7 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
     light_cls, light_kwargs = driver_spec("light", data.get("light"), "light")
     check_constructible(base_cls, base_kwargs, "base")
     check_constructible(light_cls, light_kwargs, "light")
-    bus = BusSettings.from_config(section(data, "bus", ""), "bus")
+    bus = BusSettings.from_config(section(data, "bus", ""), "bus", Path(path).parent)
     options = DaemonOptions.from_config(section(data, "daemon", ""), "daemon")
     truth = _truth(data, light_cls, params)
     return DaemonConfig(

@@ -17,7 +17,7 @@ EXIT_FAULT = 4
 
 def run_loop(d: Any) -> int:
     """Run until a stop is requested (returns 0) or ticks fail for too long (returns 4)."""
-    sched = Scheduler(d.cfg.params.dt, clock=d.clock, sleep=d.stop_requested.wait)
+    sched = Scheduler(d.cfg.params.dt, clock=d.clock, sleep=d.sleep)
     sched.start()
     last: Tick | None = None
     while not d.stop_requested.is_set():

@@ -41,6 +41,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from runtime.coverage.tick import Peer
+
 SCHEMA_STATE = "adacov/state/1"
 SCHEMA_CMD = "adacov/cmd/1"
 COMMANDS = ("start", "pause", "stop", "estop", "clear")
@@ -114,20 +116,24 @@ class StateMsg:
         return arr
 
     @functools.cached_property
-    def position_array(self) -> npt.NDArray[np.float64]:
-        """(x, y) of ``pose`` as a read-only float64 array, built once per message."""
-        arr = np.array(self.pose[:2], dtype=np.float64)
-        arr.setflags(write=False)
-        return arr
+    def peer(self) -> Peer:
+        """This state as the coverage tick's ``Peer`` (read-only arrays, built once per message
+        and shared by every in-process receiver)."""
+        pos = np.array(self.pose[:2], dtype=np.float64)
+        pos.setflags(write=False)
+        return Peer(pos, self.a_hat_array)
 
 
 _STATE_FIELDS = tuple(f.name for f in fields(StateMsg))
+#: compact separators; NaN is written as NaN (Python's json default) so a robot's own bug shows
+#: up at its peers as a "nonfinite" rejection instead of an exception in its control loop
+_ENCODER = json.JSONEncoder(separators=(",", ":"), check_circular=False)
 
 
 def encode_state(fleet: str, msg: StateMsg) -> bytes:
     """UTF-8 JSON with the schema and fleet fields first."""
     body = {name: getattr(msg, name) for name in _STATE_FIELDS}  # asdict() deep-copies: slow
-    return json.dumps({"schema": SCHEMA_STATE, "fleet": fleet, **body}).encode()
+    return _ENCODER.encode({"schema": SCHEMA_STATE, "fleet": fleet, **body}).encode()
 
 
 class _Invalid(Exception):
@@ -221,6 +227,8 @@ def _state_from(data: dict[str, Any]) -> StateMsg:
 @functools.lru_cache(maxsize=4096)
 def _decode_state(payload: bytes) -> tuple[str, StateMsg | None, str]:
     """Context-free part of validation: (fleet, message or None, reason). Memoised per payload."""
+    if type(payload) is not bytes:
+        raise TypeError("payload must be bytes")
     try:
         data = _json_object(payload)
         if data.get("schema") != SCHEMA_STATE:
@@ -238,8 +246,9 @@ class StateValidator:
 
     ``bounds`` is the region's bounding box (xmin, ymin, xmax, ymax); a pose or centroid more than
     ``margin_m`` outside it is rejected. ``fingerprint`` (if given) must match the sender's; robots
-    with another one are listed in ``foreign``. A sequence number not above the last accepted one
-    from the same robot is rejected, until ``forget(robot)`` (its liveliness token went away).
+    with another one are listed in ``foreign`` (replaced, never mutated: safe to iterate from
+    another thread). A sequence number not above the last accepted one from the same robot is
+    rejected, until ``forget(robot)`` (its liveliness token went away).
     """
 
     def __init__(
@@ -263,51 +272,56 @@ class StateValidator:
         xmin, ymin, xmax, ymax = bounds
         self._box = (xmin - margin_m, ymin - margin_m, xmax + margin_m, ymax + margin_m)
 
-    def _check(self, key: str, payload: bytes) -> StateMsg:
-        # Hot path: a fleet of n receives n - 1 messages per robot per tick, so this stays flat.
-        fleet, msg, reason = _decode_state(payload if type(payload) is bytes else bytes(payload))
+    def validate(self, key: str, payload: bytes) -> StateMsg | None:
+        """The message, or None (and one more count under its reason). Never raises."""
+        # Hot path: a fleet of n robots receives n - 1 states per robot per tick; kept flat.
+        try:
+            fleet, msg, reason = _decode_state(payload)
+        except TypeError:  # unhashable (bytearray, memoryview) or not bytes at all
+            try:
+                fleet, msg, reason = _decode_state(bytes(payload))
+            except Exception:
+                fleet, msg, reason = "", None, "json"
         if msg is None:
-            raise _Invalid(reason)
+            return self._reject(reason)
         if fleet != self.fleet:
-            raise _Invalid("fleet")
+            return self._reject("fleet")
         robot = msg.robot
         if key != self._key_prefix + robot:
-            raise _Invalid("key")
+            return self._reject("key")
         if len(msg.a_hat) != self.m:
-            raise _Invalid("length")
+            return self._reject("length")
         x0, y0, x1, y1 = self._box
         px, py = msg.pose[0], msg.pose[1]
         cx, cy = msg.centroid
         if not (x0 <= px <= x1 and y0 <= py <= y1 and x0 <= cx <= x1 and y0 <= cy <= y1):
-            raise _Invalid("bounds")
+            return self._reject("bounds")
         if self.fingerprint is not None and msg.fingerprint != self.fingerprint:
-            self.foreign[robot] = msg.fingerprint
-            raise _Invalid("fingerprint")
+            if self.foreign.get(robot) != msg.fingerprint:
+                self.foreign = {**self.foreign, robot: msg.fingerprint}
+            return self._reject("fingerprint")
         last = self._last_seq.get(robot)
         if last is not None and msg.seq <= last:
-            raise _Invalid("seq")
-        return msg
-
-    def validate(self, key: str, payload: bytes) -> StateMsg | None:
-        """The message, or None (and one more count under its reason). Never raises."""
-        try:
-            msg = self._check(key, payload)
-        except _Invalid as bad:
-            self.rejected[bad.reason] += 1
-            return None
-        except Exception:  # not bytes-like, or a validator bug: never into the control loop
-            self.rejected["json"] += 1
-            return None
-        self._last_seq[msg.robot] = msg.seq
-        if self.foreign:
-            self.foreign.pop(msg.robot, None)
+            return self._reject("seq")
+        self._last_seq[robot] = msg.seq
+        if robot in self.foreign:
+            self._drop_foreign(robot)
         self.accepted += 1
         return msg
+
+    def _reject(self, reason: str) -> StateMsg | None:
+        self.rejected[reason] += 1
+        return None
+
+    def _drop_foreign(self, robot: str) -> None:
+        # copy-on-write: another thread may be iterating the old dict (the daemon reports it)
+        self.foreign = {r: fp for r, fp in self.foreign.items() if r != robot}
 
     def forget(self, robot: str) -> None:
         """Drop what is known about ``robot`` (its daemon restarted: seq may start again at 0)."""
         self._last_seq.pop(robot, None)
-        self.foreign.pop(robot, None)
+        if robot in self.foreign:
+            self._drop_foreign(robot)
 
 
 @dataclass(frozen=True)
@@ -322,7 +336,7 @@ class CommandMsg:
 
 
 def encode_command(fleet: str, cmd: CommandMsg) -> bytes:
-    return json.dumps({"schema": SCHEMA_CMD, "fleet": fleet, **asdict(cmd)}).encode()
+    return _ENCODER.encode({"schema": SCHEMA_CMD, "fleet": fleet, **asdict(cmd)}).encode()
 
 
 class CommandValidator:

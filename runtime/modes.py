@@ -97,6 +97,11 @@ class MotorGuard(BaseDriver):
             self.base.close()  # a base's close() stops its motors first
             self._is_open = False
 
+    def latch(self) -> None:
+        """Latch the interlock without touching the base: never blocks (signal handlers and
+        zenoh callbacks use it; the caller arranges the stop)."""
+        self._inhibited.set()
+
     def inhibit(self) -> None:
         """Latch the interlock and stop now; every later ``drive`` becomes ``stop``."""
         self._inhibited.set()

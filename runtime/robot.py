@@ -1,12 +1,13 @@
-"""One robot: drivers + bus + the coverage tick (DESIGN.md §2, §4, §6), one call per control period.
+"""One robot: drivers + bus + the coverage tick (DESIGN.md §2, §4, §6), one call per period.
 
-Each ``tick()`` reads pose and light, takes the fresh peers' states (judged by *local* receive time),
-runs ``coverage_tick``, drives the base (or stops it) and publishes its state. A driver failure or a
-stale reading stops the base and raises ``RobotFault``; the daemon catches it and decides.
+Each ``tick()`` reads pose and light, takes the fresh peers' states (judged by *local* receive
+time), runs ``coverage_tick``, drives the base (or stops it) and publishes its state. A driver
+failure or a stale reading stops the base and raises ``RobotFault``; the daemon catches it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -167,7 +168,7 @@ class Robot:
             stale = [r for r, (t, _) in self._peers.items() if now - t > self.stale_after_s]
             for r in stale:
                 del self._peers[r]
-            return {r: Peer(m.position_array, m.a_hat_array) for r, (_, m) in self._peers.items()}
+            return {r: m.peer for r, (_, m) in self._peers.items()}
 
     def peer_states(self) -> dict[str, StateMsg]:
         """The newest accepted state of every peer currently held (fresh or not yet dropped)."""
@@ -176,10 +177,9 @@ class Robot:
 
     # -- the tick -----------------------------------------------------------------------------
     def _halt(self) -> None:
-        try:
+        # already failing: the original error is the one to report
+        with contextlib.suppress(Exception):
             self.base.stop()
-        except Exception:  # already failing: the original error is the one to report
-            pass
 
     def _fault(self, reason: str, message: str, cause: BaseException | None = None) -> RobotFault:
         self._halt()
@@ -261,6 +261,8 @@ class Robot:
     ) -> StateMsg:
         self.seq += 1
         st = result.steering
+        with self._lock:  # the callbacks count rejections concurrently
+            rejected = dict(self.validator.rejected)
         centroid = result.integrals.centroid if result.integrals.mass > 0 else pose[:2]
         return StateMsg(
             robot=self.robot_id,
@@ -278,7 +280,7 @@ class Robot:
             fingerprint=self.fingerprint,
             loop=dict(loop_stats or {}),
             battery_v=odo.battery_v if math.isfinite(odo.battery_v) else None,
-            rejected=dict(self.validator.rejected),
+            rejected=rejected,
             phi_meas=phi,
             peers=len(peers),
         )

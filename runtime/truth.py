@@ -136,7 +136,7 @@ def _peaks(
 def _light_sources(
     mapping: Mapping[str, Any], basis: GaussianBasis, path: str
 ) -> tuple[list[float], list[Array]]:
-    """a_j = beta + height exp(-|mu_j - s|^2 / (2 sigma2)), the source s switching at given times."""
+    """a_j = beta + height exp(-|mu_j - s|^2 / (2 sigma2)); the source s moves at given times."""
     check_keys(mapping, ("kind", "beta", "height", "sigma2", "sources"), path)
     beta = number(mapping, "beta", path, 0.1, lo=0.0)
     height = number(mapping, "height", path, 10.0, lo=0.0)
@@ -144,7 +144,8 @@ def _light_sources(
     raw = mapping.get("sources")
     if not isinstance(raw, list) or not raw:
         raise ConfigError(join(path, "sources"), "must be a non-empty list of {at: t, source}")
-    times, values = [], []
+    times: list[float] = []
+    values: list[Array] = []
     for i, item in enumerate(raw):
         where = join(join(path, "sources"), i)
         if not isinstance(item, Mapping):

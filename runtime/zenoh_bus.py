@@ -34,7 +34,11 @@ class BusSettings:
     multicast_scouting: bool = False
 
     @classmethod
-    def from_config(cls, mapping: Mapping[str, Any], path: str = "bus") -> BusSettings:
+    def from_config(
+        cls, mapping: Mapping[str, Any], path: str = "bus", base_dir: Path | None = None
+    ) -> BusSettings:
+        """``zenoh_config`` may be absolute, relative to ``base_dir`` (the YAML file's folder)
+        or a name in the project's configs/zenoh/."""
         check_keys(mapping, BUS_KEYS, path)
         mode = string(mapping, "mode", path, "peer", choices=("peer", "client", "router"))
         listen = _endpoints(mapping.get("listen"), join(path, "listen"))
@@ -46,7 +50,10 @@ class BusSettings:
         if zc is not None:
             if not isinstance(zc, str):
                 raise ConfigError(join(path, "zenoh_config"), f"must be a path, got {zc!r}")
-            zpath = Path(zc) if Path(zc).is_absolute() else CONFIG_DIR / "zenoh" / zc
+            candidates = [Path(zc)] if Path(zc).is_absolute() else []
+            candidates += [] if base_dir is None else [base_dir / zc]
+            candidates += [CONFIG_DIR / "zenoh" / zc]
+            zpath = next((c for c in candidates if c.is_file()), candidates[0])
             if not zpath.is_file():
                 raise ConfigError(join(path, "zenoh_config"), f"no such file: {zpath}")
         lease_ms = integer(mapping, "lease_ms", path, 3000, lo=100)

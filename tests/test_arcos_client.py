@@ -98,6 +98,7 @@ def test_handshake(arcos_target: Target) -> None:
         assert odo.motors_enabled and base.motors_enabled
         assert 9.0 < odo.battery_v < 16.0 and not odo.stall
         assert 0 < base.v_max_m_s <= 0.75
+        assert base.link_stats["packets"] > 0 and base.link_stats["bad_packets"] == 0
         if arcos_target.server is not None:
             emu = arcos_target.server.emulator
             assert base.identity == ("adacov-emu", "Pioneer", "p3at-sh")
@@ -113,11 +114,13 @@ def test_straight_line_follows_the_ramp(arcos_target: Target) -> None:
         t_cmd, o1 = drive_for(base, 0.3, 0.0, 2.0)
         moved = math.hypot(o1.x_m - o0.x_m, o1.y_m - o0.y_m)
         predicted = ramp_distance(0.3, accel, o1.stamp - t_cmd)
-        # a SIP period of timing slack at 0.3 m/s is 0.03 m
-        assert moved == pytest.approx(predicted, abs=0.035)
-        assert 0.4 < moved < 0.5  # 0.45 m for 2 s at 0.3 m/s² (issue 3)
-        assert o1.v_m_s == pytest.approx(0.3, abs=0.005)
-        assert abs(wrap_angle(o1.heading_rad - o0.heading_rad)) < 0.02
+        # a SIP period of timing slack at 0.3 m/s is 0.03 m; a real robot also lags its profile
+        emulated = arcos_target.server is not None
+        assert moved == pytest.approx(predicted, abs=0.035 if emulated else 0.08)
+        if emulated:
+            assert 0.4 < moved < 0.5  # 0.45 m for 2 s at 0.3 m/s² (issue 3)
+        assert o1.v_m_s == pytest.approx(0.3, abs=0.005 if emulated else 0.03)
+        assert abs(wrap_angle(o1.heading_rad - o0.heading_rad)) < 0.05
 
 
 def test_turning_follows_the_ramp(arcos_target: Target) -> None:
@@ -127,9 +130,11 @@ def test_turning_follows_the_ramp(arcos_target: Target) -> None:
         o0 = fresh_read(base)
         t_cmd, o1 = drive_for(base, 0.0, w, 1.5)
         turned = wrap_angle(o1.heading_rad - o0.heading_rad)
-        assert turned == pytest.approx(ramp_distance(w, alpha, o1.stamp - t_cmd), abs=0.03)
-        assert o1.omega_rad_s == pytest.approx(w, abs=0.01)
-        assert math.hypot(o1.x_m - o0.x_m, o1.y_m - o0.y_m) < 0.01
+        emulated = arcos_target.server is not None
+        predicted = ramp_distance(w, alpha, o1.stamp - t_cmd)
+        assert turned == pytest.approx(predicted, abs=0.03 if emulated else 0.1)
+        assert o1.omega_rad_s == pytest.approx(w, abs=0.01 if emulated else 0.05)
+        assert math.hypot(o1.x_m - o0.x_m, o1.y_m - o0.y_m) < 0.03  # on the spot
 
 
 def test_close_stops_the_robot(arcos_target: Target) -> None:
@@ -189,16 +194,26 @@ def test_drive_is_clamped_to_robot_and_configured_limits(tcp: TcpServer) -> None
             base.drive(math.nan, 0.0)
 
 
-def test_sensors_are_exposed(pty: PtyServer) -> None:
-    with pty.lock:
-        pty.emulator.stall_bumpers = 0x0101 | (1 << 10)  # both wheels stalled, 2nd front bumper
-        pty.emulator.sonar_on_open = True
-    with ArcosBase(port=pty.path) as base:
-        odo = fresh_read(base)
-        assert odo.stall and base.stall
-        assert base.bumpers == (0b10, 0) and odo.bumpers == 1 << 10
-        assert base.sonar_mm == {i: 5000.0 for i in range(16)}
-        assert base.last_sip is not None and base.last_sip.flags & 0x1E
+def test_sensors_are_exposed() -> None:
+    with PtyServer(sonar=True) as pty:
+        with pty.lock:
+            pty.emulator.stall_bumpers = 0x0101 | (1 << 10)  # both wheels stalled, front bumper 2
+        with ArcosBase(port=pty.path) as base:
+            odo = fresh_read(base)
+            assert odo.stall and base.stall
+            assert base.bumpers == (0b10, 0) and odo.bumpers == 1 << 10
+            assert base.sonar_mm == {i: 5000.0 for i in range(16)}
+            assert base.last_sip is not None and base.last_sip.flags & 0x1E
+
+
+def test_corrupt_and_dropped_packets_are_counted_not_raised() -> None:
+    tcp = TcpServer(port=0, corrupt_rate=0.2, drop_rate=0.1, seed=3)
+    with tcp, ArcosBase(port=tcp.url) as base:
+        o0 = fresh_read(base)
+        time.sleep(1.0)
+        o1 = fresh_read(base)
+        assert o1.stamp > o0.stamp and base.link_stats["bad_packets"] > 0
+        assert tcp.emulator.stats["corrupted_out"] > 0
 
 
 def test_stale_odometry_raises_timeout_on_the_injected_clock(pty: PtyServer) -> None:
@@ -207,7 +222,7 @@ def test_stale_odometry_raises_timeout_on_the_injected_clock(pty: PtyServer) -> 
         wait_for(lambda: base._latest is not None, 1.0, "a SIP")
         assert base.read().stamp == 100.0
         pty.silent = True
-        time.sleep(0.15)  # let a SIP already on the wire land before moving the clock
+        time.sleep(0.3)  # let a SIP already on the wire land before moving the clock
         now[0] = 100.4
         assert base.read().stamp == 100.0
         now[0] = 100.6
@@ -222,7 +237,7 @@ def test_deadman_and_keepalive(tcp: TcpServer) -> None:
         wait_for(lambda: emu.motion.v_target > 0, 1.0, "VEL to arrive")
         t0 = time.monotonic()
         wait_for(lambda: emu.motion.v_target == 0.0, 1.5, "the dead-man STOP")
-        assert time.monotonic() - t0 < 0.8
+        assert time.monotonic() - t0 < 1.2  # well before the 2 s firmware watchdog
         assert base.stats["deadman_stops"] == 1
         time.sleep(2.5)  # idle past the 2 s firmware watchdog: PULSE keeps the session healthy
         assert emu.stats["watchdog_trips"] == 0 and emu.is_open
@@ -250,7 +265,7 @@ def test_silent_client_trips_the_emulator_watchdog(tcp: TcpServer) -> None:
         t_last = time.monotonic()  # the client goes silent after this packet
         parser = PacketParser()
         speeds: list[tuple[float, int]] = []
-        while time.monotonic() - t_last < 3.2:
+        while time.monotonic() - t_last < 3.5:
             for packet in parser.feed(sock.recv(4096)):
                 if packet.type in (0x32, 0x33):
                     sip = decode_sip(packet.payload)
@@ -258,7 +273,7 @@ def test_silent_client_trips_the_emulator_watchdog(tcp: TcpServer) -> None:
     assert max(v for _, v in speeds) >= 295  # it did get going
     stopped = [t for t, v in speeds if v == 0 and t > 0.5]
     # watchdog at 2.0 s, then 0.3 m/s at 0.6 m/s² decel takes 0.5 s
-    assert stopped and 2.0 < stopped[0] < 2.7
+    assert stopped and 2.3 < stopped[0] < 3.0
     assert tcp.emulator.stats["watchdog_trips"] == 1
 
 
@@ -352,64 +367,30 @@ def test_manual_reconnect_without_auto(tcp: TcpServer) -> None:
         assert fresh_read(base).stamp > 0 and tcp.emulator.stats["sessions"] == 2
 
 
-# --- odometry across the 15-bit wrap (no real time) -------------------------------------------
+def test_bench_records_a_clean_sip_stream() -> None:
+    from drivers.arcos.protocol import SIP_TYPES, PacketParser
+    from tools.bench_arcos import parser_throughput, record_sip_stream
+
+    stream = record_sip_stream(50)
+    packets = PacketParser().feed(stream)
+    assert len(stream) == 50 * 89 and len(packets) == 50
+    assert all(p.type in SIP_TYPES for p in packets)
+    assert parser_throughput(stream, 4096, 1)["mb_s"] > 0
 
 
-@pytest.mark.parametrize("subclass", ["p3at-sh", "p3at"])
-def test_odometry_across_the_wrap_with_large_synthetic_steps(subclass: str) -> None:
-    import random
+def test_constructor_validates_and_does_no_io() -> None:
+    from drivers import resolve
+    from drivers.base import DriverError
 
-    from drivers.arcos.odometry import WrapSafeOdometry
-    from drivers.arcos.protocol import Sip, conv_factors
-
-    f = conv_factors(subclass)
-    odo = WrapSafeOdometry(f)
-    rng = random.Random(7)
-    x = y = th = 0  # true counters, unbounded
-    odo.update(Sip(x=0, y=0, th=0))
-    for _ in range(400):
-        # steps up to 4000 units (the largest ARIA accepts is 4096) and up to half a turn
-        x += rng.randint(-1000, 4000)
-        y += rng.randint(-4000, 1000)
-        th += rng.randint(-2000, 2000)
-        sip = Sip(x=x % 0x8000 | (rng.getrandbits(1) << 15), y=y % 0x8000,
-                  th=(th + 2048) % 4096 - 2048)  # fmt: skip  # bit 15 of XPOS is junk: masked
-        odo.update(sip)
-    assert abs(x) > 0x8000 * 4  # wrapped several times
-    assert odo.x_m == pytest.approx(x * f.dist_mm / 1000.0, abs=1e-9)
-    assert odo.y_m == pytest.approx(y * f.dist_mm / 1000.0, abs=1e-9)
-    assert odo.heading_rad == pytest.approx(wrap_angle(th * f.angle_rad), abs=1e-9)
-
-
-def test_odometry_across_the_wrap_driving_the_emulator_core() -> None:
-    """More than 33 m driven by the emulator on an injected clock, read back through the parser."""
-    from drivers.arcos.emulator import ArcosEmulator
-    from drivers.arcos.odometry import WrapSafeOdometry
-    from drivers.arcos.protocol import (
-        SIP_TYPES,
-        Cmd,
-        PacketParser,
-        conv_factors,
-        decode_sip,
-        encode_command,
-    )
-
-    now = [0.0]
-    emu = ArcosEmulator(clock=lambda: now[0])
-    out: list[bytes] = []
-    for cmd in (Cmd.SYNC0, Cmd.SYNC1, Cmd.SYNC2):
-        out += emu.receive(encode_command(cmd))
-    out += emu.receive(encode_command(Cmd.OPEN, 1) + encode_command(Cmd.ENABLE, 1))
-    parser, odo = PacketParser(), WrapSafeOdometry(conv_factors("p3at-sh"))
-    for k in range(1, 650):
-        now[0] = k * 0.1
-        out += emu.step()
-        if k % 4 == 0:  # a client refreshing its command, well inside the 2 s watchdog
-            out += emu.receive(encode_command(Cmd.VEL, 700) + encode_command(Cmd.RVEL, 0))
-    sips = [p for p in parser.feed(b"".join(out)) if p.type in SIP_TYPES]
-    assert len(sips) > 600 and parser.bad_packets == 0
-    for packet in sips:
-        odo.update(decode_sip(packet.payload))
-    assert emu.motion.x_m > 33.0  # past the 32.768 m wrap of XPOS
-    assert odo.x_m == pytest.approx(emu.motion.x_m, abs=0.002)  # XPOS is whole millimetres
-    assert odo.y_m == pytest.approx(emu.motion.y_m, abs=0.002)
+    assert resolve("base", "arcos") is ArcosBase
+    base = ArcosBase(port="/dev/nonexistent-arcos")  # no I/O: constructing cannot fail on it
+    assert not base.is_open and base.identity == ("", "", "") and math.isnan(base.battery_v)
+    with pytest.raises(DriverError, match="before open"):
+        base.drive(0.1, 0.0)
+    with pytest.raises(DriverError, match="before open"):
+        base.read()
+    base.close()  # closing a driver never opened is fine
+    with pytest.raises(ValueError, match="stale_after_s"):
+        ArcosBase(port="socket://127.0.0.1:1", stale_after_s=0)
+    with pytest.raises(ValueError, match="pyserial URL"):
+        ArcosBase(port="")

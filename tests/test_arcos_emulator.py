@@ -1,7 +1,7 @@
-"""The ARCOS emulator's core on an injected clock: handshake, SIP cadence, motion, watchdog, faults.
+"""The ARCOS emulator's core on an injected clock: handshake, SIP cadence and content, faults.
 
-Oracles: the captured bytes of arcos.md §2.6/§4.2, an independent checksum, and the analytic
-kinematics of a constant-acceleration ramp. Transports are tested in test_arcos_emulator_io.py.
+Oracles: the captured bytes of arcos.md §2.6/§4.2 and an independent checksum. Motion is tested
+in test_arcos_emulator_motion.py, the real transports in test_arcos_emulator_io.py.
 """
 
 from __future__ import annotations
@@ -10,61 +10,14 @@ import math
 import random
 
 import pytest
+from emulator_helpers import Clock, arcos_checksum, drive, opened, packets, run_until, send, sips
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from drivers.arcos import protocol as p
 from drivers.arcos.emulator import OPEN, WAIT_SYNC, ArcosEmulator
 
 H = bytes.fromhex
-
-
-class Clock:
-    def __init__(self, t: float = 1000.0) -> None:
-        self.t = t
-
-    def __call__(self) -> float:
-        return self.t
-
-
-def arcos_checksum(body: bytes) -> int:
-    """arcos.md §2.2 written out again, independently of the protocol module."""
-    c = 0
-    for i in range(0, len(body) - 1, 2):
-        c = (c + (body[i] << 8 | body[i + 1])) & 0xFFFF
-    if len(body) % 2:
-        c ^= body[-1]
-    return c
-
-
-def packets(out: list[bytes]) -> list[p.Packet]:
-    parser = p.PacketParser()
-    found = [pk for chunk in out for pk in parser.feed(chunk)]
-    assert parser.bad_packets == 0
-    return found
-
-
-def sips(out: list[bytes]) -> list[p.Sip]:
-    return [p.decode_sip(pk.payload, pk.type) for pk in packets(out) if pk.type in p.SIP_TYPES]
-
-
-def opened(clock: Clock, **kwargs: object) -> ArcosEmulator:
-    emu = ArcosEmulator(clock=clock, **kwargs)  # type: ignore[arg-type]
-    for cmd in (0, 1, 2):
-        emu.receive(p.encode_command(cmd))
-    emu.receive(p.encode_command(p.Cmd.OPEN, 1))
-    assert emu.state == OPEN
-    return emu
-
-
-def run_until(emu: ArcosEmulator, clock: Clock, t_end: float, dt: float = 0.1) -> list[bytes]:
-    out: list[bytes] = []
-    while clock.t < t_end - 1e-9:
-        clock.t = min(t_end, clock.t + dt)
-        out += emu.step()
-    return out
-
-
-def send(emu: ArcosEmulator, cmd: int, arg: p.CommandArg = None) -> list[bytes]:
-    return emu.receive(p.encode_command(cmd, arg))
 
 
 # -- handshake (arcos.md §4.2) -------------------------------------------------------------------
@@ -226,174 +179,6 @@ def test_p3at_subclass_uses_its_dist_factor() -> None:
     assert emu.sip().x == 2000  # 930 mm / 0.465
 
 
-# -- motion (arcos.md §5) -------------------------------------------------------------------------
-
-
-def drive(emu: ArcosEmulator, clock: Clock, t_end: float) -> list[bytes]:
-    """Run to ``t_end`` with a PULSE every 0.4 s, as a client keeps the watchdog fed."""
-    out: list[bytes] = []
-    while clock.t < t_end - 1e-9:
-        out += run_until(emu, clock, min(t_end, clock.t + 0.4))
-        out += send(emu, p.Cmd.PULSE)
-    return out
-
-
-def test_vel_ramps_at_the_configured_accel() -> None:
-    clock = Clock()
-    emu = opened(clock)
-    send(emu, p.Cmd.ENABLE, 1)
-    t0 = clock.t
-    assert emu.receive(H("FAFB060B3B2C01373C")) == []  # VEL 300 (arcos.md §2.6)
-    a = 0.3  # default SETA, m/s²
-    for t in (0.2, 0.6, 0.8):
-        drive(emu, clock, t0 + t)
-        assert emu.motion.x_m == pytest.approx(0.5 * a * t * t, abs=1e-9)
-        assert emu.sip().x == round(500.0 * a * t * t)
-    drive(emu, clock, t0 + 2.0)
-    assert emu.motion.x_m == pytest.approx(0.15 + 0.3 * 1.0, abs=1e-9)  # 1 s ramp + 1 s cruise
-    sip = emu.sip()
-    assert (sip.lvel, sip.rvel, sip.type) == (300, 300, 0x33)
-    emu.receive(H("FAFB060B1B2C01371C"))  # VEL -300: decel 0.6 to 0, then accel 0.3
-    drive(emu, clock, t0 + 2.5)
-    assert emu.motion.v_m_s == pytest.approx(0.0, abs=1e-12)
-    assert emu.motion.x_m == pytest.approx(0.45 + 0.3**2 / (2 * 0.6), abs=1e-9)
-    drive(emu, clock, t0 + 3.0)
-    assert emu.motion.v_m_s == pytest.approx(-0.15, abs=1e-12)
-
-
-def test_setv_seta_limit_and_ramp() -> None:
-    clock = Clock()
-    emu = opened(clock)
-    send(emu, p.Cmd.ENABLE, 1)
-    send(emu, p.Cmd.SETV, 200)
-    send(emu, p.Cmd.SETA, 500)
-    send(emu, p.Cmd.SETA, -250)  # negative: decel
-    t0 = clock.t
-    send(emu, p.Cmd.VEL, 1000)
-    drive(emu, clock, t0 + 1.0)
-    assert emu.motion.v_m_s == pytest.approx(0.2)  # SETV caps VEL
-    assert emu.motion.x_m == pytest.approx(0.2**2 / (2 * 0.5) + 0.2 * 0.6, abs=1e-9)
-    send(emu, p.Cmd.STOP)
-    drive(emu, clock, t0 + 1.4)
-    assert emu.motion.v_m_s == pytest.approx(0.2 - 0.25 * 0.4, abs=1e-9)
-    send(emu, p.Cmd.VEL, 5000)
-    send(emu, p.Cmd.SETV, 5000)  # clamped to the 700 mm/s top speed
-    cfg = p.decode_config(packets(send(emu, p.Cmd.CONFIG, 1))[0].payload)
-    assert (cfg.trans_vel_max, cfg.trans_accel, cfg.trans_decel) == (700, 500, 250)
-
-
-def test_rvel_turns_at_the_rot_accel() -> None:
-    clock = Clock()
-    emu = opened(clock)
-    send(emu, p.Cmd.ENABLE, 1)
-    t0 = clock.t
-    send(emu, p.Cmd.RVEL, 30)
-    drive(emu, clock, t0 + 1.0)
-    # 100 deg/s² for 0.3 s, then 30 deg/s for 0.7 s
-    assert math.degrees(emu.motion.heading_rad) == pytest.approx(4.5 + 21.0, abs=1e-9)
-    sip = emu.sip()
-    assert sip.rotvel == 300
-    assert sip.th == round(25.5 / 360.0 * 4096)
-    wheel = math.radians(30.0) / 0.0034  # §10.3: L/R = v ∓ ω/DiffConv
-    assert (sip.lvel, sip.rvel) == (round(-wheel), round(wheel))
-    assert emu.receive(H("FAFB06151B0A001F1B")) == []  # RVEL -10 (arcos.md §2.6)
-    drive(emu, clock, t0 + 2.0)
-    assert emu.sip().rotvel == -100
-
-
-@pytest.mark.parametrize(
-    ("wire", "left", "right"),
-    [("FAFB06203BF60A1645", 200, -200), ("FAFB06201BF6091624", -200, 200)],
-)
-def test_vel2_examples_set_the_wheel_speeds(wire: str, left: int, right: int) -> None:
-    clock = Clock()
-    emu = opened(clock)
-    send(emu, p.Cmd.ENABLE, 1)
-    emu.receive(H(wire))
-    drive(emu, clock, clock.t + 1.0)
-    sip = emu.sip()
-    assert (sip.lvel, sip.rvel) == (left, right)
-    # ω = (R − L)/2 · DiffConv rad/s; AMRISim measured −38 deg/s for the first example
-    omega = (right - left) / 2 * 0.0034
-    assert sip.rotvel == round(math.degrees(omega) * 10)
-    assert emu.motion.v_m_s == 0.0
-
-
-def test_motion_is_ignored_while_disabled() -> None:
-    clock = Clock()
-    emu = opened(clock)
-    send(emu, p.Cmd.VEL, 300)
-    send(emu, p.Cmd.RVEL, 20)
-    drive(emu, clock, clock.t + 1.0)
-    assert not emu.motion.moving and emu.stats["motion_ignored"] == 2
-    send(emu, p.Cmd.ENABLE, 1)
-    assert sips(drive(emu, clock, clock.t + 0.2))[-1].flags & 1
-    send(emu, p.Cmd.VEL, 300)
-    drive(emu, clock, clock.t + 0.5)
-    assert emu.motion.v_m_s > 0.1
-    send(emu, p.Cmd.ENABLE, 0)
-    drive(emu, clock, clock.t + 1.0)
-    assert not emu.motion.moving and not emu.sip().flags & 1
-
-
-def test_watchdog_zeroes_velocity_two_seconds_after_the_last_packet() -> None:
-    clock = Clock()
-    emu = opened(clock)
-    send(emu, p.Cmd.ENABLE, 1)
-    send(emu, p.Cmd.VEL, 300)
-    drive(emu, clock, clock.t + 1.5)
-    t_last = clock.t
-    send(emu, p.Cmd.PULSE)  # the last packet
-    run_until(emu, clock, t_last + 1.99)
-    assert emu.motion.v_target == 0.3 and emu.motion.v_m_s == pytest.approx(0.3)
-    run_until(emu, clock, t_last + 2.2)
-    assert emu.motion.v_target == 0.0
-    assert emu.motion.v_m_s == pytest.approx(0.3 - 0.6 * 0.2, abs=1e-9)  # braking since t+2.0
-    run_until(emu, clock, t_last + 3.0)
-    assert not emu.motion.moving
-    assert emu.stats["watchdog_trips"] == 1
-    assert emu.sip().flags & 1  # the motors stay enabled
-    send(emu, p.Cmd.VEL, 200)
-    drive(emu, clock, clock.t + 1.0)
-    assert emu.motion.v_m_s == pytest.approx(0.2)
-
-
-def test_estop_brakes_hard_and_ignores_motion_until_stopped() -> None:
-    clock = Clock()
-    emu = opened(clock)
-    send(emu, p.Cmd.ENABLE, 1)
-    send(emu, p.Cmd.VEL, 600)
-    drive(emu, clock, clock.t + 2.5)
-    assert emu.motion.v_m_s == pytest.approx(0.6)
-    assert emu.receive(H("FAFB03370037")) == []  # E-STOP
-    drive(emu, clock, clock.t + 0.2)
-    send(emu, p.Cmd.VEL, 600)  # ignored while braking
-    drive(emu, clock, clock.t + 0.45)
-    assert emu.motion.v_m_s == 0.0  # 0.6 m/s at the 1 m/s² top decel: 0.6 s
-    assert emu.stats["motion_ignored"] == 1
-    send(emu, p.Cmd.VEL, 100)
-    drive(emu, clock, clock.t + 1.0)
-    assert emu.motion.v_m_s == pytest.approx(0.1)
-
-
-def test_move_head_dhead_and_seto() -> None:
-    clock = Clock()
-    emu = opened(clock)
-    send(emu, p.Cmd.ENABLE, 1)
-    emu.receive(H("FAFB06083BE803F03E"))  # MOVE 1000
-    drive(emu, clock, clock.t + 6.0)
-    assert emu.motion.x_m == pytest.approx(1.0, abs=0.002) and not emu.motion.moving
-    emu.receive(H("FAFB060C3B5A00663B"))  # HEAD 90
-    drive(emu, clock, clock.t + 4.0)
-    assert math.degrees(emu.motion.heading_rad) == pytest.approx(90.0, abs=0.3)
-    emu.receive(H("FAFB060D1B2D003A1B"))  # DHEAD -45
-    drive(emu, clock, clock.t + 4.0)
-    assert math.degrees(emu.motion.heading_rad) == pytest.approx(45.0, abs=0.3)
-    assert not emu.motion.moving
-    emu.receive(H("FAFB03070007"))  # SETO
-    assert (emu.sip().x, emu.sip().y, emu.sip().th) == (0, 0, 0)
-
-
 def test_encoder_packets_follow_each_sip() -> None:
     clock = Clock()
     emu = opened(clock)
@@ -476,3 +261,50 @@ def test_partial_packet_times_out() -> None:
     clock.t += 0.1
     emu.step()
     assert emu.receive(H("FAFB03000000")) == [H("FAFB03000000")]
+
+
+def test_a_session_left_open_recovers_the_aria_way() -> None:
+    """arcos.md §4.1: SYNC0 to an open robot gets SIPs, so ARIA sends CLOSE 1 and resyncs."""
+    clock = Clock()
+    emu = opened(clock)
+    assert send(emu, 0) == []  # PULSE, not SYNC0: no echo
+    assert len(sips(run_until(emu, clock, clock.t + 0.1))) == 1
+    assert emu.receive(H("FAFB06023B0100033B")) == []  # CLOSE 1
+    assert emu.receive(H("FAFB03000000")) == [H("FAFB03000000")]
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    st.lists(
+        st.one_of(
+            st.binary(max_size=40),
+            st.tuples(st.integers(0, 255), st.integers(-0xFFFF, 0xFFFF)).map(
+                lambda c: p.encode_command(*c)
+            ),
+            st.tuples(st.integers(0, 255), st.binary(max_size=20)).map(
+                lambda c: p.encode_command(*c)
+            ),
+        ),
+        max_size=40,
+    ),
+    st.floats(0.0, 0.5),
+)
+def test_any_input_is_survived(chunks: list[bytes], dt: float) -> None:
+    """Fuzz: whatever arrives, the emulator never raises and only emits valid packets."""
+    clock = Clock()
+    emu = opened(clock)
+    send(emu, p.Cmd.ENABLE, 1)
+    out: list[bytes] = []
+    for chunk in chunks:
+        out += emu.receive(chunk)
+        clock.t += dt
+        out += emu.step()
+    for pk in packets(out):
+        assert len(pk.raw) <= 200
+        if pk.type in p.SIP_TYPES:
+            sip = p.decode_sip(pk.payload, pk.type)
+            assert 0 <= sip.x < 0x8000 and -2048 <= sip.th <= 2047
+    m = emu.motion
+    assert all(math.isfinite(v) for v in (m.x_m, m.y_m, m.heading_rad, m.v_m_s, m.omega_rad_s))
+    assert abs(m.v_m_s) <= m.limits.v_top_m_s + 1e-9
+    assert abs(m.omega_rad_s) <= m.limits.omega_top_rad_s + 1e-9

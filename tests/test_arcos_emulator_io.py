@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 import serial
@@ -64,7 +65,7 @@ def handshake(write: Callable[[bytes], object], recv: Callable[[], bytes]) -> p.
     reply = None
     for n, pkt in enumerate(SYNC):
         write(pkt)
-        (reply,) = read_until(recv, parser, 1, lambda t, n=n: t == n)
+        (reply,) = read_until(recv, parser, 1, n.__eq__)
     write(p.encode_command(p.Cmd.OPEN, 1))
     assert reply is not None
     return reply
@@ -87,6 +88,7 @@ def test_tcp_server_handshake_sips_and_one_client_at_a_time() -> None:
         with socket.create_connection(("127.0.0.1", server.port), timeout=2) as sock:
             handshake(sock.sendall, sock_recv(sock))  # a new client starts from SYNC0
             wait_for(lambda: server.emulator.state == OPEN, "the second session")
+        assert server.errors == 0
 
 
 def test_tcp_drop_connection_and_silence() -> None:
@@ -126,6 +128,7 @@ def test_pty_server_acts_like_a_serial_cable() -> None:
         port.write(p.encode_command(p.Cmd.CLOSE, 1))
         wait_for(lambda: server.emulator.state == WAIT_SYNC, "CLOSE")
         port.close()
+        assert server.errors == 0 and server.bytes_in > 0
 
 
 def start_cli(*args: str) -> tuple[subprocess.Popen[str], str]:
@@ -157,17 +160,20 @@ def test_cli_tcp_serves_and_exits_cleanly(sig: signal.Signals) -> None:
             proc.wait()
 
 
-def test_cli_pty_prints_the_slave_path() -> None:
-    proc, path = start_cli("--pty", "--sonar")
+def test_cli_pty_prints_the_slave_path(tmp_path: Path) -> None:
+    link = tmp_path / "p3at"
+    proc, path = start_cli("--pty", "--sonar", "--link", str(link))
     try:
         assert path.startswith("/dev/") and os.path.exists(path)
-        port = serial.serial_for_url(path, baudrate=9600, timeout=0.1)
+        assert os.path.realpath(link) == os.path.realpath(path)
+        port = serial.serial_for_url(str(link), baudrate=9600, timeout=0.1)
         handshake(port.write, lambda: port.read(4096))
-        (sip,) = read_until(lambda: port.read(4096), p.PacketParser(), 1, lambda t: t == 0x32)
+        sip = read_until(lambda: port.read(4096), p.PacketParser(), 1, lambda t: t == 0x32)[0]
         assert len(sip.raw) == 89  # sonar on
         port.close()
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=10) == 0
+        assert not link.is_symlink()  # removed on exit
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -7,8 +7,8 @@ from hypothesis import strategies as st
 
 from drivers.arcos.protocol import Packet, PacketParser, checksum, encode_packet
 
-settings.register_profile("arcos", max_examples=300, deadline=None)
-settings.load_profile("arcos")
+# per test, not a loaded profile: a profile would change every other file's hypothesis settings
+PROPS = settings(max_examples=300, deadline=None)
 
 packets = st.builds(
     encode_packet, st.integers(0, 255), st.binary(min_size=0, max_size=60)
@@ -65,6 +65,7 @@ def valid(packet: Packet) -> bool:
     )
 
 
+@PROPS
 @given(st.binary(max_size=2000), st.lists(st.integers(0, 4000), max_size=20))
 def test_random_bytes_never_raise_and_account_for_every_byte(data: bytes, cuts: list[int]) -> None:
     out, parser = feed_in_chunks(data, cuts)
@@ -75,6 +76,7 @@ def test_random_bytes_never_raise_and_account_for_every_byte(data: bytes, cuts: 
     assert sum(len(p.raw) for p in out) + parser.skipped_bytes == len(data)
 
 
+@PROPS
 @given(st.lists(st.one_of(packets, garbage), max_size=12), st.lists(st.integers(), max_size=30))
 def test_split_points_do_not_change_the_result(parts: list[bytes], cuts: list[int]) -> None:
     data = b"".join(parts)
@@ -85,6 +87,7 @@ def test_split_points_do_not_change_the_result(parts: list[bytes], cuts: list[in
     assert [p for i in range(len(data)) for p in one_by_one.feed(data[i : i + 1])] == whole
 
 
+@PROPS
 @given(garbage, st.lists(packets, min_size=1, max_size=5), st.lists(st.integers(), max_size=8))
 def test_valid_packets_after_garbage_are_never_lost(
     junk: bytes, good: list[bytes], cuts: list[int]
@@ -95,12 +98,14 @@ def test_valid_packets_after_garbage_are_never_lost(
     assert [p.raw for p in out[len(out) - len(good) :]] == good
 
 
+@PROPS
 @given(st.lists(packets, min_size=1, max_size=5), st.integers(1, 3))
 def test_fa_fa_fb_prefix(good: list[bytes], extra_fa: int) -> None:
     out = PacketParser().feed(b"\xfa" * extra_fa + b"".join(good))
     assert [p.raw for p in out] == good
 
 
+@PROPS
 @given(
     st.lists(st.tuples(packets, st.booleans(), st.integers(1, 0xFFFF)), min_size=1, max_size=8),
     st.lists(st.integers(), max_size=10),
@@ -123,6 +128,7 @@ def test_corrupted_checksums_drop_only_their_packet(
     assert parser.bad_packets >= sum(1 for _, corrupt, _ in items if corrupt)
 
 
+@PROPS
 @given(packets, st.data(), st.lists(packets, min_size=1, max_size=4))
 def test_truncated_packet_then_valid_ones(first: bytes, data: st.DataObject, good: list) -> None:
     cut = data.draw(st.integers(1, len(first) - 1))
@@ -154,3 +160,13 @@ def test_corrupt_packet_hiding_a_valid_one() -> None:
     parser = PacketParser()
     assert [p.raw for p in parser.feed(bytes(outer))] == [inner]
     assert parser.bad_packets == 1
+
+
+def test_overlapping_frame_detects_the_one_real_ambiguity() -> None:
+    # a truncated "FA FB 03 FA 00 | FA" whose missing last byte equals the next packet's FA:
+    # the bytes form a valid frame, so the next packet cannot be kept (the assume() above)
+    good = encode_packet(0, b"")
+    stream = encode_packet(0xFA, b"")[:5] + good
+    assert overlapping_frame(stream, 5)
+    assert [p.raw for p in PacketParser().feed(stream)] == [stream[:6]]
+    assert not overlapping_frame(b"\x00\x12\x34" + good, 3)

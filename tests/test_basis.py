@@ -60,3 +60,15 @@ def test_peak_value_and_float64() -> None:
 def test_rejects_bad_arguments(means: list, sigma2: float) -> None:
     with pytest.raises(ValueError):
         GaussianBasis(means, sigma2)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 4))
+def test_weighted_sum_equals_K_transpose_W(seed: int, c: int) -> None:
+    rng = np.random.default_rng(seed)
+    irregular = GaussianBasis(rng.uniform(0, 5, (9, 2)), 0.4)
+    for b in (GaussianBasis.grid(LAB, 8, 8, 0.7), GaussianBasis.grid(LAB, 3, 5, 0.2), irregular):
+        q = rng.uniform(-1, 7, (40, 2))
+        W = rng.normal(size=(40, c))
+        ref = direct_K(b.means, b.sigma2, q).T @ W
+        assert np.allclose(b.weighted_sum(q[:, 0], q[:, 1], W), ref, rtol=1e-12, atol=1e-14)

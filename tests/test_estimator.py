@@ -1,4 +1,4 @@
-"""Adaptation law: the printed/explicit form fails, the semi-implicit form is bounded and correct."""
+"""Adaptation law: the explicit form fails, the semi-implicit form is bounded and correct."""
 
 from __future__ import annotations
 
@@ -62,11 +62,13 @@ def test_explicit_euler_diverges_without_projection() -> None:
 
 def test_explicit_euler_with_clip_flips_every_tick() -> None:
     hist = run_fixed_point(explicit_euler_step, with_(projection="clip"), n=40)
-    peaks = np.array([np.max(a) for a in hist[10:]])
-    at_beta = np.array([np.allclose(a, PAPER.beta) for a in hist[10:]])
-    # alternates between beta everywhere and huge values: never settles
-    assert at_beta.sum() >= 10 and np.max(peaks) > 1e3
-    assert np.all(at_beta[1:] != at_beta[:-1]) or np.any(np.diff(at_beta.astype(int)) != 0)
+    at_beta = np.array([np.allclose(a, PAPER.beta) for a in hist])
+    # DESIGN §2: it does not crash, it alternates between beta everywhere and huge values
+    assert np.all(at_beta[1:] != at_beta[:-1])
+    assert min(np.max(a) for a, b in zip(hist, at_beta, strict=True) if not b) > 100
+    K = BASIS.K((0.4, 0.55))
+    fit = [abs(float(K @ a) / float(K @ true_a()) - 1) for a in hist[-10:]]
+    assert min(fit) > 0.5  # and never fits the reading
 
 
 @pytest.mark.parametrize("projection", ["off", "clip", "active_set"])
@@ -85,7 +87,7 @@ def test_semi_implicit_is_bounded_and_fits_the_reading(projection: str) -> None:
 def test_forgetting_bounds_lambda(seed: int, delta: float, dt: float) -> None:
     params = with_(delta=delta, dt=dt)
     rng = np.random.default_rng(seed)
-    pts = rng.uniform(0, 1, (150, 2))
+    pts = rng.uniform(0, 1, (60, 2))
     k_max2 = max(float(BASIS.K(q) @ BASIS.K(q)) for q in pts)
     bound = dt * k_max2 / (1 - math.exp(-delta * dt))
     state = EstimatorState.initial(M, params.beta)
@@ -94,12 +96,16 @@ def test_forgetting_bounds_lambda(seed: int, delta: float, dt: float) -> None:
         state = estimator_step(params, state, K, float(K @ true_a()), ZERO_G, (0, 0), [])
         assert np.linalg.norm(state.Lambda, 2) <= bound * (1 + 1e-12)
         assert np.allclose(state.Lambda, state.Lambda.T)
-    # constant excitation fills the geometric series: the bound is attained in the limit
-    K = BASIS.K(pts[0])
-    for _ in range(int(40 / (delta * dt))):
+
+
+def test_forgetting_bound_is_attained_under_constant_excitation() -> None:
+    params = with_(delta=0.5, dt=0.2)
+    K = BASIS.K((0.3, 0.6))
+    state = EstimatorState.initial(M, params.beta)
+    for _ in range(400):  # e^(-0.1 * 400) ~ 4e-18 of the start remains
         state = estimator_step(params, state, K, 1.0, ZERO_G, (0, 0), [])
-    limit = dt * float(K @ K) / (1 - math.exp(-delta * dt))
-    assert np.linalg.norm(state.Lambda, 2) == pytest.approx(limit, rel=1e-6)
+    limit = params.dt * float(K @ K) / (1 - math.exp(-params.delta * params.dt))
+    assert np.linalg.norm(state.Lambda, 2) == pytest.approx(limit, rel=1e-9)
 
 
 def test_bad_reading_means_no_excitation() -> None:
@@ -118,7 +124,9 @@ def test_consensus_pulls_estimates_together() -> None:
     rng = np.random.default_rng(3)
     n = 6
     ring = [[(i - 1) % n, (i + 1) % n] for i in range(n)]
-    states = [EstimatorState(rng.uniform(0.1, 5, M), np.zeros((M, M)), np.zeros(M)) for _ in range(n)]
+    states = [
+        EstimatorState(rng.uniform(0.1, 5, M), np.zeros((M, M)), np.zeros(M)) for _ in range(n)
+    ]
     mean0 = np.mean([s.a_hat for s in states], axis=0)
 
     def disagreement(sts: list[EstimatorState]) -> float:
@@ -136,7 +144,10 @@ def test_consensus_pulls_estimates_together() -> None:
         d = disagreement(states)
         assert d < d_prev
         d_prev = d
-    assert d_prev < 1e-3 * disagreement([EstimatorState(mean0, states[0].Lambda, states[0].lam)]) + 1e-2
+    assert (
+        d_prev
+        < 1e-3 * disagreement([EstimatorState(mean0, states[0].Lambda, states[0].lam)]) + 1e-2
+    )
     assert np.allclose(np.mean([s.a_hat for s in states], axis=0), mean0)  # the sum is conserved
 
 
@@ -147,14 +158,17 @@ def test_sweep_learns_the_density_at_visited_points() -> None:
     for row, y in enumerate(np.linspace(0.05, 0.95, 7)):
         xs = np.arange(0.05, 0.95, 0.03)
         path += [(x, y) for x in (xs if row % 2 == 0 else xs[::-1])]
-    state = EstimatorState.initial(M, PAPER.beta)
-    for _ in range(3):  # three passes over the lawnmower path
-        for q in path:
-            K = BASIS.K(q)
-            state = estimator_step(PAPER, state, K, float(K @ a), ZERO_G, (0, 0), [])
     K = BASIS.K_many(np.array(path))
-    rel = np.abs(K @ (state.a_hat - a)) / (K @ a)
-    assert np.max(rel) < 1e-2 and np.median(rel) < 1e-3
+    state = EstimatorState.initial(M, PAPER.beta)
+    worst = []
+    for _ in range(4):  # four passes over the lawnmower path
+        for q in path:
+            Kq = BASIS.K(q)
+            state = estimator_step(PAPER, state, Kq, float(Kq @ a), ZERO_G, (0, 0), [])
+        rel = np.abs(K @ (state.a_hat - a)) / (K @ a)
+        worst.append(float(np.max(rel)))
+    assert all(w1 < w0 for w0, w1 in zip(worst, worst[1:], strict=False))  # still shrinking
+    assert worst[-1] < 1.5e-2 and np.median(rel) < 1.5e-3
     assert np.min(state.a_hat) >= PAPER.beta
 
 

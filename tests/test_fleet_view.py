@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 
 import numpy as np
 import pytest
@@ -105,20 +106,23 @@ def test_lost_robots_stay_marked_and_rejoin_with_a_fresh_seq() -> None:
     assert (row(view, "r2").status, row(view, "r2").mode) == ("ok", "paused")
     view.on_liveliness(alive_key(FLEET, "r3"), True)
     assert row(view, "r3").status == "joining"
+    view.expect(["r1", "r4"])  # the roster of a fleet file
+    assert row(view, "r4").status == "missing" and row(view, "r1").status == "ok"
 
 
 def test_bad_payloads_are_counted_not_raised() -> None:
     clock = FakeClock()
     view = FleetView(FLEET, clock=clock)
-    feed(view, clock, state("r1", 5))
     key = state_key(FLEET, "r1")
+    view.on_state(key, encode_state(FLEET, state("r1", 9, a_hat=(1.0,), pose=(math.nan, 0, 0))))
+    feed(view, clock, state("r1", 5))  # a bad first payload does not fix m = 1
     view.on_state(key, b"{not json")
     view.on_state(key, encode_state(FLEET, state("r1", 4)))  # seq going back
     view.on_state(key, encode_state(FLEET, state("r1", 6, a_hat=(1.0,))))  # wrong length
     view.on_state(state_key(FLEET, "r9"), encode_state(FLEET, state("r1", 7)))  # spoofed key
     view.on_state(key, encode_state("other", state("r1", 8)))
     snap = view.snapshot()
-    assert snap.rejected == {"json": 1, "seq": 1, "length": 1, "key": 1, "fleet": 1}
+    assert snap.rejected == {"nonfinite": 1, "json": 1, "seq": 1, "length": 1, "key": 1, "fleet": 1}
     assert [r.seq for r in snap.robots] == [5]
 
 
@@ -237,3 +241,50 @@ def test_attach_feeds_a_view_from_a_bus() -> None:
         assert view.alive_robots() == ["r1"] and row(view, "r1").status == "ok"
     assert row(view, "r1").status == "lost"
     assert view.snapshot().rho_bar is None  # nobody left to average over
+
+
+def test_ops_config_from_fleet_and_robot_files(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import argparse
+
+    from runtime.config import ConfigError
+    from tools.ops_bus import load_ops_config
+
+    fleet_file = tmp_path / "fleet.yaml"
+    fleet_file.write_text(
+        json.dumps(
+            {
+                "fleet": "lab",
+                "coverage": COVERAGE,
+                "bus": {"connect": ["tcp/10.0.0.1:7447"]},
+                "robots": {"a": {"bus": {"listen": ["tcp/0.0.0.0:7451"]}}, "b": {}},
+            }
+        )
+    )
+    robot_file = tmp_path / "robot.yaml"
+    robot_file.write_text(json.dumps({"fleet": "lab", "robot": {"id": "a"}}))
+
+    def ns(**kw: object) -> argparse.Namespace:
+        base = dict(config=None, fleet=None, connect=[], listen=[], zenoh_config=None)
+        return argparse.Namespace(**{**base, **kw})
+
+    cfg = load_ops_config(ns(config=str(fleet_file)))
+    assert cfg.fleet == "lab" and cfg.roster == ("a", "b")
+    assert cfg.connect == ("tcp/10.0.0.1:7447", "tcp/127.0.0.1:7451")
+    assert cfg.coverage_params().basis.m == 4
+    cfg = load_ops_config(ns(config=str(robot_file), fleet="other", connect=["tcp/127.0.0.1:9"]))
+    assert (cfg.fleet, cfg.roster, cfg.connect) == ("other", (), ("tcp/127.0.0.1:9",))
+    assert load_ops_config(ns()).connect == ("tcp/127.0.0.1:7447",) and cfg.coverage is None
+    with pytest.raises(ConfigError, match="zenoh-config"):
+        load_ops_config(ns(zenoh_config=str(tmp_path / "nope.json5")))
+
+
+def test_a_bad_config_exits_2_before_any_session(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from tools.cli import main
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(json.dumps({"coverage": {**COVERAGE, "region": [[0, 0], [1, 1], [1, 0]]}}))
+    for argv in (["monitor", "--once"], ["fleet", "estop"], ["record", "--out", "x.mcap"]):
+        with pytest.raises(SystemExit) as exc:
+            main([*argv, "--config", str(bad), "--connect", "tcp/127.0.0.1:9"])
+        assert exc.value.code == 2
+        assert "coverage.region" in capsys.readouterr().err

@@ -176,3 +176,14 @@ def test_partition_tiles_the_region() -> None:
     assert sum(polygon_area(c) for c in cells) == pytest.approx(LAB.area, rel=1e-12)
     for c, p in zip(cells, pts, strict=True):
         assert Polygon(c).contains(shapely.Point(p))
+
+
+def test_non_finite_peer_is_ignored() -> None:
+    cell, nb = voronoi_cell(SQUARE, (0.3, 0.3), {"bad": (math.nan, 0.5), "ok": (0.7, 0.3)})
+    assert nb == ["ok"]
+    assert polygon_area(cell) == pytest.approx(0.5)
+
+
+def test_closed_ring_gets_a_hint() -> None:
+    with pytest.raises(ConfigError, match="do not repeat the first point"):
+        Region.from_points([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]])

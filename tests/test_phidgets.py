@@ -11,13 +11,15 @@ import pytest
 from drivers.base import DriverTimeout, DriverUnavailable
 from drivers.phidgets import PhidgetsLight, lux_from_volts
 
-PhidgetException = pytest.importorskip("Phidget22.PhidgetException").PhidgetException
+pytest.importorskip("Phidget22")
+from Phidget22.ErrorCode import ErrorCode  # noqa: E402  (after the skip check)
+from Phidget22.PhidgetException import PhidgetException  # noqa: E402
 
 
 class FakePhidgetError(PhidgetException):
     """A PhidgetException that does not need the native library to be built."""
 
-    def __init__(self, code: int) -> None:
+    def __init__(self, code: ErrorCode) -> None:
         Exception.__init__(self, code)
         self.code = code
         self.description = "Timed Out"
@@ -53,7 +55,7 @@ class FakeChannel:
     def openWaitForAttachment(self, timeout_ms: int) -> None:
         self.calls.append(("openWaitForAttachment", timeout_ms))
         if not self.attach_ok:
-            raise FakePhidgetError(3)
+            raise FakePhidgetError(ErrorCode.EPHIDGET_TIMEOUT)
         self.handlers["Attach"](self)
 
     def getVoltage(self) -> float:
@@ -100,6 +102,8 @@ def test_1127_voltage_input_on_vint_port() -> None:
     names = [c[0] for c in ch.calls]
     assert names.index("setSensorType") > names.index("openWaitForAttachment")
     assert ("setSensorType", 11270) in ch.calls
+    assert ("setVoltageChangeTrigger", 0.0) in ch.calls  # report even when the light is steady
+    assert ("setSensorValueChangeTrigger", 0.0) in ch.calls
     with pytest.raises(DriverTimeout, match="stale"):
         sensor.read()  # attached but nothing measured yet
     ch.volts = 2.5
@@ -137,6 +141,7 @@ def test_lux1000_light_sensor_channel() -> None:
     ch = made[0]
     assert ch.class_name == "LightSensor"
     assert ("setIsHubPortDevice", True) not in ch.calls  # a VINT device, not the port itself
+    assert ("setIlluminanceChangeTrigger", 0.0) in ch.calls
     ch.fire("IlluminanceChange", 321.5)
     assert sensor.read().lux == 321.5
     clock.t += 1.01
@@ -221,3 +226,20 @@ def test_real_library_without_a_device_times_out() -> None:
     with pytest.raises(DriverTimeout, match="no Phidgets light sensor"):
         sensor.open()
     assert not sensor.is_open
+
+
+def test_a_bad_address_is_unavailable_and_releases_the_channel() -> None:
+    made: list[FakeChannel] = []
+
+    class BadPort(FakeChannel):
+        def setHubPort(self, port: int) -> None:
+            raise FakePhidgetError(ErrorCode.EPHIDGET_INVALIDARG)
+
+    def factory(class_name: str) -> FakeChannel:
+        made.append(BadPort(class_name))
+        return made[-1]
+
+    sensor = PhidgetsLight(model="1127", hub_port=99, channel_factory=factory)
+    with pytest.raises(DriverUnavailable, match="hub port 99"):
+        sensor.open()
+    assert made[0].closed and not sensor.is_open

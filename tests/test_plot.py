@@ -155,6 +155,21 @@ def test_lowpass_on_short_series_does_not_fail(n: int) -> None:
     assert y.shape == (n,) and (n < 2 or np.isfinite(y).all())
 
 
+def test_samples_before_the_whole_fleet_reported_are_trimmed() -> None:
+    from tools.plot import trim_to_full_fleet
+
+    params = CoverageParams.from_config(COVERAGE)
+    kw = dict(region=params.region.vertices, means=params.basis.means, sigma2=params.basis.sigma2)
+    states = synthetic_states(params.basis.m, 3.0)
+    late = [(t + 0.25, m) if m.robot == "r4" else (t, m) for t, m in states]  # r4 heard later
+    trace = RunTrace.from_states(late, **kw)
+    assert np.isnan(trace.positions[0, 3]).all()
+    T = len(trace.t)
+    trimmed = trim_to_full_fleet(trace)
+    assert np.isfinite(trimmed.positions).all() and len(trimmed.t) == T - 3
+    assert trimmed.a_hat.shape[0] == trimmed.rho_bar.shape[0] == T - 3
+
+
 def test_truth_switches_move_onto_the_recording_clock() -> None:
     from runtime.truth import TrueDensity
     from tools.plot import shifted_switches

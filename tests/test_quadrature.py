@@ -61,7 +61,8 @@ def test_exact_for_polynomials_up_to_degree(seed: int, order: int) -> None:
         b = degree - a  # the hardest monomials: top total degree
         exact = monomial_integral(poly, a, b)
         got = float(polygon_integral(poly, lambda x, y, a=a, b=b: x**a * y**b, order=order))
-        assert got == pytest.approx(exact, rel=1e-10, abs=1e-12)
+        scale = float(np.max(np.abs(poly))) ** degree * Polygon(poly).area
+        assert got == pytest.approx(exact, rel=1e-10, abs=1e-12 * scale)
 
 
 def test_not_exact_beyond_degree() -> None:
@@ -93,6 +94,13 @@ def _reference_integrals(cell: np.ndarray, p: np.ndarray, a: np.ndarray) -> tupl
     mass = float(a @ K)
     centroid = p + np.array([a @ gx, a @ gy]) / mass
     return K, np.column_stack([gx, gy]), mass, centroid
+
+
+def test_fixed_order_five_is_accurate_on_small_cells() -> None:
+    cell, _ = voronoi_cell(SQUARE, (0.3, 0.3), {"x": (0.5, 0.35), "y": (0.25, 0.55)})
+    a = paper_a()
+    res = integrate_cell(cell, (0.3, 0.3), PAPER_BASIS, a, order=DEFAULT_ORDER)
+    assert np.hypot(*(res.centroid - _reference_integrals(cell, np.array([0.3, 0.3]), a)[3])) < 1e-8
 
 
 def test_high_order_reference_agrees_with_dblquad() -> None:
@@ -133,17 +141,32 @@ def test_centroid_error_on_random_voronoi_cells() -> None:
                 assert res.mass == pytest.approx(mass, rel=1e-7)
                 assert np.allclose(res.g, g, atol=2e-5 * np.max(np.abs(g)))
     assert len(errors) >= 200
-    # measured at order 5: median 1e-11, max 1.6e-8 (targets: median 1e-6, max 1e-4)
-    assert np.median(errors) <= 1e-9
-    assert np.max(errors) <= 1e-6
+    # measured: median 8e-12, max 1.3e-9 (targets: median 1e-6, max 1e-4)
+    assert np.median(errors) <= 1e-10
+    assert np.max(errors) <= 1e-8
     assert np.max(k_errors) <= 1e-6
+
+
+def test_large_cells_get_enough_points() -> None:
+    """Few robots mean big cells (several sigma across): the order grows with the cell."""
+    rng = np.random.default_rng(12)
+    a = paper_a(100.0)
+    worst = 0.0
+    for n in (1, 2, 3, 4):
+        for _ in range(5):
+            pts = rng.uniform(0.0, 1.0, (n, 2))
+            for cell, p in zip(voronoi_partition(SQUARE, pts), pts, strict=True):
+                centroid = _reference_integrals(cell, p, a)[3]
+                res = integrate_cell(cell, p, PAPER_BASIS, a)
+                worst = max(worst, float(np.hypot(*(res.centroid - centroid))))
+    assert worst < 1e-7  # measured 1.7e-8 (a cell of reach 1.5 sigma at order 5)
 
 
 def test_moments_are_consistent_and_outside_p_is_handled() -> None:
     a = paper_a()
     cell, _ = voronoi_cell(SQUARE, (0.3, 0.3), {"x": (0.7, 0.4), "y": (0.2, 0.8)})
     for p in (np.array([0.3, 0.3]), np.array([0.9, 0.9]), cell[0]):  # inside, outside, vertex
-        res = integrate_cell(cell, p, PAPER_BASIS, a, order=DEFAULT_ORDER)
+        res = integrate_cell(cell, p, PAPER_BASIS, a)
         K, g, mass, centroid = _reference_integrals(cell, p, a)
         assert res.mass == pytest.approx(float(a @ res.int_K), rel=1e-13)
         assert np.allclose(res.first_moment, res.mass * res.centroid, rtol=1e-12)

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import math
 import re
+import struct
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -96,6 +99,33 @@ def test_round_trip_through_our_reader_and_mcaps(tmp_path: Path) -> None:
     assert summary.statistics.message_count == len(sent)
 
 
+def test_commands_are_recorded_under_their_own_schema(tmp_path: Path) -> None:
+    from runtime.messages import CommandMsg, cmd_key, encode_command
+
+    path = tmp_path / "cmd.mcap"
+    with McapRecorder(path, fsync=False) as rec:
+        rec.write(1.0, cmd_key(FLEET), encode_command(FLEET, CommandMsg("estop", seq=7)))
+        rec.write(1.1, state_key(FLEET, "r1"), encode_state(FLEET, make_state("r1", 1)))
+    got = read_mcap(path).messages
+    assert [(m.schema, m.sequence) for m in got] == [("adacov/cmd/1", 7), ("adacov/state/1", 1)]
+    assert [s.robot for _, s in recorded_states(read_mcap(path))] == ["r1"]
+
+
+def test_a_rogue_first_payload_does_not_hide_the_fleet(tmp_path: Path) -> None:
+    path = tmp_path / "rogue.mcap"
+    key = state_key(FLEET, "r1")
+    with McapRecorder(path, fsync=False) as rec:
+        rec.write(0.5, key, encode_state(FLEET, make_state("r1", 99, m=1)).replace(b"r1", b"r9"))
+        rec.write(0.6, key, b"[1, 2")
+        for seq in range(3):
+            rec.write(1.0 + seq, key, encode_state(FLEET, make_state("r1", seq)))
+    assert [(s.robot, s.seq) for _, s in recorded_states(read_mcap(path))] == [
+        ("r1", 0),
+        ("r1", 1),
+        ("r1", 2),
+    ]
+
+
 def test_recorded_states_decode_back_to_the_messages(tmp_path: Path) -> None:
     path = tmp_path / "run.mcap"
     record(path, 5)
@@ -118,6 +148,38 @@ def test_a_file_cut_anywhere_reads_a_prefix_of_complete_messages(tmp_path: Path)
         for m in got.messages:
             json.loads(m.payload)  # no half-written payload gets through
     assert len(read_mcap(cut_path).messages) >= len(sent) - 1
+
+
+def test_a_cut_file_reads_like_mcaps_own_streaming_reader(tmp_path: Path) -> None:
+    import io
+
+    from mcap.exceptions import EndOfFile
+    from mcap.reader import NonSeekingReader
+
+    path = tmp_path / "run.mcap"
+    record(path, 8)
+    data = path.read_bytes()
+    for cut in range(200, len(data) - 200, 331):
+        theirs = []
+        with pytest.raises(
+            (EndOfFile, struct.error)
+        ):  # the library's streaming reader reaches the cut...
+            for _, channel, msg in NonSeekingReader(io.BytesIO(data[:cut])).iter_messages(
+                log_time_order=False
+            ):
+                theirs.append((channel.topic, bytes(msg.data)))
+        (tmp_path / "cut.mcap").write_bytes(data[:cut])
+        ours = [(m.key, m.payload) for m in read_mcap(tmp_path / "cut.mcap").messages]
+        # ...after the same messages, except that it may also hand out the one cut in half
+        assert ours == theirs or (ours == theirs[:-1] and not _is_json(theirs[-1][1]))
+
+
+def _is_json(payload: bytes) -> bool:
+    try:
+        json.loads(payload)
+    except ValueError:
+        return False
+    return True
 
 
 def test_the_unflushed_tail_is_never_older_than_flush_s(tmp_path: Path) -> None:
@@ -187,3 +249,73 @@ def test_encoded_states_conform_to_the_registered_schema() -> None:
     assert set(good) <= set(STATE_SCHEMA["properties"])  # every field is described
     for field, bad in (("pose", [1.0, 2.0]), ("seq", -1), ("mode", "flying"), ("robot", "a/b")):
         assert not conforms({**good, field: bad}, STATE_SCHEMA), field
+
+
+def _shoelace(points: tuple[tuple[float, float], ...]) -> float:
+    xs, ys = zip(*points, strict=True)
+    return 0.5 * sum(xs[i] * ys[i + 1] - xs[i + 1] * ys[i] for i in range(len(xs) - 1))
+
+
+def test_foxglove_scene_has_region_cells_robots_and_centroids() -> None:
+    from runtime.coverage.geometry import Region
+    from tools.foxglove_bridge import LOST, scene_entities
+
+    region = Region.from_points([[0, 0], [4, 0], [4, 3], [0, 3]])
+    states = {
+        "r1": replace(make_state("r1", 1), pose=(1.0, 1.0, 0.5), centroid=(1.2, 1.1)),
+        "r2": replace(make_state("r2", 1), pose=(3.0, 2.0, -1.0), mode="estop"),
+        "r3": replace(make_state("r3", 1), pose=(2.0, 2.5, 0.0)),
+    }
+    ents = {e.id: e for e in scene_entities(states, region, lost=frozenset({"r3"}))}
+    assert sorted(ents) == [
+        "cell/r1",
+        "cell/r2",
+        "centroid/r1",
+        "centroid/r2",
+        "region",
+        "robot/r1",
+        "robot/r2",
+        "robot/r3",
+    ]
+    assert _shoelace(ents["cell/r1"].points) + _shoelace(ents["cell/r2"].points) == pytest.approx(
+        12.0
+    )  # the live robots' cells tile the region; the lost one has none
+    assert ents["cell/r1"].points[0] == ents["cell/r1"].points[-1]  # closed outline
+    assert ents["robot/r1"].pose == (1.0, 1.0, 0.5) and ents["centroid/r1"].pose[:2] == (1.2, 1.1)
+    assert ents["robot/r2"].color[0] > 0.8 and "estop" in ents["robot/r2"].text
+    assert ents["robot/r3"].color == LOST and "lost" in ents["robot/r3"].text
+
+
+@pytest.mark.parametrize("psi", [0.0, 1.2, -2.5, math.pi])
+def test_heading_quaternion_turns_the_x_axis_to_the_heading(psi: float) -> None:
+    from tools.foxglove_bridge import heading_quaternion
+
+    x, y, z, w = heading_quaternion(psi)
+    # v' = q v q*, for v = (1, 0, 0): the arrow's +x axis after rotation (standard formula)
+    v = (1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y))
+    assert v == pytest.approx((math.cos(psi), math.sin(psi), 0.0), abs=1e-12)
+
+
+def test_foxglove_scene_update_encodes_every_entity() -> None:
+    pytest.importorskip("foxglove")
+    from runtime.coverage.geometry import Region
+    from tools.foxglove_bridge import scene_entities, to_scene_update
+
+    region = Region.from_points([[0, 0], [4, 0], [4, 3], [0, 3]])
+    states = {r: replace(make_state(r, 1), pose=(1.0 + i, 2.0, 1.2)) for i, r in enumerate("ab")}
+    ents = scene_entities(states, region)
+    update = to_scene_update(ents, 1700000000.25)
+    assert update.get_schema().name == "foxglove.SceneUpdate"
+    wire = update.encode()
+    for e in ents:  # protobuf keeps strings as UTF-8 bytes: every id and label is on the wire
+        assert e.id.encode() in wire and e.text.encode() in wire
+
+
+def test_missing_foxglove_sdk_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    from tools.foxglove_bridge import require_foxglove
+
+    monkeypatch.setitem(sys.modules, "foxglove", None)  # what an absent package looks like
+    with pytest.raises(ImportError, match=r"pip install 'adacov\[foxglove\]'"):
+        require_foxglove()

@@ -38,13 +38,16 @@ def test_expanding_circle_is_piecewise_constant(unit_basis: GaussianBasis) -> No
     mu = unit_basis.means[0]
     s = sum(
         math.exp(
-            -((mu[0] - 0.5 - r * math.cos(2 * math.pi * k / 16)) ** 2
-              + (mu[1] - 0.5 - r * math.sin(2 * math.pi * k / 16)) ** 2) / 0.1
+            -(
+                (mu[0] - 0.5 - r * math.cos(2 * math.pi * k / 16)) ** 2
+                + (mu[1] - 0.5 - r * math.sin(2 * math.pi * k / 16)) ** 2
+            )
+            / 0.1
         )
         for k in range(16)
     )
     assert truth.a(120.0)[0] == pytest.approx(0.1 + 10 / 16 * s)
-    assert 1.2 < truth.a(150).min() and truth.a(150).max() < 2.7  # DESIGN: ~1.2 - 2.6
+    assert truth.a(150).min() > 1.2 and truth.a(150).max() < 2.7  # DESIGN: ~1.2 - 2.6
     q = (0.3, 0.7)
     assert truth.phi(*q, 150.0) == pytest.approx(float(unit_basis.K(np.array(q)) @ truth.a(150)))
 

@@ -12,6 +12,7 @@ import signal
 import sys
 import threading
 import time
+from pathlib import Path
 from types import FrameType
 
 
@@ -34,6 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     where.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal")
     where.add_argument(
         "--tcp", type=_host_port, metavar="HOST:PORT", help="serve on TCP, e.g. 127.0.0.1:8101"
+    )
+    parser.add_argument(
+        "--link",
+        metavar="PATH",
+        help="with --pty: make PATH a symlink to the slave (a stable name)",
     )
     parser.add_argument("--name", default="adacov-emu", help="robot name in the SYNC2 reply")
     parser.add_argument(
@@ -68,18 +74,7 @@ def run(args: argparse.Namespace) -> int:
         sonar=args.sonar,
         battery_v=args.battery,
     )
-    server: PtyServer | TcpServer
-    try:
-        if args.pty:
-            server = PtyServer(**kwargs).start()
-            print(server.path, flush=True)
-        else:
-            host, port = args.tcp
-            server = TcpServer(host, port, **kwargs).start()
-            print(server.url, flush=True)
-    except OSError as exc:
-        print(f"arcos-emulator: cannot serve: {exc}", file=sys.stderr)
-        return 1
+    # handlers first: a client may signal us as soon as the path or URL is printed
     done = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -87,6 +82,24 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    server: PtyServer | TcpServer
+    try:
+        server = PtyServer(**kwargs) if args.pty else TcpServer(*args.tcp, **kwargs)
+        server.start()
+    except OSError as exc:
+        print(f"arcos-emulator: cannot serve: {exc}", file=sys.stderr)
+        return 1
+    if isinstance(server, PtyServer):
+        if args.link:
+            try:
+                _link(server.path, Path(args.link))
+            except OSError as exc:
+                server.stop()
+                print(f"arcos-emulator: cannot link {args.link}: {exc}", file=sys.stderr)
+                return 1
+        print(server.path, flush=True)
+    else:
+        print(server.url, flush=True)
     try:
         while not done.wait(args.stats or 1.0):
             if args.stats:
@@ -95,4 +108,15 @@ def run(args: argparse.Namespace) -> int:
                 print(json.dumps({"t": round(time.monotonic(), 3), **stats}), file=sys.stderr)
     finally:
         server.stop()
+        if args.pty and args.link and Path(args.link).is_symlink():
+            Path(args.link).unlink()
     return 0
+
+
+def _link(target: str, link: Path) -> None:
+    """Point ``link`` at the pty; an old symlink is replaced, anything else is left alone."""
+    if link.is_symlink():
+        link.unlink()
+    elif link.exists():
+        raise OSError(f"{link} exists and is not a symlink")
+    link.symlink_to(target)

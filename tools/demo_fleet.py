@@ -24,6 +24,8 @@ from runtime.config import CONFIG_DIR, load_yaml
 
 TEMPLATE = CONFIG_DIR / "robots" / "loopback.yaml"
 #: the paper's lab start poses (section V), then more robots on the same 0.5 m grid
+#: parameters of the lab basis (8 x 8)
+LAB_M = 64
 LAB_POSES = [(0.5, 0.5, 0.0), (1.0, 0.5, 0.0), (0.5, 1.0, 0.0), (1.0, 1.0, 0.0)]
 
 
@@ -86,6 +88,22 @@ def fleet_config(
     return cfg
 
 
+def seeded_fleet(
+    directory: Path, seed_port: int, n: int, *, fleet: str = "itest", **kwargs: Any
+) -> tuple[Path, list[str]]:
+    """Write a fleet file of ``n`` robots that all connect to one seed session on ``seed_port``
+    (an observer's or a router's); returns the file and the robot ids."""
+    cfg = fleet_config(n=n, ports=free_ports(n), seeds=[endpoint(seed_port)], fleet=fleet, **kwargs)
+    return write_config(directory / f"{fleet}.yaml", cfg), list(cfg["robots"])
+
+
+def observer_bus(port: int) -> Any:
+    """A peer session listening on ``port``: the seed every daemon of a local fleet connects to."""
+    from runtime.zenoh_bus import BusSettings, ZenohBus
+
+    return ZenohBus(BusSettings(mode="peer", listen=(endpoint(port),), lease_ms=3000))
+
+
 def write_config(path: Path, cfg: dict[str, Any]) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(yaml.safe_dump(cfg, sort_keys=False))
@@ -112,9 +130,11 @@ class Processes:
 
     def start(self, name: str, cmd: list[str], env: dict[str, str] | None = None) -> Any:
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        if name in self._logs:  # a restart under the same name appends to the same log
+        # a restart under the same name appends to its log; a first start begins a new one
+        mode = "ab" if name in self.procs else "wb"
+        if name in self._logs:
             self._logs.pop(name).close()
-        log = open(self.log_dir / f"{name}.log", "ab")  # noqa: SIM115 - closed in stop_all
+        log = open(self.log_dir / f"{name}.log", mode)  # noqa: SIM115 - closed in stop_all
         full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         # a new process group: a terminal's Ctrl-C reaches only the parent, which then stops
         # the children in order (SIGTERM) instead of every process racing on its own SIGINT

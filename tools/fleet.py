@@ -146,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
     from tools.ops_bus import load_ops_config, open_bus
 
     cfg = parse_or_exit(lambda: load_ops_config(args))
+    parse_or_exit(cfg.coverage_params)  # a broken config file is reported, not half-used
     clock = time.monotonic
     view = FleetView(cfg.fleet, clock=clock)
     with open_bus(cfg) as bus:

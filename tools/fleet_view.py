@@ -11,7 +11,7 @@ import json
 import math
 import threading
 from collections import Counter, deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -22,7 +22,8 @@ _UNBOUNDED = (-math.inf, -math.inf, math.inf, math.inf)
 
 @dataclass
 class RobotRow:
-    """One robot's line of the monitor (``status``: ok, stale, lost or joining)."""
+    """One robot's line of the monitor. ``status``: ok, stale (no state for ``stale_after_s``),
+    lost (liveliness token gone), joining (token, no state yet), missing (expected, never seen)."""
 
     robot: str
     status: str
@@ -111,24 +112,29 @@ class FleetView:
         self._tracks: dict[str, _Track] = {}
         self._lock = threading.Lock()
 
-    def _validator_for(self, payload: bytes) -> StateValidator | None:
-        if self._validator is None:
-            try:
-                m = len(json.loads(payload)["a_hat"])
-            except (ValueError, TypeError, KeyError):
-                return None
-            self._validator = StateValidator(self.fleet, m, _UNBOUNDED, fingerprint=None)
-        return self._validator
+    def _validate(self, key: str, payload: bytes) -> StateMsg | None:
+        if self._validator is not None:
+            return self._validator.validate(key, payload)
+        # m unknown: the first message that passes every check fixes it, so a malformed first
+        # payload (a rogue publisher's, say) cannot lock out the real fleet
+        try:
+            m = len(json.loads(payload)["a_hat"])
+        except (ValueError, TypeError, KeyError):
+            self._early_rejects["json"] += 1
+            return None
+        trial = StateValidator(self.fleet, m, _UNBOUNDED, fingerprint=None)
+        msg = trial.validate(key, payload)
+        if msg is None:
+            self._early_rejects.update(trial.rejected)
+        else:
+            self._validator = trial
+        return msg
 
     def on_state(self, key: str, payload: bytes, recv_time: float | None = None) -> None:
         """A received state payload; a bad one is counted in ``snapshot().rejected``, not raised."""
         t = self.clock() if recv_time is None else recv_time
         with self._lock:
-            validator = self._validator_for(payload)
-            if validator is None:
-                self._early_rejects["json"] += 1
-                return
-            msg = validator.validate(key, payload)
+            msg = self._validate(key, payload)
             if msg is None:
                 return
             track = self._tracks.setdefault(msg.robot, _Track())
@@ -142,6 +148,12 @@ class FleetView:
             self._tracks.setdefault(robot, _Track()).token = alive
             if not alive and self._validator is not None:
                 self._validator.forget(robot)  # a restarted daemon counts seq from 0 again
+
+    def expect(self, robots: Iterable[str]) -> None:
+        """Robots of the fleet's roster: listed (as missing) even if they never show up."""
+        with self._lock:
+            for robot in robots:
+                self._tracks.setdefault(robot, _Track())
 
     def robots(self) -> list[str]:
         with self._lock:
@@ -164,7 +176,7 @@ class FleetView:
         if track.token is False:
             return "lost"
         if track.msg is None or track.recv_time is None:
-            return "joining"
+            return "joining" if track.token else "missing"
         return "stale" if now - track.recv_time > self.stale_after_s else "ok"
 
     def _row(self, robot: str, track: _Track, now: float) -> RobotRow:
@@ -220,6 +232,7 @@ def fleet_metrics(
     if not states:
         return None, None, None
     import numpy as np
+
     from runtime.coverage.metrics import consensus_error, coverage_cost, rho_bar
 
     rb = _finite(float(rho_bar([s.rho for s in states])))

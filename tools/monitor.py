@@ -44,7 +44,13 @@ def _num(value: float | None, fmt: str) -> str:
     return "-" if value is None or not math.isfinite(value) else format(value, fmt)
 
 
-_STATUS_STYLE = {"ok": "green", "stale": "yellow", "lost": "bold red", "joining": "cyan"}
+_STATUS_STYLE = {
+    "ok": "green",
+    "stale": "yellow",
+    "lost": "bold red",
+    "joining": "cyan",
+    "missing": "bold red",
+}
 _MODE_STYLE = {"running": "green", "paused": "yellow", "estop": "bold red", "fault": "bold red"}
 
 
@@ -102,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
         params=params,
         fingerprint=fingerprint,
     )
+    view.expect(cfg.roster)
     bus = open_bus(cfg)
     try:
         attach(view, bus, cfg.fleet)
@@ -113,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
             else:
                 from rich.console import Console
 
-                Console().print(render(snap))
+                Console(width=None if sys.stdout.isatty() else 200).print(render(snap))
             return 0
         return _live(view, args.refresh_hz)
     finally:

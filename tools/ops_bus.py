@@ -32,6 +32,12 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
         "--listen", action="append", metavar="EP", default=[], help="zenoh endpoint to listen on"
     )
     parser.add_argument(
+        "--zenoh-config",
+        metavar="JSON5",
+        help="a zenoh config file for this tool's session (TLS, access control); the endpoints "
+        "above override its own",
+    )
+    parser.add_argument(
         "--config",
         metavar="YAML",
         help="a robot or fleet config: fleet name, endpoints, coverage region/basis, robot list",
@@ -48,12 +54,15 @@ class OpsConfig:
     coverage: Mapping[str, Any] | None = None
     truth: Mapping[str, Any] | None = None
     roster: tuple[str, ...] = ()
+    zenoh_config: Path | None = None
     raw: Mapping[str, Any] = field(default_factory=dict)
 
     def bus_settings(self) -> Any:
         from runtime.zenoh_bus import BusSettings
 
-        return BusSettings(mode="peer", listen=self.listen, connect=self.connect)
+        return BusSettings(
+            mode="peer", listen=self.listen, connect=self.connect, zenoh_config=self.zenoh_config
+        )
 
     def coverage_params(self) -> Any:
         """CoverageParams from the config's ``coverage`` section, or None without one."""
@@ -70,16 +79,14 @@ def _reachable(endpoint: str) -> str:
 
 
 def _roster(raw: Mapping[str, Any]) -> tuple[str, ...]:
+    """The robots a fleet file lists (``robots: {id: overrides}``); a robot file lists none."""
     robots = raw.get("robots")
     if isinstance(robots, Mapping):
         return tuple(str(r) for r in robots)
     if isinstance(robots, list):
-        ids = [r.get("id", r.get("robot")) if isinstance(r, Mapping) else r for r in robots]
+        ids = [r.get("id") if isinstance(r, Mapping) else r for r in robots]
         return tuple(str(r) for r in ids if r is not None)
-    robot = raw.get("robot", raw.get("id"))
-    if isinstance(robot, Mapping):
-        robot = robot.get("id")
-    return (str(robot),) if isinstance(robot, str) else ()
+    return ()
 
 
 def _fleet_name(raw: Mapping[str, Any]) -> str | None:
@@ -104,8 +111,20 @@ def load_ops_config(args: argparse.Namespace) -> OpsConfig:
         coverage=coverage if isinstance(coverage, Mapping) else None,
         truth=truth if isinstance(truth, Mapping) else None,
         roster=_roster(raw),
+        zenoh_config=_zenoh_file(getattr(args, "zenoh_config", None)),
         raw=raw,
     )
+
+
+def _zenoh_file(name: str | None) -> Path | None:
+    if name is None:
+        return None
+    from runtime.config import ConfigError
+
+    path = Path(name)
+    if not path.is_file():
+        raise ConfigError("--zenoh-config", f"no such file: {path}")
+    return path
 
 
 def _config_endpoints(raw: Mapping[str, Any]) -> list[str]:

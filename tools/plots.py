@@ -119,8 +119,15 @@ def plot_map(trace: RunTrace, path: str | Path, truth_a: Array | None = None) ->
         ax.plot(closed[:, 0], closed[:, 1], color="white", lw=1.0)
     for j in range(trace.n):
         ax.plot(trace.positions[:, j, 0], trace.positions[:, j, 1], color="orange", lw=0.6)
-    ax.plot(trace.positions[0, :, 0], trace.positions[0, :, 1], "o", mfc="none", mec="orange",
-            ms=5, label="start")
+    ax.plot(
+        trace.positions[0, :, 0],
+        trace.positions[0, :, 1],
+        "o",
+        mfc="none",
+        mec="orange",
+        ms=5,
+        label="start",
+    )
     ax.plot(final[:, 0], final[:, 1], "o", color="red", ms=5, label="final position")
     if trace.centroids is not None:
         c = trace.centroids[-1]

@@ -70,12 +70,18 @@ def fig4_figure(trace: RunTrace, cutoff_hz: float = 0.2) -> Any:
     )
     for ax, (y, ylabel, title) in zip(axes, series, strict=True):
         ax.plot(trace.t, y, color="tab:blue", lw=0.7, alpha=0.6, label="measured")
-        ax.plot(trace.t, lowpass_between_switches(trace, y, cutoff_hz), color="red", lw=1.8,
-                label=f"filtered (zero-phase Butterworth, {cutoff_hz:g} Hz)")  # fmt: skip
+        ax.plot(
+            trace.t,
+            lowpass_between_switches(trace, y, cutoff_hz),
+            color="red",
+            lw=1.8,
+            label=f"filtered (zero-phase Butterworth, {cutoff_hz:g} Hz)",
+        )
         ax.set_ylabel(ylabel)
         ax.set_title(title)
         ax.set_ylim(bottom=0.0)
         _switches(ax, trace)
+        ax.set_xlim(trace.t[0], trace.t[-1])  # a switching time after the run is not drawn
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time [s]")
@@ -96,6 +102,7 @@ def cost_figure(trace: RunTrace, against: str) -> Any:
     ok = np.isfinite(trace.H)
     ax.semilogy(trace.t[ok], _positive(trace.H[ok]), marker=".", ms=3, label="H(t), fleet")
     _switches(ax, trace)
+    ax.set_xlim(trace.t[0], trace.t[-1])
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"H [density $\cdot$ m$^4$]")
     phi = r"\phi" if against == "true" else r"\hat\phi = K^T \bar{\hat a}"

@@ -20,6 +20,7 @@ EXIT_CONFIG = 2
 EXIT_NO_ANSWER = 3
 FIRST_READ_S = 2.0  # how long to wait for the first odometry once open
 STOP_WAIT_S = 3.0  # how long to wait for the base to stand still after the motion
+_IDENTITY = ("name", "class", "subclass")
 TICK_S = 0.1  # drive() refresh period during the motion (the ARCOS client's dead-man is 0.5 s)
 
 
@@ -76,7 +77,7 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
 def _build(args: argparse.Namespace) -> Any:
     """Validate the options against the chosen driver, as a config file would, and build it."""
     import drivers
-    from runtime.config import ConfigError, driver_options, driver_spec
+    from runtime.config import ConfigError, driver_options, driver_spec, string
 
     if args.what == "base":
         wanted: dict[str, Any] = {
@@ -85,12 +86,14 @@ def _build(args: argparse.Namespace) -> Any:
     else:
         wanted = {"model": args.model, "serial_number": args.serial, "channel": args.channel,
                   "hub_port": args.hub_port, "attach_timeout_s": args.timeout}  # fmt: skip
+    path = f"probe.{args.what}"
+    string({"driver": args.driver}, "driver", path, choices=drivers.available(args.what))
     try:
         options = driver_options(drivers.resolve(args.what, args.driver))
-    except KeyError as exc:
-        raise ConfigError(f"probe.{args.what}.driver", str(exc.args[0])) from exc
+    except drivers.DriverUnavailable as exc:
+        raise ConfigError(f"{path}.driver", str(exc)) from exc
     spec = {"driver": args.driver, **{k: v for k, v in wanted.items() if k in options}}
-    cls, kwargs = driver_spec(args.what, spec, f"probe.{args.what}")
+    cls, kwargs = driver_spec(args.what, spec, path)
     return cls(**kwargs)
 
 
@@ -171,7 +174,7 @@ def _base_state(base: Any) -> dict[str, Any]:
     sonar = getattr(base, "sonar_mm", {}) or {}
     battery = getattr(base, "battery_v", odo.battery_v)
     return {
-        "identity": None if ident is None else dict(zip(("name", "class", "subclass"), ident)),
+        "identity": None if ident is None else dict(zip(_IDENTITY, ident, strict=True)),
         "limits": _jsonable(getattr(base, "limits", {})),
         "battery_v": None if battery is None or math.isnan(battery) else battery,
         "motors_enabled": bool(getattr(base, "motors_enabled", odo.motors_enabled)),
@@ -182,29 +185,24 @@ def _base_state(base: Any) -> dict[str, Any]:
 
 
 def probe_light(
-    sensor: Any,
-    *,
-    seconds: float = 1.0,
-    sleep: Callable[[float], None] = time.sleep,
-    clock: Callable[[], float] = time.monotonic,
+    sensor: Any, *, seconds: float = 1.0, sleep: Callable[[float], None] = time.sleep
 ) -> dict[str, Any]:
-    """Open ``sensor``, sample it at 10 Hz for ``seconds``, close it; DriverTimeout if silent."""
+    """Open ``sensor``, read it every 0.1 s for ``seconds``, close it; DriverTimeout if silent."""
     from drivers.base import DriverTimeout
 
     lux: list[float] = []
     stale = 0
     last_error = ""
+    samples = max(0, round(seconds / TICK_S)) + 1  # at 0, 0.1, ..., seconds
     with sensor:
-        end = clock() + seconds
-        while True:
+        for i in range(samples):
+            if i:
+                sleep(TICK_S)
             try:
                 lux.append(sensor.read().lux)
             except DriverTimeout as exc:
                 stale += 1
                 last_error = str(exc)
-            if clock() >= end:
-                break
-            sleep(TICK_S)
     if not lux:
         raise DriverTimeout(f"attached but no reading in {seconds:g} s ({last_error})")
     return {
@@ -224,11 +222,13 @@ def format_report(r: dict[str, Any]) -> str:
             f"{r['stale']} stale\n  lux min {lx['min']:.1f}  mean {lx['mean']:.1f}  "
             f"max {lx['max']:.1f}  last {lx['last']:.1f}"
         )
-    ident = r["identity"] or {}
+    ident = r["identity"]
     lines = [
         f"base {r['driver']} on {r['port']}",
-        f"  identity   name {ident.get('name')!r}  class {ident.get('class')!r}  "
-        f"subclass {ident.get('subclass')!r}",
+        "  identity   (not reported by this driver)"
+        if ident is None
+        else f"  identity   name {ident['name']!r}  class {ident['class']!r}  "
+        f"subclass {ident['subclass']!r}",
         f"  battery    {r['battery_v']} V    motors {'enabled' if r['motors_enabled'] else 'off'}",
         f"  stall      {r['stall']}    bumpers front {r['bumpers']['front']:#x} "
         f"rear {r['bumpers']['rear']:#x}    sonar {len(r['sonar_mm'])} ranges",

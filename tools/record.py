@@ -63,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
     from tools.recording import McapRecorder
 
     cfg = parse_or_exit(lambda: load_ops_config(args))
+    parse_or_exit(cfg.coverage_params)  # the metadata must be a config the plot can use
     bridge = _bridge(args, cfg) if args.foxglove else None
     inbox: queue.SimpleQueue[tuple[float, str, bytes]] = queue.SimpleQueue()
 

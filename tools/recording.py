@@ -3,6 +3,10 @@
 The writer does not chunk: the mcap writer keeps an open chunk in memory until it is full, so a
 killed recorder would lose all of it. Unchunked records go straight to the file, flushed at least
 every ``flush_s``; what the OS already holds survives the death of the process.
+A file without its footer defeats ``mcap.reader.make_reader`` (its seeking reader reads garbage as
+the footer); ``NonSeekingReader.iter_messages(log_time_order=False)`` yields the messages and then
+raises ``EndOfFile`` or ``struct.error``, and may hand out a last record cut short. ``read_mcap``
+streams the records the same way, stops quietly at the cut and drops a cut record.
 """
 
 from __future__ import annotations
@@ -222,14 +226,26 @@ def recorded_states(contents: McapContents) -> list[tuple[float, StateMsg]]:
         chunks = rec.key.split("/")
         if len(chunks) != 4 or chunks[2] != "state":
             continue
-        fleet = chunks[1]
-        if fleet not in validators:
-            try:
-                m = len(json.loads(rec.payload)["a_hat"])
-            except (ValueError, TypeError, KeyError):
-                continue
-            validators[fleet] = StateValidator(fleet, m, _UNBOUNDED)
-        msg = validators[fleet].validate(rec.key, rec.payload)
+        msg = validate_unknown_m(validators, chunks[1], rec.key, rec.payload)
         if msg is not None:
             out.append((rec.recv_time_s, msg))
     return out
+
+
+def validate_unknown_m(
+    validators: dict[str, StateValidator], fleet: str, key: str, payload: bytes
+) -> StateMsg | None:
+    """Validate without knowing the basis size m: the first message that passes every check
+    fixes m for its fleet, so a malformed first payload cannot lock the real robots out."""
+    known = validators.get(fleet)
+    if known is not None:
+        return known.validate(key, payload)
+    try:
+        m = len(json.loads(payload)["a_hat"])
+    except (ValueError, TypeError, KeyError):
+        return None
+    trial = StateValidator(fleet, m, _UNBOUNDED)
+    msg = trial.validate(key, payload)
+    if msg is not None:
+        validators[fleet] = trial
+    return msg

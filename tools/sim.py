@@ -41,9 +41,13 @@ H_EVERY_TICKS = 10
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("scenario", help="name under configs/scenarios/ (paper, bimodal, lab) or path")
+    parser.add_argument(
+        "scenario", help="name under configs/scenarios/ (paper, bimodal, lab) or path"
+    )
     parser.add_argument("--seed", type=int, default=0, help="initial poses and noise (default 0)")
-    parser.add_argument("--out", default=None, help="output folder (default runs/<scenario>-<seed>)")
+    parser.add_argument(
+        "--out", default=None, help="output folder (default runs/<scenario>-<seed>)"
+    )
     parser.add_argument("--robots", type=int, default=None, help="override the number of robots")
     parser.add_argument("--duration", type=float, default=None, help="override duration [s]")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -219,7 +223,7 @@ def simulate(
     dt = scen.params.dt
     ticks = int(round(scen.duration_s / dt))
     rec = Recorder(scen, fleet, ticks)
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     try:
         for k in range(ticks):
             fleet.clock.t = k * dt
@@ -231,8 +235,8 @@ def simulate(
     finally:
         for robot in fleet.robots:
             robot.close()
-    wall_s = time.perf_counter() - wall0
-    return rec.finish(seed, wall_s)
+    wall_s, cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0
+    return rec.finish(seed, wall_s, cpu_s)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -268,7 +272,8 @@ def run(args: argparse.Namespace) -> int:
     ratio = summary["H_final"] / summary["H_lloyd"] if summary["H_lloyd"] else math.nan
     console.print(
         f"{scen.name} seed {args.seed}: {summary['robots']} robots, {summary['duration_s']:g} s "
-        f"in {summary['wall_s']:.2f} s wall ({summary['realtime_factor']:.0f}x real time); "
+        f"in {summary['wall_s']:.2f} s wall ({summary['realtime_factor']:.1f}x real time, "
+        f"CPU {summary['cpu_s']:.2f} s); "
         f"rho_bar {summary['rho_bar_final']:.2e} m, H/H_lloyd {ratio:.4f}, "
         f"prediction error {summary['prediction_error_final']:.1e}, NaN {summary['nan_count']}"
     )

@@ -39,7 +39,7 @@ STATE_SCHEMA: dict[str, Any] = {
         "alpha",
         "theta",
         "mode",
-    ],  # fmt: skip
+    ],
     "properties": {
         "schema": {"const": "adacov/state/1"},
         "fleet": {"type": "string"},

@@ -98,7 +98,7 @@ class RunTrace:
             arrays = {k: data[k] for k in data.files}
         true_a = list(arrays.pop("true_a")) if "true_a" in arrays else None
         return cls(
-            **{k: arrays.get(k) for k in _ARRAYS},
+            **{k: arrays.get(k) for k in _ARRAYS},  # type: ignore[arg-type]
             switch_times=[float(t) for t in meta["switch_times"]],
             sigma2=float(meta["sigma2"]),
             true_a=true_a,
@@ -262,13 +262,16 @@ class Recorder:
             peak = int(np.argmax(window))
             peaks.append(float(window[peak]))
             below = np.flatnonzero(window[peak:] < 2.0 * rho_min)
-            settle.append(float(self.t[idx[peak + below[0]]] - ts) if below.size else None)
+            t_settle = float(self.t[idx[peak + below[0]]] - ts) if below.size else None
+            settle.append(None if t_settle is None else round(t_settle, 6))
             c_window = self.c_a[idx]
             c_peak = float(c_window.max())
             decay.append(float(c_window[-1] / c_peak) if c_peak > 0 else 0.0)
         return peaks, settle, decay
 
-    def finish(self, seed: int, wall_s: float) -> tuple[RunTrace, dict[str, Any]]:
+    def finish(
+        self, seed: int, wall_s: float, cpu_s: float | None = None
+    ) -> tuple[RunTrace, dict[str, Any]]:
         from runtime.coverage import metrics
 
         scen, params = self.scen, self.scen.params
@@ -288,6 +291,7 @@ class Recorder:
             "ticks": self.ticks,
             "robot_ticks": self.ticks * len(self.fleet.robots),
             "realtime_factor": duration / wall_s if wall_s > 0 else math.inf,
+            "cpu_s": cpu_s,  # process CPU time: the speed without other processes' load
             "final_positions": final.tolist(),
             "final_headings": self.head[-1].tolist(),
             "rho_bar_final": float(self.rho_bar[-1]),

@@ -27,6 +27,7 @@ from drivers.arcos.protocol import (
     decode_sip,
     encode_command,
 )
+from drivers.arcos.state import ArcosState
 from drivers.base import BaseDriver, DriverError, DriverLinkLost, DriverTimeout, Odometry
 
 KEEPALIVE_S = 0.2  # PULSE when nothing went out for this long (ARIA's limit is 500 ms)
@@ -36,7 +37,7 @@ _STOP_BYTES = encode_command(Cmd.STOP)
 _PULSE_BYTES = encode_command(Cmd.PULSE)
 
 
-class ArcosBase(BaseDriver):
+class ArcosBase(ArcosState, BaseDriver):
     """P3-AT base over ARCOS (arcos.md). ``port`` is a pyserial URL.
 
     Keep-alive and dead-man: ``drive`` sends VEL and RVEL on every call. The reader thread sends
@@ -49,6 +50,10 @@ class ArcosBase(BaseDriver):
     port and repeats the handshake with backoff (0.2 s doubling to 5 s); the first SIP of the new
     session re-bases the counters, so the pose continues. With ``reconnect=False`` call
     ``reconnect()``. Stamps use the injected ``clock``; I/O timeouts use ``time.monotonic``.
+
+    Speeds are clamped to ``v_max_m_s``/``omega_max_rad_s`` and to the CONFIG working limits
+    (``limits``). ``enable_motors`` sends ENABLE 1 after the handshake; ``switch_baud=False``
+    keeps 9600 baud even when CONFIG allows HOSTBAUD (only real serial lines ever switch).
     """
 
     INJECTED = ("clock",)
@@ -125,7 +130,10 @@ class ArcosBase(BaseDriver):
         link = Link(self.port, self.baudrate, self._clock)
         link.open()
         try:
-            session = connect(link, timeout_s=self.connect_timeout_s, stop=self._stop_event)
+            session = connect(
+                link, timeout_s=self.connect_timeout_s, stop=self._stop_event,
+                switch_baud=self.switch_baud,
+            )  # fmt: skip
             if self.enable_motors:
                 link.write(encode_command(Cmd.ENABLE, 1))
         except BaseException:
@@ -140,12 +148,15 @@ class ArcosBase(BaseDriver):
         else:
             self._odom.rebase()
         self._link, self._session = link, session
-        self.limits = limits_from_config(session.config)
-        self.v_max_m_s = min(self._v_cfg, self.limits["v_max_m_s"])
-        self.omega_max_rad_s = min(self._omega_cfg, self.limits["omega_max_rad_s"])
+        self._set_limits(session.config)
         self._link_error = None
         self._last_tx = self._last_rx = time.monotonic()
         self._moving = False
+
+    def _set_limits(self, config: ArcosConfig | None) -> None:
+        self.limits = limits_from_config(config)
+        self.v_max_m_s = min(self._v_cfg, self.limits["v_max_m_s"])
+        self.omega_max_rad_s = min(self._omega_cfg, self.limits["omega_max_rad_s"])
 
     def close(self) -> None:
         if not self._is_open:
@@ -230,47 +241,6 @@ class ArcosBase(BaseDriver):
             raise DriverTimeout(f"newest SIP from {self.port!r} is {age:.3f} s old")
         return latest
 
-    @property
-    def identity(self) -> tuple[str, str, str]:
-        s = self._session
-        return ("", "", "") if s is None else (s.name, s.robot_class, s.subclass)
-
-    @property
-    def config(self) -> ArcosConfig | None:
-        return None if self._session is None else self._session.config
-
-    @property
-    def last_sip(self) -> Sip | None:
-        return self._last_sip
-
-    @property
-    def battery_v(self) -> float:
-        sip = self._last_sip
-        if sip is None:
-            return math.nan
-        return (sip.battery_x10 if sip.battery_x10 is not None else sip.battery) / 10.0
-
-    @property
-    def motors_enabled(self) -> bool:
-        return self._last_sip is not None and self._last_sip.motors_enabled
-
-    @property
-    def stall(self) -> bool:
-        sip = self._last_sip
-        return sip is not None and (sip.left_stall or sip.right_stall)
-
-    @property
-    def bumpers(self) -> tuple[int, int]:
-        """(front, rear) bump-switch bit masks."""
-        sip = self._last_sip
-        return (0, 0) if sip is None else (sip.front_bumpers, sip.rear_bumpers)
-
-    @property
-    def sonar_mm(self) -> dict[int, float]:
-        """Latest range per transducer (only the sonar new in each SIP are updated)."""
-        with self._lock:
-            return dict(self._sonar)
-
     # --- reader thread ----------------------------------------------------------------------
     def _run(self) -> None:
         backoff = BACKOFF_S[0]
@@ -352,7 +322,7 @@ class ArcosBase(BaseDriver):
             with self._lock:
                 self._session = Session(session.name, session.robot_class, session.subclass,
                                         session.factors, config, session.baudrate)  # fmt: skip
-                self.limits = limits_from_config(config)
+                self._set_limits(config)
 
     def _drop_link(self, reason: str) -> None:
         with self._lock:

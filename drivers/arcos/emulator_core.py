@@ -71,26 +71,25 @@ class ArcosEmulator(CommandHandlers):
         self._parser = p.PacketParser()
         self._out: deque[tuple[float, bytes]] = deque()
         self._t = clock()
-        self._last_rx = self._t
-        self.reset()
+        self._last_rx = self._last_packet = self._t
+        self._watchdog_tripped = False
+        self.state, self._state_since = WAIT_SYNC, self._t
+        self._open_at, self._next_slot = self._t, 1
+        self.sonar_on, self.encoder_mode = sonar, 0
 
     # -- session ------------------------------------------------------------------------------
 
     def reset(self) -> None:
-        """Back to waiting for SYNC0, motors off and still; odometry is kept (power stays on)."""
-        self.state = WAIT_SYNC
-        self.motion.set_enabled(False)
-        self.motion.v_m_s = self.motion.omega_rad_s = 0.0
-        self.motion.estopped = False
-        self.sonar_on = self.sonar_on_open
-        self.encoder_mode = 0
+        """A link reset: the session ends and half-received or queued bytes are forgotten.
+
+        The odometry is kept, as on a robot whose power stays on.
+        """
+        self._advance(self.clock())
+        self.close_session(self._t)
         self._parser = p.PacketParser()
         self._out.clear()
-        self._state_since = self._t
         self._last_packet = self._t
         self._watchdog_tripped = False
-        self._open_at = self._t
-        self._next_slot = 1
 
     @property
     def is_open(self) -> bool:
@@ -223,6 +222,7 @@ class ArcosEmulator(CommandHandlers):
         self.motion.v_m_s = self.motion.omega_rad_s = 0.0
         self.motion.estopped = False
         self.state, self._state_since = WAIT_SYNC, now
+        self._open_at, self._next_slot = now, 1
         self.encoder_mode = 0
         self.sonar_on = self.sonar_on_open
 

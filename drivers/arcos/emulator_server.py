@@ -13,6 +13,7 @@ import select
 import socket
 import threading
 import time
+import traceback
 import tty
 from types import TracebackType
 from typing import Any, Self
@@ -33,6 +34,7 @@ class _Transport(abc.ABC):
         self._thread: threading.Thread | None = None
         self.bytes_in = self.bytes_out = self.bytes_discarded = 0
         self._drop_requested = False
+        self.errors = 0  # exceptions the pump thread survived
 
     # -- life cycle -------------------------------------------------------------------------
 
@@ -73,25 +75,33 @@ class _Transport(abc.ABC):
     def drop_connection(self) -> None:
         """Cut the link: the session ends and the client must handshake again."""
         with self.lock:
-            self.emulator.close_session(self.emulator.clock())
+            self.emulator.reset()
             self._drop_requested = True  # the pump thread closes the socket it may be using
 
     # -- the pump ------------------------------------------------------------------------------
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            if self._drop_requested:
-                self._drop_requested = False
-                self._disconnect()
-            with self.lock:
-                deadline = self.emulator.next_deadline()
-            wait = _MAX_WAIT_S if deadline is None else deadline - time.monotonic()
-            data = self._poll(min(max(wait, 0.0), _MAX_WAIT_S))
-            with self.lock:
-                out = self.emulator.receive(data) if data else []
-                out += self.emulator.step()
-            if out:
-                self._send(b"".join(out))
+            try:
+                self._pump_once()
+            except Exception:  # a bench tool keeps serving; the traceback says what went wrong
+                self.errors += 1
+                traceback.print_exc()
+                self._stop.wait(0.1)
+
+    def _pump_once(self) -> None:
+        if self._drop_requested:
+            self._drop_requested = False
+            self._disconnect()
+        with self.lock:
+            deadline = self.emulator.next_deadline()
+        wait = _MAX_WAIT_S if deadline is None else deadline - time.monotonic()
+        data = self._poll(min(max(wait, 0.0), _MAX_WAIT_S))
+        with self.lock:
+            out = self.emulator.receive(data) if data else []
+            out += self.emulator.step()
+        if out:
+            self._send(b"".join(out))
 
     @abc.abstractmethod
     def _poll(self, timeout_s: float) -> bytes:
@@ -251,8 +261,8 @@ class TcpServer(_Transport):
         except OSError:
             return
         if self._client is not None:
+            self.clients_rejected += 1  # counted first: the client may look as soon as it closes
             conn.close()
-            self.clients_rejected += 1
             return
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         conn.settimeout(1.0)
@@ -261,7 +271,7 @@ class TcpServer(_Transport):
 
     def _lost_client(self) -> None:
         with self.lock:
-            self.emulator.close_session(self.emulator.clock())
+            self.emulator.reset()
             self._disconnect()
 
     def _send(self, data: bytes) -> None:

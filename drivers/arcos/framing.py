@@ -74,7 +74,7 @@ class PacketParser:
     __slots__ = ("_buf", "bad_packets", "packets", "skipped_bytes")
 
     def __init__(self) -> None:
-        self._buf = bytearray()
+        self._buf = b""  # the unconsumed tail: at most one partial packet (< 258 bytes)
         self.skipped_bytes = 0  # bytes thrown away outside any good packet
         self.bad_packets = 0  # headers whose count or checksum was wrong
         self.packets = 0  # good packets returned so far
@@ -86,12 +86,10 @@ class PacketParser:
 
     def feed(self, data: bytes | bytearray | memoryview) -> list[Packet]:
         """Append ``data`` and return every complete, checked packet now available."""
-        buf = self._buf
-        buf += data
+        # immutable bytes: slicing out a packet is then a single copy (the throughput target)
+        buf = self._buf + bytes(data) if self._buf else bytes(data)
         out: list[Packet] = []
-        pos = self._scan(buf, 0, out)
-        if pos:
-            del buf[:pos]
+        self._buf = buf[self._scan(buf, 0, out) :]
         self.packets += len(out)
         return out
 
@@ -104,41 +102,47 @@ class PacketParser:
         if buf[:2] == HEADER:
             self.bad_packets += 1
         out: list[Packet] = []
-        pos = self._scan(buf, 1, out)
-        del buf[:pos]
+        self._buf = buf[self._scan(buf, 1, out) :]
         self.packets += len(out)
         return out
 
-    def _scan(self, buf: bytearray, pos: int, out: list[Packet]) -> int:
+    def _scan(self, buf: bytes, pos: int, out: list[Packet]) -> int:
         """Extract packets from ``buf[pos:]``; return the index of the first unconsumed byte."""
         n = len(buf)
         find = buf.find
+        append = out.append
+        words = _WORDS
+        skipped = bad = 0
         while True:
             i = find(HEADER, pos)
             if i < 0:
                 # keep a trailing FA: its FB may be in the next chunk
                 keep = n - 1 if n > pos and buf[n - 1] == 0xFA else n
-                self.skipped_bytes += keep - pos
-                return keep
-            self.skipped_bytes += i - pos
+                skipped += keep - pos
+                pos = keep
+                break
+            skipped += i - pos
             pos = i
             if n - pos < 3:
-                return pos
+                break
             count = buf[pos + 2]
-            if count < MIN_COUNT:
-                self.bad_packets += 1
-                self.skipped_bytes += 1
-                pos += 1
-                continue
             end = pos + 3 + count
-            if end > n:
-                return pos
-            body_len = count - 2
-            if _checksum_at(buf, pos + 3, body_len) != (buf[end - 2] << 8) | buf[end - 1]:
-                self.bad_packets += 1
-                self.skipped_bytes += 1
-                pos += 1
-                continue
-            raw = bytes(buf[pos:end])
-            out.append(Packet(raw[3], raw[4 : end - pos - 2], raw))
-            pos = end
+            if count >= MIN_COUNT:
+                if end > n:
+                    break
+                length = count - 2
+                s = words.get(length >> 1) or _words(length >> 1)
+                c = sum(s.unpack_from(buf, pos + 3)) & 0xFFFF
+                if length & 1:
+                    c ^= buf[end - 3]  # §2.2 step 3: the odd trailing byte is XORed, not added
+                if c == (buf[end - 2] << 8) | buf[end - 1]:
+                    raw = buf[pos:end]
+                    append(Packet(raw[3], raw[4:-2], raw))
+                    pos = end
+                    continue
+            bad += 1
+            skipped += 1
+            pos += 1
+        self.skipped_bytes += skipped
+        self.bad_packets += bad
+        return pos

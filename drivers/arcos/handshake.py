@@ -65,11 +65,7 @@ def sync(link: Link, *, deadline: float, stop: threading.Event | None = None) ->
     link.drain(0.2)
     expected, tries, silent = 0, 0, 0
     while True:
-        if tries > 50 or silent > 10 or (silent > 5 and silent == tries):
-            raise DriverUnavailable(
-                f"ARCOS robot on {link.url!r} did not complete the SYNC handshake "
-                f"({tries} tries, {silent} without any reply)"
-            )
+        _check_limits(link, tries, silent)
         if time.monotonic() > deadline:
             raise DriverUnavailable(f"ARCOS handshake on {link.url!r} timed out")
         link.write(_SYNC[expected])
@@ -77,6 +73,7 @@ def sync(link: Link, *, deadline: float, stop: threading.Event | None = None) ->
         reply = _wait_packet(link, SYNC_REPLY_TIMEOUT_S, stop)
         if reply is None:
             silent += 1
+            _check_limits(link, tries, silent)
             _dislodge(link, silent)
             expected = 0
             continue
@@ -96,6 +93,15 @@ def sync(link: Link, *, deadline: float, stop: threading.Event | None = None) ->
             expected += 1
         else:
             expected = 0
+
+
+def _check_limits(link: Link, tries: int, silent: int) -> None:
+    """ARIA gives up after > 50 tries, > 10 silent ones, or > 5 when every try was silent."""
+    if tries > 50 or silent > 10 or (silent > 5 and silent == tries):
+        raise DriverUnavailable(
+            f"ARCOS robot on {link.url!r} did not complete the SYNC handshake "
+            f"({tries} tries, {silent} without any reply)"
+        )
 
 
 def _dislodge(link: Link, silent: int) -> None:
@@ -138,7 +144,7 @@ def read_config(link: Link, stop: threading.Event | None = None) -> ArcosConfig 
     return None
 
 
-def switch_baud(link: Link, config: ArcosConfig | None, stop: threading.Event | None) -> None:
+def _switch_baud(link: Link, config: ArcosConfig | None, stop: threading.Event | None) -> None:
     """HOSTBAUD to 38400 on a real serial port when CONFIG allows it (§4.1 step 6)."""
     if not link.is_serial or config is None or config.reset_baud != 2:
         return
@@ -150,15 +156,19 @@ def switch_baud(link: Link, config: ArcosConfig | None, stop: threading.Event | 
     time.sleep(0.01)
     link.set_baudrate(SWITCH_TO_BAUD)
     time.sleep(0.01)
+    link.reset_input()  # bytes from before the switch must not count as an answer
     end = time.monotonic() + 0.9
     while time.monotonic() < end:
         link.write(encode_command(Cmd.PULSE))
         if _wait_packet(link, 0.1, stop) is not None:
             return
     link.set_baudrate(original)  # nothing at the new rate: ARIA goes back
+    link.reset_input()
 
 
-def connect(link: Link, *, timeout_s: float, stop: threading.Event | None = None) -> Session:
+def connect(
+    link: Link, *, timeout_s: float, stop: threading.Event | None = None, switch_baud: bool = True
+) -> Session:
     """The whole sequence on an open link: SYNC, identity check, OPEN, CONFIG, baud switch."""
     try:
         name, robot_class, subclass = sync(link, deadline=time.monotonic() + timeout_s, stop=stop)
@@ -171,7 +181,8 @@ def connect(link: Link, *, timeout_s: float, stop: threading.Event | None = None
         _sleep(stop, 0.1)  # ARIA waits one cycle before OPEN
         link.write(encode_command(Cmd.OPEN, 1))
         config = read_config(link, stop)
-        switch_baud(link, config, stop)
+        if switch_baud:
+            _switch_baud(link, config, stop)
     except _Stopped:
         raise DriverUnavailable(f"ARCOS handshake on {link.url!r} abandoned: closing") from None
     return Session(name, robot_class, subclass, factors, config, link.baudrate)

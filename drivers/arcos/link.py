@@ -75,6 +75,14 @@ class Link:
             self._port.baudrate = baudrate
             self.baudrate = baudrate
 
+    def reset_input(self) -> None:
+        """Forget received bytes (after a baud change: what is buffered is at the old rate)."""
+        reset = getattr(self._port, "reset_input_buffer", None)  # not on every URL handler
+        if reset is not None:
+            with contextlib.suppress(serial.SerialException, OSError):
+                reset()
+        self.parser = PacketParser()
+
     def write(self, data: bytes) -> None:
         port = self._port
         if port is None:

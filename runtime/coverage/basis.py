@@ -36,6 +36,9 @@ class GaussianBasis:
         self._ux, self._ix = np.unique(mu[:, 0], return_inverse=True)
         self._uy, self._iy = np.unique(mu[:, 1], return_inverse=True)
         self._inv2s2 = 1.0 / (2.0 * self.sigma2)
+        # On a grid every (x, y) pair of distinct coordinates is a mean: contract the two
+        # factors with the weights directly instead of forming K (N, m) first.
+        self._grid_like = len(self._ux) * len(self._uy) <= 2 * len(mu)
 
     @classmethod
     def grid(cls, region: Region, nx: int, ny: int, sigma2: float) -> GaussianBasis:
@@ -55,18 +58,35 @@ class GaussianBasis:
     def m(self) -> int:
         return int(self.means.shape[0])
 
-    def K_xy(self, x: npt.ArrayLike, y: npt.ArrayLike) -> FloatArray:
-        """K at the points (x[n], y[n]) as an (N, m) array, evaluated separably."""
+    def _factors(self, x: npt.ArrayLike, y: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """exp of the x and y parts at the distinct mean coordinates: (N, nx), (N, ny)."""
         xa = np.asarray(x, dtype=np.float64).reshape(-1)
         ya = np.asarray(y, dtype=np.float64).reshape(-1)
         ex = np.exp(-self._inv2s2 * (xa[:, None] - self._ux[None, :]) ** 2)
         ey = np.exp(-self._inv2s2 * (ya[:, None] - self._uy[None, :]) ** 2)
+        return ex, ey
+
+    def K_xy(self, x: npt.ArrayLike, y: npt.ArrayLike) -> FloatArray:
+        """K at the points (x[n], y[n]) as an (N, m) array, evaluated separably."""
+        ex, ey = self._factors(x, y)
         return ex[:, self._ix] * ey[:, self._iy]
+
+    def weighted_sum(self, x: npt.ArrayLike, y: npt.ArrayLike, W: FloatArray) -> FloatArray:
+        """sum_n K(q_n) W[n, :] as an (m, c) array: quadrature of K times c weight columns."""
+        ex, ey = self._factors(x, y)
+        if not self._grid_like:
+            return (ex[:, self._ix] * ey[:, self._iy]).T @ W
+        n, c = W.shape
+        T = (ex[:, :, None] * W[:, None, :]).reshape(n, -1)  # (N, nx * c)
+        G = (ey.T @ T).reshape(len(self._uy), len(self._ux), c)
+        return G[self._iy, self._ix]
 
     def K(self, q: npt.ArrayLike) -> FloatArray:
         """K(q) (m,) at one point q = (x, y), eq. (24)."""
-        qa = np.asarray(q, dtype=np.float64)
-        return self.K_xy(qa[0:1], qa[1:2])[0]
+        qx, qy = np.asarray(q, dtype=np.float64)[:2].tolist()
+        ex = np.exp(-self._inv2s2 * (qx - self._ux) ** 2)
+        ey = np.exp(-self._inv2s2 * (qy - self._uy) ** 2)
+        return ex[self._ix] * ey[self._iy]
 
     def K_many(self, Q: npt.ArrayLike) -> FloatArray:
         """K at many points: Q (N, 2) -> (N, m)."""

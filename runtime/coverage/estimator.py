@@ -107,8 +107,16 @@ def project_active_set(
     repeats, which is an exact KKT point. ``start`` warm-starts the set (the entries at beta last
     tick), so a step usually costs one reduced solve.
     """
-    active = np.linalg.solve(S, c) < beta if start is None else start.copy()
-    x = np.full_like(c, beta)
+    # round-off must not flip an entry sitting exactly at beta in and out of the set
+    tol_x = 1e-12 * max(1.0, abs(beta))
+    tol_mu = 1e-12 * (1.0 + float(np.max(np.abs(c))))
+    if start is None or not start.any():
+        x = _solve_spd(S, c)  # the unconstrained minimiser: done if it is feasible
+        active = x < beta - tol_x
+        if not active.any():
+            return x
+    else:
+        active = start.copy()
     for _ in range(MAX_ACTIVE_SET_ITER):
         free = np.flatnonzero(~active)
         x = np.full_like(c, beta)
@@ -117,7 +125,7 @@ def project_active_set(
             rhs = c[free] - S_f[:, active].sum(axis=1) * beta
             x[free] = _solve_spd(S_f[:, free], rhs)
         mu = S @ x - c
-        new_active = np.where(active, mu > 0.0, x < beta)
+        new_active = np.where(active, mu > tol_mu, x < beta - tol_x)
         if np.array_equal(new_active, active):
             return x
         active = new_active
@@ -192,6 +200,6 @@ def consensus_gain_warning(zeta: float, dt: float, max_degree: int) -> str | Non
         return (
             f"consensus gain: zeta * dt * lambda_max(Laplacian) can reach {bound:.3g} >= 2 "
             f"(lambda_max <= 2 * max_degree = {2 * max_degree}); the consensus term may "
-            f"oscillate; keep zeta * dt below {1.0 / max(max_degree, 1):.3g}"
+            f"oscillate; keep zeta * max(Gamma) * dt below {1.0 / max(max_degree, 1):.3g}"
         )
     return None

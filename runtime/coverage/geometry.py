@@ -38,6 +38,11 @@ class Region:
         lengths = np.hypot(edges[:, 0], edges[:, 1])
         self._normals = np.column_stack([-edges[:, 1], edges[:, 0]]) / lengths[:, None]
         self._offsets = np.einsum("ij,ij->i", self._normals, v)
+        # plain floats: contains() runs every tick on a handful of edges
+        self._halfplanes = [
+            (float(n[0]), float(n[1]), float(c))
+            for n, c in zip(self._normals, self._offsets, strict=True)
+        ]
 
     @classmethod
     def from_points(cls, pts: Any, path: str = "coverage.region") -> Region:
@@ -52,7 +57,8 @@ class Region:
         for i in range(k):
             for j in range(i + 1, k):
                 if np.hypot(*(v[i] - v[j])) <= REL_TOL * span:
-                    raise ConfigError(path, f"degenerate region: points {i} and {j} coincide")
+                    hint = " (do not repeat the first point at the end)" if j == k - 1 else ""
+                    raise ConfigError(path, f"degenerate region: points {i} and {j} coincide{hint}")
         e_in = v - np.roll(v, 1, axis=0)  # edge arriving at vertex i
         e_out = np.roll(v, -1, axis=0) - v  # edge leaving vertex i
         cross = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
@@ -72,8 +78,8 @@ class Region:
 
     def contains(self, x: float, y: float, tol: float = 0.0) -> bool:
         """True when (x, y) is inside Q or within ``tol`` metres of it."""
-        s = self._normals[:, 0] * x + self._normals[:, 1] * y - self._offsets
-        return bool(np.all(s >= -tol))
+        xf, yf = float(x), float(y)
+        return all(nx * xf + ny * yf - c >= -tol for nx, ny, c in self._halfplanes)
 
     def closest_point(self, p: npt.ArrayLike) -> FloatArray:
         """The point of Q nearest to p (p itself when inside)."""
@@ -144,7 +150,8 @@ def voronoi_cell(
 
     Returns the cell as a (k, 2) counter-clockwise array ((0, 2) when empty, e.g. p far outside Q)
     and the names of the peers whose bisector contributes an edge longer than REL_TOL * sqrt|Q|.
-    A peer at p's own position has no bisector and is ignored (no NaN, the cell is not split).
+    A peer at p's own position has no bisector and is ignored (no NaN, the cell is not split);
+    so is a peer with a non-finite position.
     """
     px, py = float(np.asarray(p)[0]), float(np.asarray(p)[1])
     tol = REL_TOL * region.scale
@@ -160,7 +167,7 @@ def voronoi_cell(
         r2 = max((x - px) ** 2 + (y - py) ** 2 for x, y in poly)
         for idx in order:
             dj = dist_l[idx]
-            if dj <= tol:
+            if not dj > tol:  # coincident (no bisector) or not finite: cannot split the cell
                 continue
             # A bisector at distance dj/2 cannot cut a cell whose farthest vertex is nearer.
             if 0.25 * dj * dj > r2 + tol * tol:

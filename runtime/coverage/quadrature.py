@@ -7,6 +7,7 @@ total degree <= 2n - 2 exactly. All triangles are evaluated in one vectorised pa
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
@@ -18,8 +19,10 @@ from runtime.coverage.basis import GaussianBasis
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Gauss–Legendre order per direction; 5 x 5 gives a centroid error ~1e-9 on the paper's density
+#: minimum Gauss–Legendre order per direction; 5 x 5 gives a centroid error ~1e-11 (median) on
+#: 20-robot cells of the paper's density; larger cells get more points (see auto_order)
 DEFAULT_ORDER = 5
+MAX_ORDER = 16
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,14 +54,31 @@ def _duffy_rule(order: int) -> tuple[FloatArray, FloatArray, FloatArray]:
 def fan_apex(cell: FloatArray, p: npt.ArrayLike) -> FloatArray:
     """p when it is strictly inside the convex cell, else the vertex mean (always inside)."""
     pa = np.asarray(p, dtype=np.float64)[:2]
-    e1 = cell - pa
-    e2 = np.concatenate([e1[1:], e1[:1]])
-    cross = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    edge = e2 - e1
-    # cross = 2 * triangle area = edge length * distance of p from the edge line
-    if np.all(cross > 1e-9 * np.hypot(edge[:, 0], edge[:, 1]) * np.sqrt(np.abs(cross).sum())):
+    pts = cell.tolist()
+    k = len(pts)
+    px, py = float(pa[0]), float(pa[1])
+    cross = []
+    for i in range(k):
+        (x0, y0), (x1, y1) = pts[i], pts[(i + 1) % k]
+        cross.append(((x0 - px) * (y1 - py) - (y0 - py) * (x1 - px), math.hypot(x1 - x0, y1 - y0)))
+    # cross = 2 * triangle area = edge length * distance of p from the edge: p must keep a
+    # relative distance from every edge, or a sliver triangle would carry the whole integral
+    tol = 1e-9 * math.sqrt(sum(abs(c) for c, _ in cross))
+    if all(c > tol * length for c, length in cross):
         return pa
-    return np.asarray(cell.mean(axis=0), dtype=np.float64)
+    return np.array([sum(v[0] for v in pts) / k, sum(v[1] for v in pts) / k])
+
+
+def auto_order(cell: FloatArray, apex: FloatArray, sigma2: float) -> int:
+    """Order for ~1e-9 centroid accuracy: grows with the fan's reach R in units of sigma.
+
+    Measured on the paper's density: R/sigma <= 1.5 needs 5, the whole unit square fanned from a
+    corner (R/sigma = 6.3) needs 11.
+    """
+    ax, ay = float(apex[0]), float(apex[1])
+    reach2 = max((x - ax) ** 2 + (y - ay) ** 2 for x, y in cell.tolist())
+    reach = math.sqrt(reach2 / sigma2)
+    return min(MAX_ORDER, DEFAULT_ORDER + max(0, math.ceil(1.2 * (reach - 1.5))))
 
 
 def quadrature_points(
@@ -80,21 +100,26 @@ def integrate_cell(
     p: npt.ArrayLike,
     basis: GaussianBasis,
     a: npt.ArrayLike,
-    order: int = DEFAULT_ORDER,
+    order: int | None = None,
 ) -> CellIntegrals:
     """M, L, C of (2) for phi_hat = K^T a over the cell, with ∫K and g = ∫K (q - p)^T dq.
 
-    An empty cell (fewer than 3 vertices) gives zero integrals and the centroid p.
+    ``order`` None picks it from the cell's size (auto_order). An empty cell (fewer than 3
+    vertices) gives zero integrals and the centroid p.
     """
     pa = np.asarray(p, dtype=np.float64)[:2]
     aa = np.asarray(a, dtype=np.float64)
     if len(cell) < 3:
         zero_m = np.zeros(basis.m)
         return CellIntegrals(0.0, np.zeros(2), pa.copy(), zero_m, np.zeros((basis.m, 2)))
-    x, y, w = quadrature_points(cell, fan_apex(cell, pa), order)
-    K = basis.K_xy(x, y)  # (N, m)
-    W = np.stack([w, w * (x - pa[0]), w * (y - pa[1])], axis=1)  # (N, 3)
-    G = K.T @ W  # (m, 3): ∫K, ∫K (x - px), ∫K (y - py)
+    apex = fan_apex(cell, pa)
+    n = auto_order(cell, apex, basis.sigma2) if order is None else order
+    x, y, w = quadrature_points(cell, apex, n)
+    W = np.empty((len(w), 3))
+    W[:, 0] = w
+    W[:, 1] = w * (x - pa[0])
+    W[:, 2] = w * (y - pa[1])
+    G = basis.weighted_sum(x, y, W)  # (m, 3): ∫K, ∫K (x - px), ∫K (y - py)
     int_K = G[:, 0]
     g = G[:, 1:]
     mass = float(aa @ int_K)
@@ -124,12 +149,14 @@ def polar_moment(
     p: npt.ArrayLike,
     basis: GaussianBasis,
     a: npt.ArrayLike,
-    order: int = DEFAULT_ORDER + 1,
+    order: int | None = None,
 ) -> float:
     """J_{V,p} of (2): ∫_V |q - p|^2 phi(q) dq, one term of the coverage cost (1)."""
     pa = np.asarray(p, dtype=np.float64)[:2]
     if len(cell) < 3:
         return 0.0
-    x, y, w = quadrature_points(cell, fan_apex(cell, pa), order)
+    apex = fan_apex(cell, pa)
+    n = auto_order(cell, apex, basis.sigma2) + 1 if order is None else order
+    x, y, w = quadrature_points(cell, apex, n)
     phi = basis.K_xy(x, y) @ np.asarray(a, dtype=np.float64)
     return float(np.sum(w * ((x - pa[0]) ** 2 + (y - pa[1]) ** 2) * phi))

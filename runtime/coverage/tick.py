@@ -57,13 +57,18 @@ def coverage_tick(params: CoverageParams, state: EstimatorState, inp: TickInput)
     """Steps 1-4: V_i and N_i, C_i of phi_hat_i, law (16) towards C_i, estimator (28)-(31).
 
     An empty cell (the robot far outside Q, every point closer to a peer) steers to the nearest
-    point of Q and adapts without the f_i term, whose integral is then zero anyway.
+    point of Q and adapts without the f_i term, whose integral is then zero anyway. A centroid
+    outside Q (possible only for a signed phi_hat, projection "off") is replaced by its nearest
+    point of Q.
     """
     p = np.array([inp.x, inp.y], dtype=np.float64)
     positions = {name: peer.position for name, peer in inp.peers.items()}
     cell, neighbours = voronoi_cell(params.region, p, positions)
     integrals = integrate_cell(cell, p, params.basis, state.a_hat)
-    goal = integrals.centroid if integrals.mass > 0 else params.region.closest_point(p)
+    goal = integrals.centroid
+    if not (integrals.mass > 0 and params.region.contains(goal[0], goal[1], params.rho_min)):
+        # only with projection "off" can phi_hat go negative and C leave Q; never chase it
+        goal = params.region.closest_point(goal if integrals.mass > 0 else p)
     steering = steer((inp.x, inp.y, inp.heading), goal, params, inp.parked)
     velocity = (steering.u * math.cos(inp.heading), steering.u * math.sin(inp.heading))
     new_state = estimator_step(

@@ -137,13 +137,12 @@ def test_notify_ready_watchdog_status_and_sigterm(
     elapsed = time.monotonic() - t_term
     log = procs.log_text(ids[0])
     assert "base stopped (interlock latched" in log
-    assert elapsed < 5.0  # the 1 s target is measured by `adacov bench fleet`
+    assert elapsed < 1.0  # signal to exit, including the interpreter's teardown
     # its liveliness token went with it
     assert poll(lambda: observer.alive.get(ids[0]) is False, 5.0)
 
 
-def test_sigint_also_stops_cleanly(
-    procs: Processes, observer: Observer, fleet_file: Any) -> None:
+def test_sigint_also_stops_cleanly(procs: Processes, observer: Observer, fleet_file: Any) -> None:
     config, ids = fleet_file(1)
     procs.start(ids[0], daemon_cmd(config, ids[0]))
     assert observer.wait_for(lambda s: ids[0] in s, 30.0) is not None

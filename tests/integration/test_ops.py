@@ -24,7 +24,9 @@ from tools.demo_fleet import (
     write_config,
 )
 from tools.demo_watch import Observer, poll
-from tools.recording import read_mcap, recorded_states
+from tools.fleet_view import FleetView
+from tools.monitor import attach
+from tools.recording import CONFIG_METADATA, read_mcap, recorded_states
 
 pytestmark = pytest.mark.integration
 FLEET = "opstest"
@@ -69,9 +71,16 @@ def adacov(*args: str, timeout_s: float = 30.0) -> subprocess.CompletedProcess[s
 
 def test_monitor_once_json_shows_every_robot(fleet: Fleet) -> None:
     out = adacov(
-        "monitor", "--once", "--json", "--wait", "2.5", "--connect", fleet.seed,
-        "--config", str(fleet.config),
-    )  # fmt: skip
+        "monitor",
+        "--once",
+        "--json",
+        "--wait",
+        "2.5",
+        "--connect",
+        fleet.seed,
+        "--config",
+        str(fleet.config),
+    )
     assert out.returncode == 0, out.stderr
     snap = json.loads(out.stdout)
     rows = {r["robot"]: r for r in snap["robots"]}
@@ -102,7 +111,9 @@ def test_fleet_estop_then_clear_round_trip(fleet: Fleet) -> None:
 def test_recorder_killed_mid_run_keeps_all_but_the_last_second(fleet: Fleet) -> None:
     out = fleet.tmp / "killed.mcap"
     rec = subprocess.Popen(
-        adacov_cmd("record", "--out", str(out), "--connect", fleet.seed, "--fleet", FLEET),
+        adacov_cmd(
+            "record", "--out", str(out), "--connect", fleet.seed, "--config", str(fleet.config)
+        ),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
@@ -129,18 +140,51 @@ def test_recorder_killed_mid_run_keeps_all_but_the_last_second(fleet: Fleet) -> 
             range(seqs[0], seqs[-1] + 1)
         )
         assert observed <= set(seqs)  # nothing the other subscriber saw is missing in between
+    assert json.loads(contents.metadata[CONFIG_METADATA]["coverage"])["basis"]["grid"] == [8, 8]
+    plots = adacov("plot", str(out), "--out", str(fleet.tmp / "plots"), timeout_s=120.0)
+    assert plots.returncode == 0, plots.stderr  # the cut file is a run like any other
+    assert len(list((fleet.tmp / "plots").glob("*.png"))) == 5
 
 
-def test_fleet_start_names_the_robot_that_was_killed(fleet: Fleet) -> None:
-    fleet.procs.procs["loop-3"].send_signal(signal.SIGKILL)
-    fleet.procs.wait("loop-3", 5.0)
-    assert poll(lambda: fleet.observer.alive.get("loop-3") is False, 5.0)
+def test_a_killed_robot_is_marked_lost_and_named_by_fleet_start(fleet: Fleet) -> None:
+    view = FleetView(FLEET, clock=time.monotonic)
+    with ZenohBus(BusSettings(mode="peer", connect=(fleet.seed,))) as bus:
+        attach(view, bus, FLEET)  # the monitor's own wiring, in this process
+        assert poll(lambda: {r.status for r in view.snapshot().robots} == {"ok"}, 10.0)
+        assert len(view.snapshot().robots) == len(ROBOTS)
+        fleet.procs.procs["loop-3"].send_signal(signal.SIGKILL)
+        fleet.procs.wait("loop-3", 5.0)
+        assert poll(lambda: fleet.observer.alive.get("loop-3") is False, 5.0)
+        assert poll(
+            lambda: {r.robot: r.status for r in view.snapshot().robots}["loop-3"] == "lost", 5.0
+        )
+        snap = view.snapshot()
+        assert [r.robot for r in snap.robots] == list(ROBOTS) and snap.alive == 2  # kept, marked
     out = adacov(
-        "fleet", "start", "--config", str(fleet.config), "--connect", fleet.seed,
-        "--timeout", "2",
-    )  # fmt: skip
+        "fleet",
+        "start",
+        "--config",
+        str(fleet.config),
+        "--connect",
+        fleet.seed,
+        "--timeout",
+        "2",
+    )
     assert out.returncode == 1
     assert "loop-3" in out.stderr and "loop-1" not in out.stderr and "loop-2" not in out.stderr
+    monitor = adacov(
+        "monitor",
+        "--once",
+        "--json",
+        "--wait",
+        "1.5",
+        "--config",
+        str(fleet.config),
+        "--connect",
+        fleet.seed,
+    )
+    rows = {r["robot"]: r["status"] for r in json.loads(monitor.stdout)["robots"]}
+    assert rows == {"loop-1": "ok", "loop-2": "ok", "loop-3": "missing"}  # from the roster
     running = fleet.observer.wait_for(
         lambda s: {r: m.mode for r, m in s.items()} == {"loop-1": "running", "loop-2": "running"},
         3.0,

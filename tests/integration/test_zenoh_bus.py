@@ -114,3 +114,36 @@ def test_close_is_idempotent_and_put_after_close_fails() -> None:
     bus.close()
     with pytest.raises(RuntimeError):
         bus.put("adacov/t/state/x", b"{}")
+
+
+def test_router_routes_between_clients_and_stops_on_sigterm(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+
+    from tools.demo_fleet import adacov_cmd
+
+    port = free_ports(1)[0]
+    log = tmp_path / "router.log"
+    with log.open("wb") as f:
+        router = subprocess.Popen(
+            adacov_cmd("router", "--listen", endpoint(port)), stdout=f, stderr=subprocess.STDOUT
+        )
+    try:
+        assert poll(lambda: "listening on" in log.read_text(), 30.0), log.read_text()
+        # two clients: they can only reach each other through the router
+        client = BusSettings(mode="client", connect=(endpoint(port),))
+        with ZenohBus(client) as a, ZenohBus(client) as b:
+            inbox = Inbox()
+            b.subscribe("adacov/r/**", inbox)
+
+            def through() -> bool:
+                a.put("adacov/r/state/x", b"{}")
+                return bool(inbox.snapshot())
+
+            assert poll(through, 10.0)
+        router.send_signal(signal.SIGTERM)
+        assert router.wait(10.0) == 0
+        assert "router: stopped" in log.read_text()
+    finally:
+        if router.poll() is None:
+            router.kill()

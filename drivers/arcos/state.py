@@ -1,0 +1,75 @@
+"""What the ``arcos`` driver exposes beyond odometry (for ``adacov probe`` and diagnostics).
+
+A mixin of read-only properties over the state the reader thread keeps (client.py).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+from drivers.arcos.handshake import Session
+from drivers.arcos.link import Link
+from drivers.arcos.protocol import ArcosConfig, Sip
+from drivers.base import Odometry
+
+
+class ArcosState:
+    """Identity, CONFIG, battery, motor flag, stall, bumpers, sonar and link counters."""
+
+    _lock: threading.Lock
+    _session: Session | None
+    _link: Link | None
+    _latest: Odometry | None
+    _last_sip: Sip | None
+    _sonar: dict[int, float]
+
+    @property
+    def identity(self) -> tuple[str, str, str]:
+        s = self._session
+        return ("", "", "") if s is None else (s.name, s.robot_class, s.subclass)
+
+    @property
+    def config(self) -> ArcosConfig | None:
+        return None if self._session is None else self._session.config
+
+    @property
+    def last_sip(self) -> Sip | None:
+        return self._last_sip
+
+    @property
+    def battery_v(self) -> float:
+        odo = self._latest
+        return math.nan if odo is None else odo.battery_v
+
+    @property
+    def motors_enabled(self) -> bool:
+        odo = self._latest
+        return odo is not None and odo.motors_enabled
+
+    @property
+    def stall(self) -> bool:
+        odo = self._latest
+        return odo is not None and odo.stall
+
+    @property
+    def bumpers(self) -> tuple[int, int]:
+        """(front, rear) bump-switch bit masks."""
+        sip = self._last_sip
+        return (0, 0) if sip is None else (sip.front_bumpers, sip.rear_bumpers)
+
+    @property
+    def link_stats(self) -> dict[str, int]:
+        """The current link's counters: bytes, packets, skipped bytes and bad packets."""
+        link = self._link
+        if link is None:
+            return {}
+        p = link.parser
+        return {"bytes_in": link.bytes_in, "bytes_out": link.bytes_out, "packets": p.packets,
+                "skipped_bytes": p.skipped_bytes, "bad_packets": p.bad_packets}  # fmt: skip
+
+    @property
+    def sonar_mm(self) -> dict[int, float]:
+        """Latest range per transducer (only the sonar new in each SIP are updated)."""
+        with self._lock:
+            return dict(self._sonar)

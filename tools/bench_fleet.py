@@ -1,0 +1,143 @@
+"""``adacov bench fleet``: N loopback daemons as real processes on 127.0.0.1, measured from outside.
+
+Per fleet size: the loops' own period error p99 (from their state messages), state latency p99
+(receive wall time minus the sender's stamp: one machine, one clock), CPU and RSS per daemon
+(from /proc), estop latency (command put to the first state showing estop with zero velocity)
+and the SIGTERM-to-exit time.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from runtime.loop import percentile
+
+SIZES = (4, 20)
+TICKS_PER_S = os.sysconf("SC_CLK_TCK")
+PAGE = os.sysconf("SC_PAGE_SIZE")
+
+
+def cpu_s(pid: int) -> float:
+    """utime + stime of a process, seconds (fields 14 and 15 of /proc/PID/stat)."""
+    text = Path(f"/proc/{pid}/stat").read_text()
+    fields = text.rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICKS_PER_S
+
+
+def rss_mb(pid: int) -> float:
+    pages = int(Path(f"/proc/{pid}/statm").read_text().split()[1])
+    return pages * PAGE / 1e6
+
+
+def measure(n: int, window_s: float, workdir: Path) -> dict[str, float]:
+    from runtime.messages import CommandMsg, cmd_key, encode_command
+    from tools.demo_fleet import (
+        LAB_M,
+        Processes,
+        daemon_cmd,
+        free_ports,
+        observer_bus,
+        seeded_fleet,
+    )
+    from tools.demo_watch import Observer
+
+    seed = free_ports(1)[0]
+    config, ids = seeded_fleet(workdir / f"n{n}", seed, n, fleet=f"bench{n}", switch_at_s=None)
+    procs = Processes(workdir / f"n{n}" / "logs")
+    out: dict[str, float] = {}
+    with Observer(observer_bus(seed), f"bench{n}", LAB_M) as obs:
+        try:
+            for r in ids:
+                procs.start(r, daemon_cmd(config, r))
+            ready = obs.wait_for(
+                lambda s: len(s) == n and all(m.peers == n - 1 for m in s.values()), 30.0 + 3.0 * n
+            )
+            out["startup_ok"] = float(ready is not None)
+            # the loops' statistics cover their last 100 ticks: let start-up (20 interpreters
+            # importing numpy and zenoh on 2 cores) leave the window first
+            time.sleep(11.0)
+            pids = {r: procs.procs[r].pid for r in ids}
+            cpu0, t0 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
+            time.sleep(window_s)
+            cpu1, t1 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
+            out["cpu_pct_mean"] = 100 * sum(cpu1[r] - cpu0[r] for r in ids) / n / (t1 - t0)
+            out["cpu_pct_max"] = max(100 * (cpu1[r] - cpu0[r]) / (t1 - t0) for r in ids)
+            out["rss_mb_max"] = max(rss_mb(p) for p in pids.values())
+            window = [(w, m) for t, w, m in obs.since(t0) if t <= t1]
+            latencies = [1000 * (w - m.stamp) for w, m in window]
+            out["latency_p50_ms"] = percentile(latencies, 50)
+            out["latency_p99_ms"] = percentile(latencies, 99)
+            last = obs.fresh()
+            errs = [m.loop.get("period_err_p99_ms", float("nan")) for m in last.values()]
+            out["period_err_p99_ms_max"] = max(errs) if errs else float("nan")
+            out["rate_hz_min"] = min(m.loop.get("rate_hz", 0.0) for m in last.values())
+            out["missed_total"] = sum(m.loop.get("missed", 0.0) for m in last.values())
+            out["states_per_s"] = len(window) / (t1 - t0)
+            t_cmd = time.monotonic()
+            cmd = CommandMsg("estop", None, sender="bench", stamp=time.time())
+            obs.bus.put(cmd_key(f"bench{n}"), encode_command(f"bench{n}", cmd), kind="cmd")
+            stopped = obs.wait_for(
+                lambda s: all(m.mode == "estop" and m.velocity == (0.0, 0.0) for m in s.values()),
+                5.0,
+                max_age_s=0.3,
+            )
+            first: dict[str, float] = {}
+            for t, _, m in obs.since(t_cmd):
+                if m.mode == "estop" and m.velocity == (0.0, 0.0):
+                    first.setdefault(m.robot, t - t_cmd)
+            out["estop_ms_max"] = 1000 * max(first.values()) if stopped and first else float("nan")
+        finally:
+            out["sigterm_exit_s_max"] = _stop_timed(procs, ids)
+    return out
+
+
+def _stop_timed(procs: Any, ids: list[str]) -> float:
+    """SIGTERM to one daemon at a time; the worst time from the signal to its exit."""
+    worst = 0.0
+    for r in ids:
+        t0 = time.monotonic()
+        procs.signal(r, signal.SIGTERM)
+        code = procs.wait(r, 10.0)
+        worst = max(worst, time.monotonic() - t0 if code == 0 else float("inf"))
+    procs.stop_all(timeout_s=1.0)
+    return worst
+
+
+def run(quick: bool) -> dict[str, Any]:
+    window_s = 3.0 if quick else 10.0
+    rows: list[tuple[str, float, str, str]] = []
+    results: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory(prefix="adacov-bench-fleet-") as tmp:
+        for n in SIZES:
+            r = measure(n, window_s, Path(tmp))
+            results[str(n)] = r
+            rows += [
+                (
+                    f"fleet {n}: period error p99 (worst daemon)",
+                    r["period_err_p99_ms_max"],
+                    "ms",
+                    "<= 10",
+                ),
+                (f"fleet {n}: loop rate (slowest daemon)", r["rate_hz_min"], "Hz", "10"),
+                (f"fleet {n}: state latency p99", r["latency_p99_ms"], "ms", "<= 5"),
+                (f"fleet {n}: CPU per daemon (mean)", r["cpu_pct_mean"], "% core", ""),
+                (f"fleet {n}: RSS per daemon (max)", r["rss_mb_max"], "MB", "<= 120"),
+                (f"fleet {n}: estop to stopped state (worst)", r["estop_ms_max"], "ms", "<= 200"),
+                (f"fleet {n}: SIGTERM to exit (worst)", r["sigterm_exit_s_max"], "s", "<= 1"),
+            ]
+    return {"rows": rows, "json": {"window_s": window_s, "fleets": results}}
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    res = run(quick="--quick" in sys.argv)
+    for name, value, unit, target in res["rows"]:
+        print(f"{name:48s} {value:10.2f} {unit:7s} {target}")
+    print(json.dumps(res["json"], indent=2))
