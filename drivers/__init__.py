@@ -40,7 +40,7 @@ EXTRAS: dict[str, str] = {"phidgets": "pip install 'adacov[phidgets]'"}
 ENTRY_POINT_GROUP = "adacov.drivers"
 
 #: the interface a driver of each kind must implement
-KINDS: dict[str, type[Driver]] = {"base": BaseDriver, "light": LightSensor}
+KINDS: dict[str, type] = {"base": BaseDriver, "light": LightSensor}
 
 
 def available(kind: str) -> list[str]:

@@ -153,12 +153,17 @@ def _opt_real(value: Any) -> float | None:
     return None if value is None else _real(value)
 
 
+_NUMBER_TYPES = frozenset((float, int))
+_FLOAT_ONLY = {float}
+
+
 def _reals(value: Any, n: int | None = None) -> tuple[float, ...]:
     if not isinstance(value, list):
         raise _Invalid("type")
-    if not all(type(v) is float or type(v) is int for v in value):  # bool is not a number here
+    kinds = set(map(type, value))  # C-level passes: a_hat has m entries in every message
+    if not kinds <= _NUMBER_TYPES:  # bool is not a number here
         raise _Invalid("type")
-    out = tuple(float(v) for v in value)
+    out = tuple(value) if kinds == _FLOAT_ONLY else tuple(map(float, value))
     if not all(map(math.isfinite, out)):
         raise _Invalid("nonfinite")
     if n is not None and len(out) != n:

@@ -7,10 +7,14 @@ import warnings
 
 import numpy as np
 import pytest
-from shapely.geometry import Polygon
+import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from shapely.geometry import MultiPoint, Point, Polygon
 
 from runtime.coverage.estimator import EstimatorState
 from runtime.coverage.params import CoverageParams
+from runtime.coverage.quadrature import polygon_integral
 from runtime.coverage.tick import Peer, TickInput, coverage_tick
 
 with warnings.catch_warnings():
@@ -138,3 +142,46 @@ def test_signed_estimate_never_sends_the_robot_out_of_the_region() -> None:
     goal_y = 0.5 + r.steering.rho * math.sin(r.steering.theta)
     assert not P.region.contains(C[0], C[1])  # the raw centroid is outside
     assert P.region.contains(goal_x, goal_y, 1e-9)  # the goal is not
+
+
+def _shapely_cell(points: np.ndarray, i: int) -> Polygon:
+    square = Polygon(P.region.vertices)
+    diagram = shapely.voronoi_polygons(MultiPoint(points), extend_to=square, ordered=True)
+    return diagram.geoms[i].intersection(square)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 12))
+def test_tick_against_independent_pieces(seed: int, n_peers: int) -> None:
+    """Cell from shapely, centroid by a direct (non-separable) 30-point rule, law (16) by hand."""
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(0.02, 0.98, (n_peers + 1, 2))
+    a = rng.uniform(0.1, 4.0, M)
+    heading = float(rng.uniform(-math.pi, math.pi))
+    peers = {f"p{j}": Peer(pts[j], a) for j in range(1, n_peers + 1)}
+    r = tick(pts[0, 0], pts[0, 1], heading, a, peers)
+    ref = _shapely_cell(pts, 0)
+    assert Polygon(r.cell).symmetric_difference(ref).area < 1e-9
+    coords = np.array(ref.exterior.coords)[:-1]
+    if not ref.exterior.is_ccw:
+        coords = coords[::-1]
+
+    def phi(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        d2 = (x[:, None] - P.basis.means[:, 0]) ** 2 + (y[:, None] - P.basis.means[:, 1]) ** 2
+        return np.exp(-d2 / (2 * P.basis.sigma2)) @ a
+
+    mass = float(polygon_integral(coords, phi, order=30))
+    cx = float(polygon_integral(coords, lambda x, y: x * phi(x, y), order=30)) / mass
+    cy = float(polygon_integral(coords, lambda x, y: y * phi(x, y), order=30)) / mass
+    assert np.hypot(*(r.integrals.centroid - (cx, cy))) < 1e-7
+    assert ref.buffer(1e-12).contains(Point(cx, cy))
+    ex, ey = cx - pts[0, 0], cy - pts[0, 1]
+    theta = math.atan2(ey, ex)
+    alpha = math.remainder(theta - heading, 2 * math.pi)
+    rho = math.hypot(ex, ey)
+    assert r.steering.rho == pytest.approx(rho, abs=1e-7)
+    if rho > 2 * P.rho_min and abs(abs(alpha) - math.pi) > 1e-6:
+        assert r.steering.alpha == pytest.approx(alpha, abs=1e-6)
+        assert r.steering.u == pytest.approx(P.gamma * math.cos(alpha) * rho, abs=1e-6)
+    assert np.all(np.isfinite(r.state.a_hat)) and np.min(r.state.a_hat) >= P.beta
+    assert set(r.neighbours) <= set(peers)
