@@ -69,7 +69,7 @@ def resolve(kind: str, name: str) -> type[Driver]:
         raise DriverUnavailable(f"{kind} driver {name!r} cannot be imported: {exc}{extra}") from exc
     cls = getattr(module, class_name)
     expected = KINDS.get(kind, Driver)
-    if not isinstance(cls, type) or not issubclass(cls, expected):
+    if not isinstance(cls, type) or not issubclass(cls, Driver) or not issubclass(cls, expected):
         raise TypeError(f"{target} is not a {expected.__name__} (asked for a {kind} driver)")
     return cls
 

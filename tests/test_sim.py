@@ -45,6 +45,15 @@ def test_short_paper_run_converges(short_run) -> None:  # type: ignore[no-untype
     assert summary["c_a_final"] < 1e-3 * summary["c_a_peak"]
 
 
+def test_lab_respects_the_p3at_limits() -> None:
+    trace, summary = simulate(load_scenario("lab", duration_s=12.0), seed=0)
+    assert summary["nan_count"] == 0 and summary["robots"] == 4
+    speed = np.hypot(*np.diff(trace.positions, axis=0).transpose(2, 0, 1)) / 0.1
+    assert speed.max() <= 0.4 + 1e-9  # base.v_max_m_s of lab.yaml
+    assert speed.max() > 0.3  # and the robots did use it: the source is metres away
+    assert trace.rho_bar[-1] < 0.5 * trace.rho_bar[0]
+
+
 def test_summary_matches_the_trace(short_run) -> None:  # type: ignore[no-untyped-def]
     trace, summary = short_run
     assert set(summary) >= SUMMARY_FIELDS

@@ -3,6 +3,8 @@
 Each step ticks every robot (the real per-robot code: loopback drivers, LocalBus, messages,
 coverage tick), records the fleet, then advances time by dt. Writes DIR/summary.json, a
 RunTrace (trace.npz) and PNG plots. SCENARIO is a name under configs/scenarios/ or a YAML path.
+The coverage cost H (a full Voronoi partition) is recorded every ``record.H_every_ticks`` ticks
+(default 10, i.e. 1 Hz) and on the last tick; the other trace series are recorded every tick.
 """
 
 from __future__ import annotations
@@ -246,9 +248,6 @@ def run(args: argparse.Namespace) -> int:
     scen = parse_or_exit(
         lambda: load_scenario(args.scenario, robots=args.robots, duration_s=args.duration)
     )
-    if args.robots is not None and args.robots < 1:
-        print("config error: --robots must be >= 1")
-        return 2
     out = Path(args.out or f"runs/{scen.name}-{args.seed}")
     console = Console(stderr=True)
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[t]}"))
