@@ -19,8 +19,8 @@ from runtime.coverage.basis import GaussianBasis
 
 FloatArray = npt.NDArray[np.float64]
 
-#: minimum Gauss–Legendre order per direction; 5 x 5 gives a centroid error ~1e-11 (median) on
-#: 20-robot cells of the paper's density; larger cells get more points (see auto_order)
+#: minimum Gauss–Legendre order per direction (cells up to one sigma across); larger cells get
+#: more points (see auto_order)
 DEFAULT_ORDER = 5
 MAX_ORDER = 16
 
@@ -72,13 +72,14 @@ def fan_apex(cell: FloatArray, p: npt.ArrayLike) -> FloatArray:
 def auto_order(cell: FloatArray, apex: FloatArray, sigma2: float) -> int:
     """Order for ~1e-9 centroid accuracy: grows with the fan's reach R in units of sigma.
 
-    Measured on the paper's density: R/sigma <= 1.5 needs 5, the whole unit square fanned from a
-    corner (R/sigma = 6.3) needs 11.
+    5 + ceil(1.5 (R/sigma - 1)), measured against a 30-point rule on the paper's densities and on
+    random a in [0.1, 4]: 20-robot cells median 2e-12, max 6e-10 (~170 nodes per cell); cells of
+    1-10 robots median 4e-12, max 4e-9 (the whole unit square from a corner gets order 13).
     """
     ax, ay = float(apex[0]), float(apex[1])
     reach2 = max((x - ax) ** 2 + (y - ay) ** 2 for x, y in cell.tolist())
     reach = math.sqrt(reach2 / sigma2)
-    return min(MAX_ORDER, DEFAULT_ORDER + max(0, math.ceil(1.2 * (reach - 1.5))))
+    return min(MAX_ORDER, DEFAULT_ORDER + max(0, math.ceil(1.5 * (reach - 1.0))))
 
 
 def quadrature_points(
