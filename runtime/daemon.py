@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import faulthandler
+import gc
 import logging
 import signal
 import sys
@@ -127,6 +128,14 @@ class Daemon:
         return {n: available[n] for n in getattr(cls, "INJECTED", ()) if n in available}
 
     def main(self) -> int:
+        """Run the daemon; an unexpected error (a bug) still stops the base and exits 4."""
+        try:
+            return self._main()
+        except Exception:
+            log.exception("unexpected error: exiting %d", EXIT_FAULT)
+            return EXIT_FAULT
+
+    def _main(self) -> int:
         from drivers.base import DriverError
         from runtime.modes import MotorGuard
 
@@ -183,27 +192,40 @@ class Daemon:
         safety = threading.Thread(target=self._safety_worker, name="estop", daemon=True)
         safety.start()
         try:
+            # start-up objects (numpy, zenoh, config) need no more collecting: keep them out of
+            # the cyclic GC's generations so a full collection in the loop stays short
+            gc.freeze()
             self.notifier.ready(self.status_text())
             log.info("%s ready: mode %s, fleet %s", cfg.robot_id, self.modes.mode, cfg.fleet)
             return run_loop(self)
         finally:
-            self.notifier.stopping("stopping")
+            self._shutdown()
+
+    def _shutdown(self) -> None:
+        """Stop the base first, then withdraw from the fleet; never raises."""
+        self.notifier.stopping("stopping")
+        self.stop_requested.set()
+        self.estop_now.set()  # lets the safety thread return
+        try:
             self.guard.inhibit()
-            log.info(
-                "%s: base stopped (interlock latched, %d stops sent)",
-                cfg.robot_id,
-                self.guard.stops,
-            )
-            self.stop_requested.set()
-            self.estop_now.set()
-            self.robot.close()  # stops the base, withdraws the token, closes drivers and zenoh
-            took = time.monotonic() - (self.stop_time or time.monotonic())
-            log.info(
-                "%s stopped (exit %d), %.0f ms after the signal",
-                cfg.robot_id,
-                self.exit_code,
-                took * 1000,
-            )
+            log.info("%s: base stopped (interlock latched)", self.cfg.robot_id)
+        except Exception:
+            log.exception("stopping the base failed (its own watchdog stops it)")
+        try:  # a last state, so the fleet sees a deliberate halt rather than a silence
+            self.robot.tick(drive=False, mode="stopped")
+        except Exception as exc:
+            log.warning("no final state published: %s", exc)
+        try:
+            self.robot.close()  # stops the base again, withdraws the token, closes drivers, zenoh
+        except Exception:
+            log.exception("closing the robot failed")
+        took = time.monotonic() - (self.stop_time or time.monotonic())
+        log.info(
+            "%s stopped (exit %d), %.0f ms after the signal",
+            self.cfg.robot_id,
+            self.exit_code,
+            took * 1000,
+        )
 
     # -- threads other than the loop ---------------------------------------------------------
 

@@ -227,9 +227,13 @@ def _state_from(data: dict[str, Any]) -> StateMsg:
         )
     except KeyError as exc:
         raise _Invalid("type") from exc
+    except OverflowError as exc:  # an integer too large for a float
+        raise _Invalid("nonfinite") from exc
 
 
-@functools.lru_cache(maxsize=4096)
+# An in-process fleet (sim, bench) hands the same payload object to every receiver within one
+# step: a small cache makes that one decode. Over zenoh each receive is a new object (a miss).
+@functools.lru_cache(maxsize=512)
 def _decode_state(payload: bytes) -> tuple[str, StateMsg | None, str]:
     """Context-free part of validation: (fleet, message or None, reason). Memoised per payload."""
     if type(payload) is not bytes:
@@ -287,6 +291,8 @@ class StateValidator:
                 fleet, msg, reason = _decode_state(bytes(payload))
             except Exception:
                 fleet, msg, reason = "", None, "json"
+        except Exception:  # a decoder bug must not reach the control loop either
+            fleet, msg, reason = "", None, "json"
         if msg is None:
             return self._reject(reason)
         if fleet != self.fleet:

@@ -141,9 +141,9 @@ def test_centroid_error_on_random_voronoi_cells() -> None:
                 assert res.mass == pytest.approx(mass, rel=1e-7)
                 assert np.allclose(res.g, g, atol=2e-5 * np.max(np.abs(g)))
     assert len(errors) >= 200
-    # measured: median 8e-12, max 1.3e-9 (targets: median 1e-6, max 1e-4)
-    assert np.median(errors) <= 1e-10
-    assert np.max(errors) <= 1e-8
+    # measured: median 9e-13, max 8e-11 (targets: median 1e-6, max 1e-4)
+    assert np.median(errors) <= 1e-11
+    assert np.max(errors) <= 1e-9
     assert np.max(k_errors) <= 1e-6
 
 
@@ -159,7 +159,7 @@ def test_large_cells_get_enough_points() -> None:
                 centroid = _reference_integrals(cell, p, a)[3]
                 res = integrate_cell(cell, p, PAPER_BASIS, a)
                 worst = max(worst, float(np.hypot(*(res.centroid - centroid))))
-    assert worst < 1e-7  # measured 1.7e-8 (a cell of reach 1.5 sigma at order 5)
+    assert worst < 1e-8
 
 
 def test_moments_are_consistent_and_outside_p_is_handled() -> None:

@@ -112,6 +112,15 @@ def test_cli_writes_summary_trace_and_plots(tmp_path: Path) -> None:
     assert RunTrace.load(out).positions.shape == (30, 4, 2)
 
 
+def test_scenario_given_as_a_path(tmp_path: Path) -> None:
+    path = str(SCENARIO_DIR / "bimodal.yaml")
+    args = ["sim", path, "--out", str(tmp_path), "--robots", "3", "--duration", "1", "--no-plots"]
+    assert main(args) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["scenario"] == "bimodal" and summary["ticks"] == 10
+    assert not (tmp_path / "map.png").exists()
+
+
 def test_seed_sets_the_start(tmp_path: Path) -> None:
     scen = load_scenario("paper")
     a, b, c = scen.start_poses(0), scen.start_poses(0), scen.start_poses(1)

@@ -75,6 +75,8 @@ def measure(n: int, window_s: float, workdir: Path) -> dict[str, float]:
             last = obs.fresh()
             errs = [m.loop.get("period_err_p99_ms", float("nan")) for m in last.values()]
             out["period_err_p99_ms_max"] = max(errs) if errs else float("nan")
+            out["period_err_p99_ms_median"] = percentile(errs, 50)
+            out["load_avg_1min"] = os.getloadavg()[0]  # other work on the machine skews timing
             out["rate_hz_min"] = min(m.loop.get("rate_hz", 0.0) for m in last.values())
             out["missed_total"] = sum(m.loop.get("missed", 0.0) for m in last.values())
             out["states_per_s"] = len(window) / (t1 - t0)
@@ -123,12 +125,19 @@ def run(quick: bool) -> dict[str, Any]:
                     "ms",
                     "<= 10",
                 ),
+                (
+                    f"fleet {n}: period error p99 (median daemon)",
+                    r["period_err_p99_ms_median"],
+                    "ms",
+                    "<= 10",
+                ),
                 (f"fleet {n}: loop rate (slowest daemon)", r["rate_hz_min"], "Hz", "10"),
                 (f"fleet {n}: state latency p99", r["latency_p99_ms"], "ms", "<= 5"),
                 (f"fleet {n}: CPU per daemon (mean)", r["cpu_pct_mean"], "% core", ""),
                 (f"fleet {n}: RSS per daemon (max)", r["rss_mb_max"], "MB", "<= 120"),
                 (f"fleet {n}: estop to stopped state (worst)", r["estop_ms_max"], "ms", "<= 200"),
                 (f"fleet {n}: SIGTERM to exit (worst)", r["sigterm_exit_s_max"], "s", "<= 1"),
+                (f"fleet {n}: machine load average during the run", r["load_avg_1min"], "", ""),
             ]
     return {"rows": rows, "json": {"window_s": window_s, "fleets": results}}
 

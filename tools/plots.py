@@ -67,10 +67,13 @@ def plot_fig3(trace: RunTrace, path: str | Path) -> Path:
     ax.set_ylabel("$c_a$")
     ax.set_xlabel("time [s]")
     ax.set_title("(d) consensus error $c_a$ (27)")
+    if not np.isfinite(trace.pred_error).any():
+        axes[0].text(0.5, 0.5, "no true density known", transform=axes[0].transAxes, ha="center")
     for ax in axes:
         _switches(ax, trace)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="upper right", fontsize=8)
     name = trace.meta.get("scenario", "run")
     fig.suptitle(f"{name}: {trace.n} robots (cf. the paper's Fig. 3)")
     fig.tight_layout()

@@ -137,6 +137,9 @@ def test_notify_ready_watchdog_status_and_sigterm(
     elapsed = time.monotonic() - t_term
     log = procs.log_text(ids[0])
     assert "base stopped (interlock latched" in log
+    # its last word on the bus: stopped, zero velocity
+    last = [m for _, _, m in observer.since(t_term) if m.robot == ids[0]][-1]
+    assert last.mode == "stopped" and last.velocity == (0.0, 0.0)
     assert elapsed < 1.0  # signal to exit, including the interpreter's teardown
     # its liveliness token went with it
     assert poll(lambda: observer.alive.get(ids[0]) is False, 5.0)
