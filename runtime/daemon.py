@@ -5,9 +5,11 @@ Start-up order: validate the whole config (exit 2 before any port is touched), o
 interlock: runtime/modes.py). Exit codes: 0 clean stop (SIGTERM/SIGINT), 2 config error, 3
 hardware or network unavailable, 4 unrecoverable fault (ticks kept failing; systemd restarts us).
 
-Commands act within 200 ms: the loop applies them at its 10 Hz tick, and an ``estop`` also latches
-the interlock and stops the base from a small safety thread the moment it is received (the zenoh
-callback itself only validates and sets flags, so it never waits on the serial port).
+On SIGTERM/SIGINT the base is stopped first, a last state (mode ``stopped``) is published, then
+the liveliness token and the session go. Commands act within 200 ms: the loop applies them at its
+10 Hz tick, and an ``estop`` also latches the interlock and stops the base from a small safety
+thread the moment it is received (the zenoh callback itself only validates and sets flags, so it
+never waits on the serial port).
 """
 
 from __future__ import annotations
@@ -106,6 +108,7 @@ class Daemon:
         self.exit_code = EXIT_OK
         self._failing_since: float | None = None
         self.stop_time: float | None = None  # when SIGTERM/SIGINT arrived
+        self.holding = False  # running, but every peer seen so far is gone (partition)
         self._foreign_seen: set[str] = set()
 
     # -- start-up ---------------------------------------------------------------------------
@@ -266,6 +269,8 @@ class Daemon:
     def status_text(self) -> str:
         peers = len(self.robot.fresh_peers()) if self.robot is not None else 0
         text = f"{self.modes.mode}, {peers} peers"
+        if self.holding and self.modes.drives:
+            text += ", holding (every peer lost)"
         foreign = len(self.robot.validator.foreign) if self.robot is not None else 0
         if foreign:
             text += f", {foreign} ignored (foreign config fingerprint)"

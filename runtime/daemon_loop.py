@@ -72,7 +72,14 @@ def should_drive(d: Any) -> bool:
     if not d.modes.drives or d.guard.inhibited:
         return False
     robot = d.robot
-    return not (d.cfg.options.peer_loss_hold and robot.peers_seen and not robot.fresh_peers())
+    holding = d.cfg.options.peer_loss_hold and robot.peers_seen and not robot.fresh_peers()
+    if holding != d.holding:  # log the edges only: a partition may last minutes
+        d.holding = holding
+        if holding:
+            log.warning("every peer is gone: holding position until one returns")
+        else:
+            log.info("peers are back: driving again")
+    return not holding
 
 
 def one_tick(d: Any, sched: Scheduler, tick: Tick) -> bool:

@@ -189,17 +189,22 @@ def test_small_overrun_is_tolerated() -> None:
 
 
 def test_hold_when_every_peer_is_lost_and_resume_when_back() -> None:
+    status: dict[int, str] = {}
+
     def script(k: int) -> None:
         if k == 5:
             d.robot.peers = {}
         if k == 15:
             d.robot.peers = {"r3": object()}
+        status[k] = d.status_text()
 
     d, _, _ = make(script, autostart=True)
     run_loop(d)
     drives = [drive for drive, _ in d.robot.ticks]
     assert drives[:6] == [True] * 6 and not any(drives[6:16]) and all(drives[16:])
     assert all(mode == "running" for _, mode in d.robot.ticks)  # a hold is not a fault
+    assert status[10] == "running, 0 peers, holding (every peer lost)"
+    assert status[20] == "running, 1 peers"
 
 
 def test_alone_from_the_start_drives() -> None:
@@ -207,3 +212,32 @@ def test_alone_from_the_start_drives() -> None:
     d.robot.peers, d.robot.peers_seen = {}, False
     run_loop(d)
     assert all(drive for drive, _ in d.robot.ticks)
+
+
+def test_epoch_converts_wall_time_to_the_monotonic_clock() -> None:
+    from runtime.daemon import monotonic_epoch
+
+    ago = monotonic_epoch(time.time() - 5.0)
+    assert time.monotonic() - ago == pytest.approx(5.0, abs=0.05)
+    assert monotonic_epoch(None) == pytest.approx(time.monotonic(), abs=0.05)
+
+
+def test_loopback_light_reads_the_truth_relative_to_the_shared_epoch() -> None:
+    import numpy as np
+
+    cfg = load_daemon_config(CONFIG_DIR / "robots" / "loopback.yaml", "loop-1")
+    # the lab's light (section V): beta + 10 exp(-|mu_j - s|^2 / (2 * 0.7)) on the 8 x 8 grid
+    cx, cy = (np.arange(8) + 0.5) * 4.7 / 8, (np.arange(8) + 0.5) * 6.6 / 8
+    means = np.array([(x, y) for y in cy for x in cx])
+
+    def phi(q: tuple[float, float], source: tuple[float, float]) -> float:
+        a = 0.1 + 10.0 * np.exp(-((means - source) ** 2).sum(axis=1) / (2 * 0.7))
+        K = np.exp(-((means - q) ** 2).sum(axis=1) / (2 * 0.7))
+        return float(K @ a)
+
+    for ago, source in ((10.0, (1.2, 1.6)), (200.0, (3.5, 5.0))):  # the switch is at 108 s
+        d = Daemon(cfg, epoch_unix=time.time() - ago)
+        base, light = d.build_drivers()
+        base.open()
+        light.open()
+        assert light.read().lux == pytest.approx(phi((0.5, 0.5), source), rel=1e-9)

@@ -6,6 +6,8 @@ import json
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from runtime.bus import key_matches
 from runtime.messages import (
@@ -171,3 +173,29 @@ def test_command_round_trip_and_reasons() -> None:
     bad_schema = raw({"schema": "x", "fleet": "f", "command": "stop"})
     assert v.validate(cmd_key("f"), bad_schema) is None
     assert v.rejected == {"key": 1, "fleet": 1, "command": 1, "json": 1, "schema": 1}
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=5),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=4), inner),
+    max_leaves=8,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(field=st.sampled_from(sorted(good())), value=json_values)
+def test_any_field_value_never_raises(field: str, value: object) -> None:
+    v = validator()
+    payload = json.dumps({**good(), field: value}).encode()
+    out = v.validate(state_key("f", "r1"), payload)
+    assert (out is None) == (sum(v.rejected.values()) == 1)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=200))
+def test_random_bytes_never_raise(data: bytes) -> None:
+    v = validator()
+    assert v.validate(state_key("f", "r1"), data) is None
+    assert sum(v.rejected.values()) == 1
+    c = CommandValidator("f")
+    assert c.validate(cmd_key("f"), data) is None

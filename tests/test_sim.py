@@ -54,6 +54,17 @@ def test_lab_respects_the_p3at_limits() -> None:
     assert trace.rho_bar[-1] < 0.5 * trace.rho_bar[0]
 
 
+def test_latency_and_loss_still_converge(tmp_path: Path) -> None:
+    def lossy(d: dict) -> None:
+        d["bus"] = {"latency_s": 0.15, "loss": 0.3}
+
+    scen = load_scenario(str(_edited(tmp_path, lossy)), robots=6, duration_s=20.0)
+    trace, summary = simulate(scen, seed=0)
+    assert summary["nan_count"] == 0 and summary["rejected"] == {}
+    assert summary["rho_bar_final"] < 2 * summary["rho_min"]
+    assert summary["H_final"] / summary["H_lloyd"] < 1.02
+
+
 def test_summary_matches_the_trace(short_run) -> None:  # type: ignore[no-untyped-def]
     trace, summary = short_run
     assert set(summary) >= SUMMARY_FIELDS
@@ -137,7 +148,7 @@ def test_seed_sets_the_start(tmp_path: Path) -> None:
     assert len(load_scenario("bimodal", robots=7).start_poses(0)) == 7
 
 
-def _bad(tmp_path: Path, edit) -> Path:  # type: ignore[no-untyped-def]
+def _edited(tmp_path: Path, edit) -> Path:  # type: ignore[no-untyped-def]
     data = yaml.safe_load((SCENARIO_DIR / "paper.yaml").read_text())
     edit(data)
     path = tmp_path / "bad.yaml"
@@ -160,7 +171,7 @@ def _bad(tmp_path: Path, edit) -> Path:  # type: ignore[no-untyped-def]
     ],
 )
 def test_bad_scenario_exits_2_naming_the_key(tmp_path: Path, capsys, edit, key: str) -> None:  # type: ignore[no-untyped-def]
-    path = _bad(tmp_path, edit)
+    path = _edited(tmp_path, edit)
     with pytest.raises(SystemExit) as err:
         main(["sim", str(path), "--out", str(tmp_path / "o")])
     assert err.value.code == 2

@@ -144,7 +144,8 @@ def plot_map(trace: RunTrace, path: str | Path, truth_a: Array | None = None) ->
     ax.set_ylabel("y [m]")
     name = trace.meta.get("scenario", "run")
     ax.set_title(f"{name}: trajectories and final Voronoi cells at t = {trace.t[-1]:.0f} s")
-    ax.legend(loc="upper left", fontsize=8, framealpha=0.8)
+    # below the axes, so that it never hides a trajectory
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=3, fontsize=8, frameon=False)
     fig.tight_layout()
     return _save(fig, plt, path)
 

@@ -18,8 +18,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from runtime.config import (
     CONFIG_DIR,
     ConfigError,
@@ -76,6 +74,8 @@ class Scenario:
         if "poses" in self.robots:
             return [tuple(p) for p in self.robots["poses"]]  # type: ignore[misc]
         (x0, y0), (x1, y1) = self.robots["box"]
+        import numpy as np
+
         rng = np.random.default_rng(seed)
         n = self.robots["count"]
         xy = rng.uniform((x0, y0), (x1, y1), size=(n, 2))
@@ -218,7 +218,12 @@ def build_fleet(scen: Scenario, seed: int) -> Fleet:
 def simulate(
     scen: Scenario, seed: int, *, progress: Callable[[int, int], None] | None = None
 ) -> tuple[Any, dict[str, Any]]:
-    """Run the scenario; returns (RunTrace, summary dict)."""
+    """Run the scenario; returns (RunTrace, summary dict).
+
+    Within a step robots tick in order; with zero bus latency robot i sees the states robots
+    0..i-1 published this step and the others' from the step before, as in an unsynchronised
+    fleet. ``wall_s`` and ``cpu_s`` cover the stepping loop only (not Lloyd, not the plots).
+    """
     from tools.trace import Recorder
 
     fleet = build_fleet(scen, seed)

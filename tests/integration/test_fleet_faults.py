@@ -47,8 +47,11 @@ def test_peer_loss_holds_position_until_peers_return(
 
     assert poll(lambda: len(held()) >= 5, 10.0)
     assert all(m.mode == "running" and m.velocity == (0.0, 0.0) for m in held())
+    # zero velocity because of the hold, not because it happened to be parked
+    assert poll(lambda: "holding position" in procs.log_text(ids[0]), 5.0)
     procs.start(ids[1], daemon_cmd(config, ids[1]))
     wait_peers(observer, ids, 1)
+    assert poll(lambda: "peers are back" in procs.log_text(ids[0]), 5.0)
 
 
 @pytest.fixture(scope="module")
@@ -172,6 +175,31 @@ def test_foreign_fingerprint_is_ignored_and_reported(
     finally:
         procs.signal("loop-9", signal.SIGTERM)
         assert procs.wait("loop-9", 10.0) == 0
+
+
+def test_frozen_daemon_is_dropped_as_stale_and_faults_when_thawed(
+    fleet4: tuple[Processes, Observer, Path],
+) -> None:
+    procs, obs, _ = fleet4
+    ids, frozen = ["loop-1", "loop-2", "loop-3", "loop-4"], "loop-2"
+    others = [r for r in ids if r != frozen]
+    wait_peers(obs, ids, 3)
+    procs.signal(frozen, signal.SIGSTOP)  # a hung host: its token stays until the lease ends
+    try:
+        t_stop = time.monotonic()
+        dropped = obs.wait_for(lambda s: all(r in s and s[r].peers == 2 for r in others), 10.0)
+        assert dropped is not None and obs.alive.get(frozen) is not False
+        # by staleness (stale_after_s = 1 s), long before the 3 s zenoh lease
+        assert time.monotonic() - t_stop < 2.5
+    finally:
+        procs.signal(frozen, signal.SIGCONT)
+    # thawed, it finds its loop was stalled far beyond the overrun limit: fault, motors held
+    faulted = obs.wait_for(lambda s: frozen in s and s[frozen].mode == "fault", 10.0)
+    assert faulted is not None and faulted[frozen].velocity == (0.0, 0.0)
+    send(obs, "clear", frozen)
+    send(obs, "start", frozen)
+    wait_peers(obs, ids, 3)
+    assert obs.wait_for(lambda s: all(s[r].mode == "running" for r in ids), 10.0)
 
 
 def send(obs: Observer, command: str, target: str | None = None) -> float:
