@@ -26,7 +26,9 @@ def _pyplot() -> Any:
 
 
 def _switches(ax: Any, trace: RunTrace) -> None:
-    for i, ts in enumerate(trace.switch_times):
+    """Dashed green lines at the switching times within the run (later ones stretch the axis)."""
+    end = float(trace.t[-1]) if len(trace.t) else 0.0
+    for i, ts in enumerate(t for t in trace.switch_times if t <= end):
         label = "switching time $t_s$" if i == 0 else None
         ax.axvline(ts, color="green", linestyle="--", linewidth=1.0, label=label)
 
