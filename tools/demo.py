@@ -118,11 +118,12 @@ def print_summary(out: Path, summary: dict[str, Any] | None, codes: dict[str, in
     if summary is None:
         return
     ratio = summary["H_ratio"]
+    settle = ", ".join("never" if s is None else f"{s:.1f} s" for s in summary["settle_times_s"])
     print(
         f"{summary['robots']} robots, {summary['duration_s']:.1f} s: rho_bar "
         f"{summary['rho_bar_final']:.3f} m, H/H_lloyd {ratio:.3f}, c_a {summary['c_a_final']:.2e}, "
-        f"prediction error {summary['prediction_error_final']:.2e}, settle times "
-        f"{summary['settle_times_s']}"
+        f"prediction error {summary['prediction_error_final']:.2e}, settled after each switch in "
+        f"{settle or 'n/a'}"
     )
     print(f"wrote {out}/summary.json, trace.npz, *.png, logs/")
 

@@ -39,6 +39,15 @@ class GaussianBasis:
         # On a grid every (x, y) pair of distinct coordinates is a mean: contract the two
         # factors with the weights directly instead of forming K (N, m) first.
         self._grid_like = len(self._ux) * len(self._uy) <= 2 * len(mu)
+        nx, ny = len(self._ux), len(self._uy)
+        # the full nx-by-ny grid listed row-major (GaussianBasis.grid): index = r * nx + c, so the
+        # (ny, nx) table of the separable factors is K itself, no gather needed
+        self._row_major = len(mu) == nx * ny and bool(
+            np.array_equal(self._iy * nx + self._ix, np.arange(len(mu)))
+        )
+        self._scale = float(np.sqrt(self._inv2s2))
+        if nx == ny:  # both factors in one (2, N, n) exp
+            self._u2 = np.stack([self._ux, self._uy])  # (2, n)
 
     @classmethod
     def grid(cls, region: Region, nx: int, ny: int, sigma2: float) -> GaussianBasis:
@@ -80,6 +89,52 @@ class GaussianBasis:
         T = (ex[:, :, None] * W[:, None, :]).reshape(n, -1)  # (N, nx * c)
         G = (ey.T @ T).reshape(len(self._uy), len(self._ux), c)
         return G[self._iy, self._ix]
+
+    def cell_moments(
+        self, offsets: FloatArray, w: FloatArray, origin: FloatArray, p: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """sum_n w_n K(q_n) and sum_n w_n K(q_n) (q_n - p)^T: (m,) and (m, 2).
+
+        The nodes are q_n = origin + offsets[:, n] (offsets (2, N)). The quadrature of ∫K and
+        g = ∫K (q - p)^T in one pass: one exp over the distinct mean coordinates and one
+        (2n, N) x (N, 2n) product, whose blocks are the three moments on the (ny, nx) grid.
+        """
+        if not self._grid_like or len(self._ux) != len(self._uy):
+            x, y = origin[0] + offsets[0], origin[1] + offsets[1]
+            W = np.empty((len(w), 3))
+            W[:, 0] = w
+            W[:, 1] = w * (x - p[0])
+            W[:, 2] = w * (y - p[1])
+            G = self.weighted_sum(x, y, W)
+            return G[:, 0], G[:, 1:]
+        n = len(self._ux)
+        # E[0, j] = exp(-(x - ux_j)^2 / 2 sigma^2) over the N nodes, E[1] the same in y. The
+        # node axis is the last one: numpy's inner loops then run N long, not n = 8 long.
+        shift = self._scale * (origin[:, None] - self._u2)  # (2, n)
+        E = (self._scale * offsets)[:, None, :] + shift[:, :, None]  # (2, n, N)
+        np.square(E, out=E)
+        np.negative(E, out=E)
+        np.exp(E, out=E)
+        d = offsets + (origin - p)[:, None]  # q - p, (2, N)
+        left = np.empty((2 * n, len(w)))
+        np.multiply(E[1], w, out=left[:n])
+        np.multiply(left[:n], d[1], out=left[n:])
+        right = np.empty((2 * n, len(w)))
+        right[:n] = E[0]
+        np.multiply(E[0], d[0], out=right[n:])
+        M = left @ right.T  # [[∫ey ex, ∫ey ex dx], [∫ey dy ex, .]]: (r, c) blocks of (ny, nx)
+        m = len(self._ix)
+        if self._row_major:
+            int_K = M[:n, :n].reshape(m)
+            g = np.empty((m, 2))
+            gv = g.reshape(n, n, 2)
+            gv[:, :, 0] = M[:n, n:]
+            gv[:, :, 1] = M[n:, :n]
+        else:
+            iy, ix = self._iy, self._ix
+            int_K = M[:n, :n][iy, ix]
+            g = np.stack((M[:n, n:][iy, ix], M[n:, :n][iy, ix]), axis=1)
+        return int_K, g
 
     def K(self, q: npt.ArrayLike) -> FloatArray:
         """K(q) (m,) at one point q = (x, y), eq. (24)."""

@@ -15,7 +15,7 @@ from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -64,11 +64,18 @@ def _excitation(
 ) -> tuple[FloatArray, FloatArray]:
     """(11)-(12) with w(t, tau) = e^{-delta (t - tau)}: the forgetting form of (28)-(29)."""
     decay = math.exp(-params.delta * params.dt)
-    Lambda = decay * state.Lambda
-    lam = decay * state.lam
+    Lambda = state.Lambda * decay
+    lam = state.lam * decay
     if phi_meas is not None and math.isfinite(phi_meas):  # w = 0 for a missing or bad reading
-        Lambda += params.dt * np.outer(K_p, K_p)
-        lam += (params.dt * phi_meas) * K_p
+        K = np.asarray(K_p, dtype=np.float64)
+        # rank-one update in place (BLAS dger on the Fortran view): np.outer costs 4x more.
+        # Lambda stays symmetric up to rounding (dt K_i K_j may round differently from
+        # dt K_j K_i); the Cholesky solve reads one triangle only
+        if Lambda.flags.c_contiguous:
+            blas.dger(params.dt, K, K, a=Lambda.T, overwrite_a=1)
+        else:
+            Lambda += params.dt * np.multiply.outer(K, K)
+        lam += (params.dt * phi_meas) * K
     return Lambda, lam
 
 
@@ -80,21 +87,47 @@ def _drift(
     neighbour_a: Sequence[npt.ArrayLike],
 ) -> FloatArray:
     """f_i + zeta sum_{j in N_i} (a_i - a_j): the explicit part of (9)."""
-    out = np.zeros_like(a)
     if params.f_term:
-        out += np.asarray(g, dtype=np.float64) @ np.asarray(velocity, dtype=np.float64)
+        out = np.asarray(g, dtype=np.float64) @ np.asarray(velocity, dtype=np.float64)
+    else:
+        out = np.zeros_like(a)
     if len(neighbour_a):
-        others = np.asarray(neighbour_a, dtype=np.float64).reshape(len(neighbour_a), -1)
-        out += params.zeta * (len(others) * a - others.sum(axis=0))
+        # a Python sum of a few (m,) arrays beats stacking them into one (k, m) array
+        others = iter(neighbour_a)
+        total = np.array(next(others), dtype=np.float64)
+        for other in others:
+            total += np.asarray(other, dtype=np.float64)
+        out += params.zeta * (len(neighbour_a) * a - total)
     return out
 
 
 def _solve_spd(S: FloatArray, c: FloatArray) -> FloatArray:
     """Solve S x = c for symmetric positive definite S (Cholesky; LU if S is not SPD)."""
-    _, x, info = lapack.dposv(S, c)
+    # S is symmetric: its transpose is the Fortran-ordered array LAPACK wants, without a copy
+    _, x, info = lapack.dposv(S.T if S.flags.c_contiguous else S, c)
     if info != 0:
         x = np.linalg.solve(S, c)
     return np.asarray(x, dtype=np.float64)
+
+
+def _tolerances(c: FloatArray, beta: float) -> tuple[float, float]:
+    """Round-off margins for x (against beta) and for the multipliers mu = S x - c."""
+    return 1e-12 * max(1.0, abs(beta)), 1e-12 * (1.0 + float(np.abs(c).max(initial=0.0)))
+
+
+def _reduced_solve(
+    S: FloatArray, c: FloatArray, beta: float, free: npt.NDArray[np.intp]
+) -> FloatArray:
+    """x with x_j = beta off ``free`` (indices) and S_ff x_f = c_f - S_fa beta on it."""
+    x = np.full_like(c, beta)
+    if free.size == len(c):
+        return _solve_spd(S, c)
+    if free.size:
+        held = np.full_like(c, beta)
+        held[free] = 0.0
+        rhs = c[free] - (S[free] @ held)
+        x[free] = _solve_spd(S[np.ix_(free, free)], rhs)
+    return x
 
 
 def project_active_set(
@@ -103,32 +136,77 @@ def project_active_set(
     """argmin 1/2 x^T S x - c^T x subject to x >= beta, S symmetric positive definite.
 
     Primal-dual active set: the entries held at beta are those whose multiplier
-    mu = (S x - c)_j is positive, and free entries below beta join them; it stops when the set
-    repeats, which is an exact KKT point. ``start`` warm-starts the set (the entries at beta last
-    tick), so a step usually costs one reduced solve.
+    mu = (S x - c)_j is not negative, and free entries below beta join them; it stops when the set
+    repeats, which is a KKT point. ``start`` warm-starts the set (the entries at beta last tick),
+    so a step usually costs one reduced solve. An entry leaves the set only when its multiplier is
+    negative beyond round-off: with the symmetric test (mu > tol to stay) an entry that is weakly
+    active (x_j = beta and mu_j = 0 to round-off) flipped in and out forever. S is not an
+    M-matrix, for which alone the method provably terminates, so a set seen before (a cycle)
+    hands over to the monotone ``primal_active_set``.
     """
-    # round-off must not flip an entry sitting exactly at beta in and out of the set
-    tol_x = 1e-12 * max(1.0, abs(beta))
-    tol_mu = 1e-12 * (1.0 + float(np.max(np.abs(c))))
     if start is None or not start.any():
         x = _solve_spd(S, c)  # the unconstrained minimiser: done if it is feasible
-        active = x < beta - tol_x
-        if not active.any():
+        if float(x.min()) >= beta - 1e-12 * max(1.0, abs(beta)):  # tol_x of _tolerances
             return x
+    tol_x, tol_mu = _tolerances(c, beta)
+    if start is None or not start.any():
+        active = x < beta - tol_x
     else:
-        active = start.copy()
+        active = np.array(start, dtype=bool)
+    seen = {active.tobytes()}
     for _ in range(MAX_ACTIVE_SET_ITER):
-        free = np.flatnonzero(~active)
-        x = np.full_like(c, beta)
-        if free.size:
-            S_f = S[free]
-            rhs = c[free] - S_f[:, active].sum(axis=1) * beta
-            x[free] = _solve_spd(S_f[:, free], rhs)
+        x = _reduced_solve(S, c, beta, np.flatnonzero(~active))
         mu = S @ x - c
-        new_active = np.where(active, mu > tol_mu, x < beta - tol_x)
+        new_active = np.where(active, mu >= -tol_mu, x < beta - tol_x)
         if np.array_equal(new_active, active):
             return x
+        key = new_active.tobytes()
+        if key in seen:
+            break
+        seen.add(key)
         active = new_active
+    return primal_active_set(S, c, beta, free=~active)
+
+
+def primal_active_set(
+    S: FloatArray, c: FloatArray, beta: float, free: npt.NDArray[np.bool_] | None = None
+) -> FloatArray:
+    """The same minimiser by Lawson–Hanson (a primal active set): slower, never cycles.
+
+    Works on y = x - beta >= 0. The warm start ``free`` is first made feasible by dropping the
+    entries its reduced solution puts at or below beta; from then on every step lowers the
+    objective, adding the entry with the largest descent -mu_j one at a time.
+    """
+    m = len(c)
+    tol_x, tol_mu = _tolerances(c, beta)
+    P = np.zeros(m, dtype=bool) if free is None else np.array(free, dtype=bool)
+    while True:
+        x = _reduced_solve(S, c, beta, np.flatnonzero(P))
+        low = P & (x <= beta + tol_x)
+        if not low.any():
+            break
+        P &= ~low
+    for _ in range(3 * m):
+        w = c - S @ x  # -mu: positive where raising x_j lowers the objective
+        w[P] = -np.inf
+        j = int(np.argmax(w))
+        if not w[j] > tol_mu:
+            return x
+        P[j] = True
+        for _ in range(m + 1):
+            z = _reduced_solve(S, c, beta, np.flatnonzero(P))
+            bad = P & (z <= beta + tol_x)
+            if not bad.any():
+                x = z
+                break
+            # step from x toward z until the first entry reaches beta, then hold it there
+            step = (x[bad] - beta) / (x[bad] - z[bad])
+            alpha = float(np.clip(step.min(), 0.0, 1.0))
+            x = x + alpha * (z - x)
+            P &= x > beta + tol_x
+            x[~P] = beta
+        else:
+            return x
     return np.maximum(x, beta)
 
 
@@ -153,7 +231,7 @@ def estimator_step(
     drift = _drift(params, a, g, velocity, neighbour_a)
     b = a + params.dt * params.Gamma * (params.xi * lam - drift)
     S = (params.dt * params.xi) * Lambda
-    S.flat[:: len(a) + 1] += inv_gamma
+    S.reshape(-1)[:: len(a) + 1] += inv_gamma  # the diagonal, through a view (no copy)
     c = inv_gamma * b
     if params.projection == "active_set":
         a_new = project_active_set(S, c, params.beta, start=a <= params.beta)

@@ -51,22 +51,31 @@ def _duffy_rule(order: int) -> tuple[FloatArray, FloatArray, FloatArray]:
     return c1, c2, weights
 
 
-def fan_apex(cell: FloatArray, p: npt.ArrayLike) -> FloatArray:
-    """p when it is strictly inside the convex cell, else the vertex mean (always inside)."""
-    pa = np.asarray(p, dtype=np.float64)[:2]
-    pts = cell.tolist()
+def _vertex_mean_if_outside(pts: list[list[float]], px: float, py: float) -> list[float] | None:
+    """None when p is strictly inside the convex polygon pts, else the vertex mean."""
     k = len(pts)
-    px, py = float(pa[0]), float(pa[1])
     cross = []
-    for i in range(k):
-        (x0, y0), (x1, y1) = pts[i], pts[(i + 1) % k]
+    for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1], strict=True):
         cross.append(((x0 - px) * (y1 - py) - (y0 - py) * (x1 - px), math.hypot(x1 - x0, y1 - y0)))
     # cross = 2 * triangle area = edge length * distance of p from the edge: p must keep a
     # relative distance from every edge, or a sliver triangle would carry the whole integral
     tol = 1e-9 * math.sqrt(sum(abs(c) for c, _ in cross))
     if all(c > tol * length for c, length in cross):
-        return pa
-    return np.array([sum(v[0] for v in pts) / k, sum(v[1] for v in pts) / k])
+        return None
+    return [sum(v[0] for v in pts) / k, sum(v[1] for v in pts) / k]
+
+
+def fan_apex(cell: FloatArray, p: npt.ArrayLike) -> FloatArray:
+    """p when it is strictly inside the convex cell, else the vertex mean (always inside)."""
+    pa = np.asarray(p, dtype=np.float64)[:2]
+    mean = _vertex_mean_if_outside(cell.tolist(), float(pa[0]), float(pa[1]))
+    return pa if mean is None else np.array(mean)
+
+
+def _order_for(pts: list[list[float]], ax: float, ay: float, sigma2: float) -> int:
+    reach2 = max((x - ax) ** 2 + (y - ay) ** 2 for x, y in pts)
+    reach = math.sqrt(reach2 / sigma2)
+    return min(MAX_ORDER, DEFAULT_ORDER + max(0, math.ceil(1.5 * (reach - 1.0))))
 
 
 def auto_order(cell: FloatArray, apex: FloatArray, sigma2: float) -> int:
@@ -76,10 +85,7 @@ def auto_order(cell: FloatArray, apex: FloatArray, sigma2: float) -> int:
     random a in [0.1, 4]: 20-robot cells median 2e-12, max 6e-10 (~170 nodes per cell); cells of
     1-10 robots median 4e-12, max 4e-9 (the whole unit square from a corner gets order 13).
     """
-    ax, ay = float(apex[0]), float(apex[1])
-    reach2 = max((x - ax) ** 2 + (y - ay) ** 2 for x, y in cell.tolist())
-    reach = math.sqrt(reach2 / sigma2)
-    return min(MAX_ORDER, DEFAULT_ORDER + max(0, math.ceil(1.5 * (reach - 1.0))))
+    return _order_for(cell.tolist(), float(apex[0]), float(apex[1]), sigma2)
 
 
 def quadrature_points(
@@ -94,6 +100,42 @@ def quadrature_points(
     y = apex[1] + e1[:, 1, None] * c1 + e2[:, 1, None] * c2
     w = two_area[:, None] * wref
     return x.ravel(), y.ravel(), w.ravel()
+
+
+@lru_cache(maxsize=16)
+def _duffy_matrix(order: int) -> tuple[FloatArray, FloatArray]:
+    """The rule as C (2, n^2) = [c1; c2] (nodes = e1 c1 + e2 c2) and its weights (n^2,)."""
+    c1, c2, w = _duffy_rule(order)
+    C = np.stack([c1, c2])
+    C.setflags(write=False)
+    return C, w
+
+
+@lru_cache(maxsize=64)
+def _next_index(k: int) -> npt.NDArray[np.intp]:
+    """(1, 2, ..., k - 1, 0): vertex i + 1 of a k-gon (np.roll costs several times more)."""
+    idx = (np.arange(k) + 1) % k
+    idx.setflags(write=False)
+    return idx
+
+
+def fan_offsets(cell: FloatArray, apex: FloatArray, order: int) -> tuple[FloatArray, FloatArray]:
+    """The fan rule as offsets from the apex (2, N) and weights (N,), N = k order^2.
+
+    Same nodes and weights as quadrature_points, from one small matrix product: for triangle i,
+    q - apex = c1 e1_i + c2 e2_i with e1_i, e2_i its two edges from the apex.
+    """
+    C, wref = _duffy_matrix(order)
+    k = len(cell)
+    e1 = cell - apex
+    e2 = e1[_next_index(k)]
+    E = np.empty((2, k, 2))  # E[axis, i] = (e1_i, e2_i) along that axis
+    E[:, :, 0] = e1.T
+    E[:, :, 1] = e2.T
+    offsets = (E.reshape(2 * k, 2) @ C).reshape(2, -1)
+    two_area = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    w = (two_area[:, None] * wref).reshape(-1)
+    return offsets, w
 
 
 def integrate_cell(
@@ -113,16 +155,17 @@ def integrate_cell(
     if len(cell) < 3:
         zero_m = np.zeros(basis.m)
         return CellIntegrals(0.0, np.zeros(2), pa.copy(), zero_m, np.zeros((basis.m, 2)))
-    apex = fan_apex(cell, pa)
-    n = auto_order(cell, apex, basis.sigma2) if order is None else order
-    x, y, w = quadrature_points(cell, apex, n)
-    W = np.empty((len(w), 3))
-    W[:, 0] = w
-    W[:, 1] = w * (x - pa[0])
-    W[:, 2] = w * (y - pa[1])
-    G = basis.weighted_sum(x, y, W)  # (m, 3): ∫K, ∫K (x - px), ∫K (y - py)
-    int_K = G[:, 0]
-    g = G[:, 1:]
+    cell = np.asarray(cell, dtype=np.float64)
+    pts = cell.tolist()  # fan_apex and auto_order in plain floats: cells have ~6 vertices
+    mean = _vertex_mean_if_outside(pts, float(pa[0]), float(pa[1]))
+    apex = pa if mean is None else np.array(mean)
+    if order is None:
+        ax, ay = (float(pa[0]), float(pa[1])) if mean is None else mean
+        n = _order_for(pts, ax, ay, basis.sigma2)
+    else:
+        n = order
+    offsets, w = fan_offsets(cell, apex, n)
+    int_K, g = basis.cell_moments(offsets, w, apex, pa)  # ∫K (m,) and ∫K (q - p)^T (m, 2)
     mass = float(aa @ int_K)
     rel = aa @ g  # ∫ (q - p) phi: relative to p, so C = p + rel / M loses no digits
     centroid = pa + rel / mass if mass > 0 else pa.copy()
