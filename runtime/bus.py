@@ -96,7 +96,9 @@ class _Sub(Subscription):
     active: bool = True
 
     def undeclare(self) -> None:
-        self.active = False
+        if self.active:
+            self.active = False
+            self.owner.hub._subscriptions_changed()
 
 
 @dataclass
@@ -147,10 +149,18 @@ class LocalHub:
         self._order = itertools.count()
         self.sent = 0
         self.lost = 0
+        # (sender, key, liveliness) -> receivers: a fleet puts the same keys every tick, and
+        # matching them against every subscription cost more than delivering the messages
+        self._routes: dict[tuple[int, str, bool], list[_Sub]] = {}
+
+    def _subscriptions_changed(self) -> None:
+        with self._lock:
+            self._routes = {}
 
     def _attach(self, bus: LocalBus) -> None:
         with self._lock:
             self._sessions.append(bus)
+            self._routes = {}
 
     def _detach(self, bus: LocalBus) -> None:
         with self._lock:
@@ -158,19 +168,32 @@ class LocalHub:
                 tok.undeclare()
             if bus in self._sessions:
                 self._sessions.remove(bus)
+            self._routes = {}
 
     def _targets(self, sender: LocalBus, key: str, liveliness: bool) -> list[_Sub]:
+        route = (id(sender), key, liveliness)
         with self._lock:
-            return [
+            hit = self._routes.get(route)
+            if hit is not None:
+                return hit
+            targets = [
                 s
                 for bus in self._sessions
                 if bus is not sender
                 for s in bus._subs
                 if s.active and s.liveliness == liveliness and key_matches(s.key_expr, key)
             ]
+            self._routes[route] = targets
+            return targets
 
     def _put(self, sender: LocalBus, key: str, payload: bytes, kind: Kind) -> None:
-        for target in self._targets(sender, key, liveliness=False):
+        targets = self._targets(sender, key, liveliness=False)
+        if kind != "state" or not (self.loss or self.latency_s > 0):  # the lock-step fast path
+            self.sent += len(targets)
+            for target in targets:
+                target.callback(key, payload)
+            return
+        for target in targets:
             self.sent += 1
             if kind == "state" and self.loss and self._rng.random() < self.loss:
                 self.lost += 1
@@ -243,6 +266,7 @@ class LocalBus(Bus):
         self._require_open()
         sub = _Sub(self, key_expr, callback)
         self._subs.append(sub)
+        self.hub._subscriptions_changed()
         return sub
 
     def declare_token(self, key: str) -> Subscription:
@@ -256,6 +280,7 @@ class LocalBus(Bus):
         self._require_open()
         sub = _Sub(self, key_expr, callback, liveliness=True)
         self._subs.append(sub)
+        self.hub._subscriptions_changed()
         for key in self.hub._live_tokens(self, key_expr):
             callback(key, True)
         return sub

@@ -24,8 +24,8 @@ Command payload: ``{"schema": "adacov/cmd/1", "fleet", "command" (one of COMMAND
 Every received payload is validated and a bad one is dropped and counted in ``.rejected`` by
 reason: json, schema, fleet, key, id, type, nonfinite, length, bounds, seq, fingerprint (and
 command for an unknown command). Freshness is never judged from ``stamp``: receivers use their
-own clock. Decoding is memoised per payload object so an in-process fleet decodes each message
-once; the per-receiver checks (fleet, key, length, bounds, fingerprint, seq) always run.
+own clock. An in-process fleet parses each message at most once (``runtime.state_memo`` and a
+decode cache); the per-receiver checks (fleet, key, length, bounds, fingerprint, seq) always run.
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from runtime import state_memo
 from runtime.coverage.tick import Peer
 
 SCHEMA_STATE = "adacov/state/1"
@@ -131,9 +132,13 @@ _ENCODER = json.JSONEncoder(separators=(",", ":"), check_circular=False)
 
 
 def encode_state(fleet: str, msg: StateMsg) -> bytes:
-    """UTF-8 JSON with the schema and fleet fields first."""
-    body = {name: getattr(msg, name) for name in _STATE_FIELDS}  # asdict() deep-copies: slow
-    return _ENCODER.encode({"schema": SCHEMA_STATE, "fleet": fleet, **body}).encode()
+    """UTF-8 JSON, schema and fleet first; memoised for in-process receivers (state_memo)."""
+    body = vars(msg)  # the fields in order, unless a cached property was added (asdict: slow)
+    body = body if len(body) == len(_STATE_FIELDS) else {k: getattr(msg, k) for k in _STATE_FIELDS}
+    payload = _ENCODER.encode({"schema": SCHEMA_STATE, "fleet": fleet, **body}).encode()
+    if type(msg) is StateMsg and valid_id(msg.robot):
+        state_memo.remember(payload, fleet, msg)
+    return payload
 
 
 class _Invalid(Exception):
@@ -231,8 +236,7 @@ def _state_from(data: dict[str, Any]) -> StateMsg:
         raise _Invalid("nonfinite") from exc
 
 
-# An in-process fleet (sim, bench) hands the same payload object to every receiver within one
-# step: a small cache makes that one decode. Over zenoh each receive is a new object (a miss).
+# In-process receivers of a payload not in state_memo share one decode; over zenoh, a miss.
 @functools.lru_cache(maxsize=512)
 def _decode_state(payload: bytes) -> tuple[str, StateMsg | None, str]:
     """Context-free part of validation: (fleet, message or None, reason). Memoised per payload."""
@@ -282,10 +286,11 @@ class StateValidator:
         self._box = (xmin - margin_m, ymin - margin_m, xmax + margin_m, ymax + margin_m)
 
     def validate(self, key: str, payload: bytes) -> StateMsg | None:
-        """The message, or None (and one more count under its reason). Never raises."""
-        # Hot path: a fleet of n robots receives n - 1 states per robot per tick; kept flat.
+        """The message, or None (one more count under its reason). Never raises. Hot: flat."""
+        msg: StateMsg | None
         try:
-            fleet, msg, reason = _decode_state(payload)
+            # encoded in this process: no parse needed
+            fleet, msg, reason = state_memo.recall(payload) or _decode_state(payload)
         except TypeError:  # unhashable (bytearray, memoryview) or not bytes at all
             try:
                 fleet, msg, reason = _decode_state(bytes(payload))

@@ -163,12 +163,18 @@ class Robot:
 
     def fresh_peers(self) -> dict[str, Peer]:
         """Peers whose newest state arrived within ``stale_after_s`` of now (local clock)."""
-        now = self.clock()
+        now, limit = self.clock(), self.stale_after_s
         with self._lock:
-            stale = [r for r, (t, _) in self._peers.items() if now - t > self.stale_after_s]
+            fresh: dict[str, Peer] = {}
+            stale = []
+            for r, (t, m) in self._peers.items():  # one pass: runs for every peer every tick
+                if now - t > limit:
+                    stale.append(r)
+                else:
+                    fresh[r] = m.peer
             for r in stale:
                 del self._peers[r]
-            return {r: m.peer for r, (_, m) in self._peers.items()}
+            return fresh
 
     def peer_states(self) -> dict[str, StateMsg]:
         """The newest accepted state of every peer currently held (fresh or not yet dropped)."""

@@ -72,3 +72,35 @@ def test_weighted_sum_equals_K_transpose_W(seed: int, c: int) -> None:
         W = rng.normal(size=(40, c))
         ref = direct_K(b.means, b.sigma2, q).T @ W
         assert np.allclose(b.weighted_sum(q[:, 0], q[:, 1], W), ref, rtol=1e-12, atol=1e-14)
+
+
+def _moments_by_weighted_sum(b: GaussianBasis, off: np.ndarray, w: np.ndarray, o, p):
+    x, y = o[0] + off[0], o[1] + off[1]
+    W = np.column_stack([w, w * (x - p[0]), w * (y - p[1])])
+    G = direct_K(b.means, b.sigma2, np.column_stack([x, y])).T @ W
+    return G[:, 0], G[:, 1:]
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["grid", "permuted", "oblong", "scattered"]))
+def test_cell_moments_equal_the_direct_sums(seed: int, layout: str) -> None:
+    rng = np.random.default_rng(seed)
+    grid = GaussianBasis.grid(LAB, 8, 8, 0.7)
+    means = {
+        "grid": grid.means,
+        "permuted": grid.means[rng.permutation(64)],  # not row-major: gathered by index
+        "oblong": GaussianBasis.grid(LAB, 3, 5, 0.7).means,  # nx != ny
+        "scattered": rng.uniform((0, 0), (4.7, 6.6), (20, 2)),
+    }[layout]
+    b = GaussianBasis(means, 0.7)
+    off = rng.uniform(-1, 1, (2, 50))
+    w = rng.uniform(0, 1, 50)
+    o, p = rng.uniform(0, 4, 2), rng.uniform(0, 4, 2)
+    int_K, g = b.cell_moments(off, w, o, p)
+    ref_K, ref_g = _moments_by_weighted_sum(b, off, w, o, p)
+    assert np.allclose(int_K, ref_K, rtol=1e-12, atol=1e-14)
+    assert np.allclose(g, ref_g, rtol=1e-12, atol=1e-14)
+    a = rng.uniform(0.1, 3, b.m)
+    q = rng.uniform(0, 4, (30, 2))
+    assert np.allclose(b.phi_xy(q[:, 0], q[:, 1], a), direct_K(means, 0.7, q) @ a, rtol=1e-12)
+    assert np.allclose(b.K(q[0]), direct_K(means, 0.7, q[:1])[0], rtol=1e-12, atol=1e-300)

@@ -115,3 +115,28 @@ def test_closed_bus_refuses_and_unsubscribed_gets_nothing() -> None:
         sub.undeclare()
         a.put("k", b"x")
     assert got == []
+
+
+def test_routes_follow_subscriptions_made_and_withdrawn() -> None:
+    hub = LocalHub()
+    a, b, c = LocalBus(hub), LocalBus(hub), LocalBus(hub)
+    for bus in (a, b, c):
+        bus.open()
+    got_b, cb_b = sink()
+    sub_b = b.subscribe("x/*", cb_b)  # type: ignore[arg-type]
+    a.put("x/1", b"1")
+    got_c, cb_c = sink()
+    c.subscribe("x/**", cb_c)  # type: ignore[arg-type]
+    a.put("x/1", b"2")  # the same key again: c subscribed since the last put
+    sub_b.undeclare()
+    a.put("x/1", b"3")
+    d = LocalBus(hub)
+    d.open()
+    got_d, cb_d = sink()
+    d.subscribe("x/1", cb_d)  # type: ignore[arg-type]
+    a.put("x/1", b"4")
+    c.close()
+    a.put("x/1", b"5")
+    assert [p for _, p in got_b] == [b"1", b"2"]
+    assert [p for _, p in got_c] == [b"2", b"3", b"4"]
+    assert [p for _, p in got_d] == [b"4", b"5"]

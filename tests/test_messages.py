@@ -199,3 +199,66 @@ def test_random_bytes_never_raise(data: bytes) -> None:
     assert sum(v.rejected.values()) == 1
     c = CommandValidator("f")
     assert c.validate(cmd_key("f"), data) is None
+
+
+def _parsed(payload: bytes) -> StateMsg | None:
+    """The message the JSON decoder makes of a payload, bypassing every cache."""
+    from runtime.messages import _decode_state
+
+    return _decode_state.__wrapped__(payload)[1]  # type: ignore[attr-defined]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.floats(allow_nan=False, allow_infinity=False, width=64), min_size=M, max_size=M),
+    st.floats(-10, 10),
+    st.one_of(st.none(), st.floats(0, 100)),
+    st.integers(0, 2**40),
+)
+def test_memoised_state_is_what_the_decoder_makes(
+    a_hat: list[float], rho: float, phi: float | None, seq: int
+) -> None:
+    from runtime import state_memo
+
+    m = msg(seq=seq, a_hat=tuple(a_hat), rho=rho, phi_meas=phi)
+    payload = encode_state("f", m)
+    assert state_memo.recall(payload) == ("f", m, "")
+    parsed = _parsed(payload)
+    assert parsed == m
+    assert {k: type(v) for k, v in vars(parsed).items()} == {k: type(v) for k, v in vars(m).items()}
+    got = validator().validate(state_key("f", "r1"), payload)
+    assert got == m
+
+
+def test_states_that_do_not_round_trip_are_parsed() -> None:
+    from runtime import state_memo
+
+    v = validator()
+    cases = {
+        "nonfinite": msg(a_hat=(0.1, math.nan, 0.3, 0.4)),
+        "int loop stat": msg(loop={"overruns": 3}),  # decodes as 3.0
+        "int pose": msg(pose=(0, 0.5, 0.1)),
+        "bool seq": msg(seq=True),
+        # (the same bytes from a tuple would be memoised: decoding does not depend on who encoded)
+        "list a_hat": msg(a_hat=[0.1, 0.2, 0.3, 0.4375]),
+    }
+    for name, m in cases.items():
+        payload = encode_state("f", m)
+        assert state_memo.recall(payload) is None, name
+        got = v.validate(state_key("f", "r1"), payload)
+        if name == "nonfinite":
+            assert got is None and v.rejected["nonfinite"] == 1
+        elif name == "bool seq":
+            assert got is None and v.rejected["type"] == 1
+        else:
+            assert got == _parsed(payload) and got is not None, name
+        v.forget("r1")
+    assert state_memo.recall(bytearray(b"{}")) is None  # unhashable payloads are not ours
+
+
+def test_state_memo_is_bounded() -> None:
+    from runtime import state_memo
+
+    payloads = [encode_state("f", msg(seq=i)) for i in range(state_memo.MAX_ENTRIES + 10)]
+    assert state_memo.recall(payloads[0]) is None
+    assert state_memo.recall(payloads[-1]) is not None

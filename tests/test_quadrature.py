@@ -188,3 +188,17 @@ def test_empty_cell_integrals() -> None:
     assert np.allclose(res.centroid, (0.2, 0.3))
     assert res.int_K.shape == (64,) and res.g.shape == (64, 2)
     assert polar_moment(np.zeros((0, 2)), (0.2, 0.3), PAPER_BASIS, paper_a()) == 0.0
+
+
+def test_fan_offsets_are_the_fan_rule_nodes() -> None:
+    from runtime.coverage.quadrature import fan_offsets, quadrature_points
+
+    cell = np.array([[0.1, 0.1], [0.6, 0.05], [0.8, 0.5], [0.4, 0.9], [0.05, 0.6]])
+    apex = np.array([0.35, 0.4])
+    for order in (2, 5, 9):
+        x, y, w = quadrature_points(cell, apex, order)
+        off, w2 = fan_offsets(cell, apex, order)
+        assert np.allclose(apex[0] + off[0], x, atol=1e-15)
+        assert np.allclose(apex[1] + off[1], y, atol=1e-15)
+        assert np.allclose(w2, w, rtol=1e-14)
+        assert w2.sum() == pytest.approx(Polygon(cell).area, rel=1e-13)

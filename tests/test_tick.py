@@ -185,3 +185,30 @@ def test_tick_against_independent_pieces(seed: int, n_peers: int) -> None:
         assert r.steering.u == pytest.approx(P.gamma * math.cos(alpha) * rho, abs=1e-6)
     assert np.all(np.isfinite(r.state.a_hat)) and np.min(r.state.a_hat) >= P.beta
     assert set(r.neighbours) <= set(peers)
+
+
+def test_geometry_cache_hit_is_the_computation() -> None:
+    from runtime.coverage import tick as tick_module
+
+    rng = np.random.default_rng(4)
+    a = rng.uniform(0.1, 4, M)
+    peers = {f"p{i}": Peer(rng.uniform(0, 1, 2), a) for i in range(7)}
+    tick_module._cell_geometry.cache_clear()
+    first = tick(0.4, 0.6, 0.2, a, peers)
+    hits = tick_module._cell_geometry.cache_info().hits
+    # the same positions in new arrays (as a new message brings them): a hit, same result
+    again = {n: Peer(np.array(p.position), p.a_hat) for n, p in peers.items()}
+    second = tick(0.4, 0.6, 0.2, a, again)
+    assert tick_module._cell_geometry.cache_info().hits == hits + 1
+    assert np.array_equal(first.cell, second.cell) and first.neighbours == second.neighbours
+    assert np.array_equal(first.state.a_hat, second.state.a_hat)
+    assert not second.cell.flags.writeable and not second.integrals.g.flags.writeable
+    # a peer that moved by one ulp is a miss, and its cell is the shapely one
+    moved = dict(again, p0=Peer(np.nextafter(again["p0"].position, 2.0), a))
+    third = tick(0.4, 0.6, 0.2, a, moved)
+    assert tick_module._cell_geometry.cache_info().misses >= 2
+    pts = [(0.4, 0.6)] + [tuple(p.position) for p in moved.values()]
+    ref = shapely.voronoi_polygons(MultiPoint(pts), extend_to=Polygon(P.region.vertices))
+    mine = next(g for g in ref.geoms if g.contains(Point(0.4, 0.6)))
+    mine = mine.intersection(Polygon(P.region.vertices))
+    assert Polygon(third.cell).symmetric_difference(mine).area < 1e-12

@@ -222,6 +222,7 @@ class Recorder:
         self.H = np.full(ticks, np.nan)
         self.nan_count = 0
         self._last_a_hats = np.zeros((n, m))
+        self._H_key, self._H_last = b"", math.nan
 
     def record(self, k: int, reports: Sequence[Any]) -> None:
         from runtime.coverage import metrics
@@ -242,7 +243,12 @@ class Recorder:
         self.c_a[k] = metrics.consensus_error(a_hats)
         self.rho_bar[k] = metrics.rho_bar(self.rho[k])
         if k % self.scen.H_every == 0 or k == self.ticks - 1:
-            self.H[k] = metrics.coverage_cost(params.region, poses[:, :2], params.basis, a)
+            # a parked fleet under an unchanged truth has the same H: skip the full partition
+            key = poses[:, :2].tobytes() + np.asarray(a, dtype=np.float64).tobytes()
+            if key != self._H_key:
+                self._H_key = key
+                self._H_last = metrics.coverage_cost(params.region, poses[:, :2], params.basis, a)
+            self.H[k] = self._H_last
         self.nan_count += int(np.count_nonzero(~np.isfinite(a_hats)))
         self.nan_count += int(np.count_nonzero(~np.isfinite(poses)))
         self.nan_count += int(np.count_nonzero(~np.isfinite(self.rho[k])))

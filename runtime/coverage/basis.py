@@ -136,9 +136,25 @@ class GaussianBasis:
             g = np.stack((M[:n, n:][iy, ix], M[n:, :n][iy, ix]), axis=1)
         return int_K, g
 
+    def phi_xy(self, x: npt.ArrayLike, y: npt.ArrayLike, a: npt.ArrayLike) -> FloatArray:
+        """phi = K^T a at the points (x[n], y[n]), (N,): on a row-major grid, sum_c (ey A)[n, c]
+        ex[n, c] with A = a as (ny, nx), without forming K (N, m)."""
+        aa = np.asarray(a, dtype=np.float64)
+        if not self._row_major:
+            return self.K_xy(x, y) @ aa
+        ex, ey = self._factors(x, y)
+        return np.einsum("nc,nc->n", ey @ aa.reshape(len(self._uy), len(self._ux)), ex)
+
     def K(self, q: npt.ArrayLike) -> FloatArray:
         """K(q) (m,) at one point q = (x, y), eq. (24)."""
         qx, qy = np.asarray(q, dtype=np.float64)[:2].tolist()
+        if self._row_major and len(self._ux) == len(self._uy):
+            # both factors in one (2, n) pass, then K[r * nx + c] = ey[r] ex[c]: same products
+            e = np.array([[qx], [qy]]) - self._u2
+            np.square(e, out=e)
+            np.multiply(e, -self._inv2s2, out=e)
+            np.exp(e, out=e)
+            return (e[1][:, None] * e[0]).reshape(-1)
         ex = np.exp(-self._inv2s2 * (qx - self._ux) ** 2)
         ey = np.exp(-self._inv2s2 * (qy - self._uy) ** 2)
         return ex[self._ix] * ey[self._iy]

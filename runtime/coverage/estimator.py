@@ -149,10 +149,8 @@ def project_active_set(
         if float(x.min()) >= beta - 1e-12 * max(1.0, abs(beta)):  # tol_x of _tolerances
             return x
     tol_x, tol_mu = _tolerances(c, beta)
-    if start is None or not start.any():
-        active = x < beta - tol_x
-    else:
-        active = np.array(start, dtype=bool)
+    cold = start is None or not start.any()
+    active = x < beta - tol_x if cold else np.array(start, dtype=bool)
     seen = {active.tobytes()}
     for _ in range(MAX_ACTIVE_SET_ITER):
         x = _reduced_solve(S, c, beta, np.flatnonzero(~active))

@@ -38,6 +38,9 @@ class Region:
         lengths = np.hypot(edges[:, 0], edges[:, 1])
         self._normals = np.column_stack([-edges[:, 1], edges[:, 0]]) / lengths[:, None]
         self._offsets = np.einsum("ij,ij->i", self._normals, v)
+        # plain floats: voronoi_cell starts from these lists (never mutated) every tick
+        self._vertex_list = [(float(x), float(y)) for x, y in v]
+        self._edge_labels: list[object] = list(range(len(v)))  # region edges: their index
         # plain floats: contains() runs every tick on a handful of edges
         self._halfplanes = [
             (float(n[0]), float(n[1]), float(c))
@@ -153,18 +156,27 @@ def voronoi_cell(
     A peer at p's own position has no bisector and is ignored (no NaN, the cell is not split);
     so is a peer with a non-finite position.
     """
-    px, py = float(np.asarray(p)[0]), float(np.asarray(p)[1])
-    tol = REL_TOL * region.scale
-    poly: list[tuple[float, float]] = [(float(x), float(y)) for x, y in region.vertices]
-    labels: list[object] = list(range(len(poly)))  # region edges are labelled by their index
+    px, py = np.asarray(p, dtype=np.float64)[:2].tolist()
     names = list(peers)
+    xy = np.zeros((0, 2))
     if names:
-        d = np.array([peers[n] for n in names], dtype=np.float64).reshape(len(names), -1)[:, :2]
-        d -= (px, py)
+        xy = np.array([peers[n] for n in names], dtype=np.float64).reshape(len(names), -1)[:, :2]
+    return voronoi_cell_xy(region, px, py, names, xy)
+
+
+def voronoi_cell_xy(
+    region: Region, px: float, py: float, names: Sequence[str], xy: FloatArray
+) -> tuple[FloatArray, list[str]]:
+    """voronoi_cell with the peers as names and an (n, 2) float64 array of their positions."""
+    tol = REL_TOL * region.scale
+    poly: list[tuple[float, float]] = region._vertex_list  # _clip returns new lists
+    labels: list[object] = region._edge_labels
+    if len(names):
+        d = xy - (px, py)
         dist = np.hypot(d[:, 0], d[:, 1])
         order = np.argsort(dist).tolist()
         dist_l, dx_l, dy_l = dist.tolist(), d[:, 0].tolist(), d[:, 1].tolist()
-        r2 = max((x - px) ** 2 + (y - py) ** 2 for x, y in poly)
+        r2 = max([(x - px) ** 2 + (y - py) ** 2 for x, y in poly])
         for idx in order:
             dj = dist_l[idx]
             if not dj > tol:  # coincident (no bisector) or not finite: cannot split the cell
@@ -179,8 +191,8 @@ def voronoi_cell(
                 if len(new_poly) < 3:
                     return np.zeros((0, 2)), []
                 poly = new_poly
-                r2 = max((x - px) ** 2 + (y - py) ** 2 for x, y in poly)
-    if polygon_area(poly) <= tol * region.scale:
+                r2 = max([(x - px) ** 2 + (y - py) ** 2 for x, y in poly])
+    if _area(poly) <= tol * region.scale:
         return np.zeros((0, 2)), []
     neighbours: list[str] = []
     k = len(poly)
@@ -197,10 +209,19 @@ def voronoi_partition(region: Region, positions: npt.ArrayLike) -> list[FloatArr
     P = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     labels = [str(i) for i in range(len(P))]
     cells = []
-    for i in range(len(P)):
-        others = {labels[j]: P[j] for j in range(len(P)) if j != i}
-        cells.append(voronoi_cell(region, P[i], others)[0])
+    for i, (px, py) in enumerate(P.tolist()):
+        others = labels[:i] + labels[i + 1 :]
+        xy = np.concatenate([P[:i], P[i + 1 :]])
+        cells.append(voronoi_cell_xy(region, px, py, others, xy)[0])
     return cells
+
+
+def _area(poly: list[tuple[float, float]]) -> float:
+    """polygon_area of a list of float pairs, the same sums in the same order."""
+    if len(poly) < 3:
+        return 0.0
+    pairs = zip(poly, poly[1:] + poly[:1], strict=True)
+    return 0.5 * sum([x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in pairs])
 
 
 def polygon_area(cell: Sequence[Sequence[float]] | FloatArray) -> float:

@@ -138,6 +138,40 @@ def fan_offsets(cell: FloatArray, apex: FloatArray, order: int) -> tuple[FloatAr
     return offsets, w
 
 
+def basis_moments(
+    cell: FloatArray, p: npt.ArrayLike, basis: GaussianBasis, order: int | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """∫K (m,) and g = ∫K (q - p)^T dq (m, 2) over a convex cell: what (2) needs besides a.
+
+    ``order`` None picks it from the cell's size (auto_order); an empty cell gives zeros.
+    """
+    pa = np.asarray(p, dtype=np.float64)[:2]
+    if len(cell) < 3:
+        return np.zeros(basis.m), np.zeros((basis.m, 2))
+    cell = np.asarray(cell, dtype=np.float64)
+    pts = cell.tolist()  # fan_apex and auto_order in plain floats: cells have ~6 vertices
+    mean = _vertex_mean_if_outside(pts, float(pa[0]), float(pa[1]))
+    apex = pa if mean is None else np.array(mean)
+    if order is None:
+        ax, ay = (float(pa[0]), float(pa[1])) if mean is None else mean
+        order = _order_for(pts, ax, ay, basis.sigma2)
+    offsets, w = fan_offsets(cell, apex, order)
+    return basis.cell_moments(offsets, w, apex, pa)
+
+
+def integrals_from_moments(
+    int_K: FloatArray, g: FloatArray, p: npt.ArrayLike, a: npt.ArrayLike
+) -> CellIntegrals:
+    """M, L, C of (2) for phi_hat = K^T a from the basis moments of the cell (basis_moments)."""
+    pa = np.asarray(p, dtype=np.float64)[:2]
+    aa = np.asarray(a, dtype=np.float64)
+    mass = float(aa @ int_K)
+    if not mass > 0:  # an empty cell (or a signed phi_hat with no mass): the centroid is p
+        return CellIntegrals(mass, aa @ g + mass * pa, pa.copy(), int_K, g)
+    rel = aa @ g  # ∫ (q - p) phi: relative to p, so C = p + rel / M loses no digits
+    return CellIntegrals(mass, rel + mass * pa, pa + rel / mass, int_K, g)
+
+
 def integrate_cell(
     cell: FloatArray,
     p: npt.ArrayLike,
@@ -150,26 +184,8 @@ def integrate_cell(
     ``order`` None picks it from the cell's size (auto_order). An empty cell (fewer than 3
     vertices) gives zero integrals and the centroid p.
     """
-    pa = np.asarray(p, dtype=np.float64)[:2]
-    aa = np.asarray(a, dtype=np.float64)
-    if len(cell) < 3:
-        zero_m = np.zeros(basis.m)
-        return CellIntegrals(0.0, np.zeros(2), pa.copy(), zero_m, np.zeros((basis.m, 2)))
-    cell = np.asarray(cell, dtype=np.float64)
-    pts = cell.tolist()  # fan_apex and auto_order in plain floats: cells have ~6 vertices
-    mean = _vertex_mean_if_outside(pts, float(pa[0]), float(pa[1]))
-    apex = pa if mean is None else np.array(mean)
-    if order is None:
-        ax, ay = (float(pa[0]), float(pa[1])) if mean is None else mean
-        n = _order_for(pts, ax, ay, basis.sigma2)
-    else:
-        n = order
-    offsets, w = fan_offsets(cell, apex, n)
-    int_K, g = basis.cell_moments(offsets, w, apex, pa)  # ∫K (m,) and ∫K (q - p)^T (m, 2)
-    mass = float(aa @ int_K)
-    rel = aa @ g  # ∫ (q - p) phi: relative to p, so C = p + rel / M loses no digits
-    centroid = pa + rel / mass if mass > 0 else pa.copy()
-    return CellIntegrals(mass, rel + mass * pa, centroid, int_K, g)
+    int_K, g = basis_moments(cell, p, basis, order)
+    return integrals_from_moments(int_K, g, p, a)
 
 
 def polygon_integral(
@@ -202,5 +218,5 @@ def polar_moment(
     apex = fan_apex(cell, pa)
     n = auto_order(cell, apex, basis.sigma2) + 1 if order is None else order
     x, y, w = quadrature_points(cell, apex, n)
-    phi = basis.K_xy(x, y) @ np.asarray(a, dtype=np.float64)
+    phi = basis.phi_xy(x, y, a)
     return float(np.sum(w * ((x - pa[0]) ** 2 + (y - pa[1]) ** 2) * phi))
