@@ -34,6 +34,7 @@ import functools
 import json
 import math
 import re
+import struct
 from collections import Counter
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
@@ -112,16 +113,15 @@ class StateMsg:
     @functools.cached_property
     def a_hat_array(self) -> npt.NDArray[np.float64]:
         """``a_hat`` as a read-only float64 array, built once per message (shared by receivers)."""
-        arr = np.array(self.a_hat, dtype=np.float64)
-        arr.setflags(write=False)
-        return arr
+        # through bytes: a frombuffer array of immutable bytes is read-only, and packing the
+        # floats costs half of np.array(tuple)
+        return np.frombuffer(struct.pack(f"{len(self.a_hat)}d", *self.a_hat), dtype=np.float64)
 
     @functools.cached_property
     def peer(self) -> Peer:
         """This state as the coverage tick's ``Peer`` (read-only arrays, built once per message
         and shared by every in-process receiver)."""
-        pos = np.array(self.pose[:2], dtype=np.float64)
-        pos.setflags(write=False)
+        pos = np.frombuffer(struct.pack("2d", self.pose[0], self.pose[1]), dtype=np.float64)
         return Peer(pos, self.a_hat_array)
 
 

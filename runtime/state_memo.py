@@ -9,6 +9,7 @@ in the memo.
 
 from __future__ import annotations
 
+import math
 import threading
 from typing import Any
 
@@ -27,16 +28,16 @@ def round_trips(m: Any, payload: bytes) -> bool:
     """True when decoding ``payload``, the JSON of state message ``m``, gives ``m`` back.
 
     The checks of ``runtime.messages._state_from``, on the message instead of parsed JSON (the
-    caller checks the class and the robot id): exact types, and no NaN or infinity, which the
-    encoder writes as ``NaN`` / ``Infinity`` (a string containing those words only costs the
-    memo). Anything unsure is left to the real decoder, which rejects or converts it as usual.
+    caller checks the class and the robot id): exact types, and no NaN or infinity among the
+    floats (the encoder writes them as ``NaN`` / ``Infinity``, which the decoder rejects).
+    Anything unsure is left to the real decoder, which rejects or converts it as usual.
     """
-    if b"NaN" in payload or b"Infinity" in payload or type(m.a_hat) is not tuple:
+    pose, velocity, centroid = m.pose, m.velocity, m.centroid
+    if not (type(m.a_hat) is type(pose) is type(velocity) is type(centroid) is tuple):
         return False
-    vectors = ((m.pose, 3), (m.velocity, 2), (m.centroid, 2))
-    if not all(type(v) is tuple and len(v) == n for v, n in vectors):
+    if not (len(pose) == 3 and len(velocity) == 2 and len(centroid) == 2):
         return False
-    scalars = (m.stamp, m.rho, m.alpha, m.theta, *m.pose, *m.velocity, *m.centroid)
+    scalars = (m.stamp, m.rho, m.alpha, m.theta, *pose, *velocity, *centroid)
     optional = [v for v in (m.battery_v, m.phi_meas) if v is not None]
     if not (exact_floats(scalars) and exact_floats(m.a_hat) and exact_floats(optional)):
         return False
@@ -46,7 +47,18 @@ def round_trips(m: Any, payload: bytes) -> bool:
         return False
     ints = (m.seq, m.peers, *m.rejected.values())
     strs = (m.mode, m.fingerprint, *m.neighbours, *m.loop, *m.rejected)
-    return set(map(type, ints)) <= {int} and set(map(type, strs)) <= {str}
+    if not (set(map(type, ints)) <= {int} and set(map(type, strs)) <= {str}):
+        return False
+    return all_finite(scalars, m.a_hat, optional, m.loop.values())
+
+
+def all_finite(*groups: Any) -> bool:
+    """True when every float of ``groups`` (iterables of Python floats) is finite."""
+    # a sum of floats is NaN or infinite when one term is: one C-level pass per group; only a
+    # sum that overflowed (or a real NaN / infinity) needs the element-wise look
+    if math.isfinite(sum(map(sum, groups))):
+        return True
+    return all(all(map(math.isfinite, group)) for group in groups)
 
 
 def remember(payload: bytes, fleet: str, msg: Any) -> None:

@@ -47,7 +47,7 @@ class TrueDensity:
         return self.values[self.index(t)]
 
     def phi(self, x: float, y: float, t: float) -> float:
-        return float(self.basis.K(np.array((x, y))) @ self.a(t))
+        return self.basis.phi((x, y), self.a(t))
 
     @classmethod
     def from_config(

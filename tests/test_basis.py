@@ -104,3 +104,14 @@ def test_cell_moments_equal_the_direct_sums(seed: int, layout: str) -> None:
     q = rng.uniform(0, 4, (30, 2))
     assert np.allclose(b.phi_xy(q[:, 0], q[:, 1], a), direct_K(means, 0.7, q) @ a, rtol=1e-12)
     assert np.allclose(b.K(q[0]), direct_K(means, 0.7, q[:1])[0], rtol=1e-12, atol=1e-300)
+
+
+def test_phi_on_non_square_and_irregular_bases_and_pose_input() -> None:
+    rng = np.random.default_rng(4)
+    for b in (GaussianBasis.grid(LAB, 5, 3, 0.4), GaussianBasis.grid(LAB, 8, 8, 0.7)):
+        a = rng.uniform(0.1, 3, b.m)
+        for q in rng.uniform(-1, 7, (10, 2)):
+            ref = float(direct_K(b.means, b.sigma2, q[None, :])[0] @ a)
+            assert b.phi(q, a) == pytest.approx(ref, rel=1e-13)
+            # a pose (x, y, heading) and a plain tuple give the density at (x, y)
+            assert b.phi((float(q[0]), float(q[1]), 2.0), a) == pytest.approx(ref, rel=1e-13)

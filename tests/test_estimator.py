@@ -343,3 +343,43 @@ def test_tiny_multiplier_does_not_make_the_active_set_cycle(
     _kkt(S, c, x, beta)
     assert x[5] == beta
     assert calls[0] <= 3
+
+
+def test_step_from_a_free_estimate_that_would_cross_beta() -> None:
+    # every entry above beta (the in-place fast path) but a drift that pushes some below it:
+    # the step must still be the projected minimiser of the quadratic written out from (9)
+    rng = np.random.default_rng(11)
+    a0 = rng.uniform(0.15, 0.3, M)
+    state = EstimatorState(a0, np.zeros((M, M)), np.zeros(M))
+    g = rng.normal(0, 1.0, (M, 2))
+    v = np.array([0.4, 0.1])
+    K = BASIS.K((0.2, 0.7))
+    new = estimator_step(PAPER, state, K, float(K @ a0), g, v, [])
+    drift = g @ v
+    b = a0 + PAPER.dt * PAPER.Gamma * (PAPER.xi * new.lam - drift)
+    S = np.diag(1 / PAPER.Gamma) + PAPER.dt * PAPER.xi * new.Lambda
+    unconstrained = np.linalg.solve(S, b / PAPER.Gamma)
+    assert unconstrained.min() < PAPER.beta  # the case under test: infeasible without (31)
+    assert new.a_hat.min() >= PAPER.beta - 1e-12
+    assert np.allclose(new.a_hat, qp_oracle(S, b / PAPER.Gamma, PAPER.beta), atol=1e-7)
+    # the state handed in is not touched by the in-place factorisation
+    assert np.array_equal(state.a_hat, a0) and not state.Lambda.any()
+
+
+def test_scratch_solve_falls_back_to_lu_for_an_indefinite_system() -> None:
+    from runtime.coverage.estimator import _solve_scratch
+
+    S0 = np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 3.0]])  # eigenvalues -1, 3, 3
+    c = np.array([1.0, -2.0, 0.5])
+    built = []
+
+    def build() -> np.ndarray:
+        built.append(1)
+        return S0.copy()
+
+    x = _solve_scratch(build, c)
+    assert np.allclose(S0 @ x, c, atol=1e-12)  # the exact solution, not a Cholesky of garbage
+    assert len(built) == 2  # the first copy was factored in place, the LU got a fresh one
+    spd = np.array([[4.0, 1.0], [1.0, 3.0]])
+    y = _solve_scratch(spd.copy, np.array([1.0, 2.0]))
+    assert np.allclose(y, [1.0 / 11.0, 7.0 / 11.0], atol=1e-14)  # Cramer's rule

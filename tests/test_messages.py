@@ -262,3 +262,34 @@ def test_state_memo_is_bounded() -> None:
     payloads = [encode_state("f", msg(seq=i)) for i in range(state_memo.MAX_ENTRIES + 10)]
     assert state_memo.recall(payloads[0]) is None
     assert state_memo.recall(payloads[-1]) is not None
+
+
+def test_all_finite_against_elementwise_check() -> None:
+    from runtime.state_memo import all_finite
+
+    big = 1.7e308  # two of them overflow a plain sum: the element-wise look must decide
+    cases = [
+        ((0.1, 0.2), [3.0]),
+        ((big, big), ()),
+        ((big, big, math.inf), ()),
+        ((1.0, -math.inf), ()),
+        ((math.nan,), (1.0,)),
+        ((), ()),
+        ((-big, big, 1e-300), ({"x": 2.0}.values())),
+    ]
+    for groups in cases:
+        expected = all(math.isfinite(v) for group in groups for v in group)
+        assert all_finite(*groups) is expected, groups
+
+
+def test_words_nan_and_infinity_in_strings_still_round_trip() -> None:
+    from runtime import state_memo
+
+    m = msg(mode="NaN-Infinity")  # a string: decodes as the same string
+    payload = encode_state("f", m)
+    assert b"NaN" in payload
+    assert state_memo.recall(payload) == ("f", m, "")
+    assert _parsed(payload) == m
+    huge = msg(a_hat=(1.7e308, 1.7e308, 0.5, 0.25))  # finite, though their sum overflows
+    payload = encode_state("f", huge)
+    assert state_memo.recall(payload) == ("f", huge, "") and _parsed(payload) == huge

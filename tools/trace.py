@@ -233,9 +233,10 @@ class Recorder:
         steer = [r.result.steering for r in reports]
         self.pos[k], self.head[k] = poses[:, :2], poses[:, 2]
         self.cen[k] = [r.msg.centroid for r in reports]
-        self.rho[k] = [s.rho for s in steer]
-        self.alpha[k] = [s.alpha for s in steer]
-        self.theta[k] = [s.theta for s in steer]
+        # one conversion for the three angles/distances of law (16)
+        self.rho[k], self.alpha[k], self.theta[k] = np.array(
+            [(s.rho, s.alpha, s.theta) for s in steer]
+        ).T
         self.a_hat[k] = a_hats
         self._last_a_hats = a_hats
         a = truth.a(float(self.t[k]))
@@ -249,9 +250,10 @@ class Recorder:
                 self._H_key = key
                 self._H_last = metrics.coverage_cost(params.region, poses[:, :2], params.basis, a)
             self.H[k] = self._H_last
-        self.nan_count += int(np.count_nonzero(~np.isfinite(a_hats)))
-        self.nan_count += int(np.count_nonzero(~np.isfinite(poses)))
-        self.nan_count += int(np.count_nonzero(~np.isfinite(self.rho[k])))
+        # a sum is finite when every term is (the usual case: one reduction per array)
+        for values in (a_hats, poses, self.rho[k]):
+            if not math.isfinite(float(values.sum())):
+                self.nan_count += int(np.count_nonzero(~np.isfinite(values)))
 
     def _per_switch(self) -> tuple[list[float], list[float | None], list[float]]:
         peaks: list[float] = []

@@ -6,7 +6,8 @@ float64: exp of the x part times exp of the y part, over the distinct mean coord
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -166,7 +167,16 @@ class GaussianBasis:
 
     def phi(self, q: npt.ArrayLike, a: npt.ArrayLike) -> float:
         """Density phi(q) = K(q)^T a of the matching condition (4)."""
-        return float(self.K(q) @ np.asarray(a, dtype=np.float64))
+        aa = np.asarray(a, dtype=np.float64)
+        if not (self._row_major and len(self._ux) == len(self._uy)):
+            return float(self.K(q) @ aa)
+        # a square row-major grid: phi = ey^T A ex with A = a as (ny, nx), K never formed
+        pt = cast("Sequence[float]", q)  # (x, y) or a pose (x, y, heading): index, no array
+        e = np.array([[float(pt[0])], [float(pt[1])]]) - self._u2
+        np.square(e, out=e)
+        np.multiply(e, -self._inv2s2, out=e)
+        np.exp(e, out=e)
+        return float(e[1] @ aa.reshape(len(self._uy), len(self._ux)) @ e[0])
 
     def to_json(self) -> dict[str, object]:
         """Plain data for fingerprints and traces."""

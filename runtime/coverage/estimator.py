@@ -9,7 +9,7 @@ then the projection (31) onto a >= beta, done as an exact active set by default.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -107,6 +107,16 @@ def _solve_spd(S: FloatArray, c: FloatArray) -> FloatArray:
     _, x, info = lapack.dposv(S.T if S.flags.c_contiguous else S, c)
     if info != 0:
         x = np.linalg.solve(S, c)
+    return np.asarray(x, dtype=np.float64)
+
+
+def _solve_scratch(build: Callable[[], FloatArray], c: FloatArray) -> FloatArray:
+    """_solve_spd of a freshly built S that LAPACK factors in its own buffer (no 64x64 copy);
+    S is built again for the LU fallback when it is not SPD."""
+    S = build()
+    _, x, info = lapack.dposv(S.T if S.flags.c_contiguous else S, c, overwrite_a=1)
+    if info != 0:
+        return _solve_spd(build(), c)
     return np.asarray(x, dtype=np.float64)
 
 
@@ -225,18 +235,32 @@ def estimator_step(
     """
     Lambda, lam = _excitation(params, state, K_p, phi_meas)
     a = state.a_hat
+    dt = params.dt
     inv_gamma = 1.0 / params.Gamma
-    drift = _drift(params, a, g, velocity, neighbour_a)
-    b = a + params.dt * params.Gamma * (params.xi * lam - drift)
-    S = (params.dt * params.xi) * Lambda
-    S.reshape(-1)[:: len(a) + 1] += inv_gamma  # the diagonal, through a view (no copy)
-    c = inv_gamma * b
-    if params.projection == "active_set":
-        a_new = project_active_set(S, c, params.beta, start=a <= params.beta)
-    else:
-        a_new = _solve_spd(S, c)
+    # c = Gamma^-1 b = Gamma^-1 a + dt (xi lambda - drift), built in one buffer
+    c = lam * params.xi
+    c -= _drift(params, a, g, velocity, neighbour_a)
+    c *= dt
+    c += inv_gamma * a
+
+    def system() -> FloatArray:
+        S = (dt * params.xi) * Lambda
+        S.reshape(-1)[:: len(a) + 1] += inv_gamma  # the diagonal, through a view (no copy)
+        return S
+
+    beta = params.beta
+    if params.projection != "active_set":
+        a_new = _solve_scratch(system, c)
         if params.projection == "clip":
-            a_new = np.maximum(a_new, params.beta)
+            a_new = np.maximum(a_new, beta)
+    elif float(a.min()) > beta:
+        # nothing held at beta: project_active_set would start with the unconstrained solve;
+        # done here in S's own buffer, S is built again only when that solve is infeasible
+        a_new = _solve_scratch(system, c)
+        if not float(a_new.min()) >= beta - 1e-12 * max(1.0, abs(beta)):  # as project_active_set
+            a_new = project_active_set(system(), c, beta)
+    else:
+        a_new = project_active_set(system(), c, beta, start=a <= beta)
     return EstimatorState(a_new, Lambda, lam)
 
 

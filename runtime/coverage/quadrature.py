@@ -163,13 +163,15 @@ def integrals_from_moments(
     int_K: FloatArray, g: FloatArray, p: npt.ArrayLike, a: npt.ArrayLike
 ) -> CellIntegrals:
     """M, L, C of (2) for phi_hat = K^T a from the basis moments of the cell (basis_moments)."""
-    pa = np.asarray(p, dtype=np.float64)[:2]
+    px, py = np.asarray(p, dtype=np.float64)[:2].tolist()
     aa = np.asarray(a, dtype=np.float64)
     mass = float(aa @ int_K)
+    rx, ry = (aa @ g).tolist()  # ∫ (q - p) phi: relative to p, so C = p + rel / M loses no digits
+    # two-vectors in plain floats: the same IEEE operations as on arrays, fewer numpy calls
+    first = np.array([rx + mass * px, ry + mass * py])
     if not mass > 0:  # an empty cell (or a signed phi_hat with no mass): the centroid is p
-        return CellIntegrals(mass, aa @ g + mass * pa, pa.copy(), int_K, g)
-    rel = aa @ g  # ∫ (q - p) phi: relative to p, so C = p + rel / M loses no digits
-    return CellIntegrals(mass, rel + mass * pa, pa + rel / mass, int_K, g)
+        return CellIntegrals(mass, first, np.array([px, py]), int_K, g)
+    return CellIntegrals(mass, first, np.array([px + rx / mass, py + ry / mass]), int_K, g)
 
 
 def integrate_cell(
