@@ -95,30 +95,16 @@ def trace_from_mcap(path: Path, args: argparse.Namespace) -> Any:
     return trim_to_full_fleet(trace)
 
 
-_PER_TICK = (
-    "t",
-    "positions",
-    "headings",
-    "rho",
-    "alpha",
-    "theta",
-    "pred_error",
-    "a_hat",
-    "c_a",
-    "H",
-    "rho_bar",
-    "centroids",
-)
-
-
 def trim_to_full_fleet(trace: Any, within_s: float = 2.0) -> Any:
     """Drop the first samples before every robot has reported (a recorder hears them one by
     one, so the first sample holds one robot), unless that takes longer than ``within_s``."""
     import numpy as np
 
+    from tools.trace import PER_SAMPLE
+
     full = np.nonzero(np.all(np.isfinite(trace.positions), axis=(1, 2)))[0]
     if len(full) and full[0] > 0 and trace.t[full[0]] - trace.t[0] <= within_s:
-        for name in _PER_TICK:
+        for name in PER_SAMPLE:
             value = getattr(trace, name)
             if value is not None:
                 setattr(trace, name, value[full[0] :])

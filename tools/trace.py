@@ -20,7 +20,8 @@ import numpy.typing as npt
 from runtime.messages import StateMsg
 
 Array = npt.NDArray[Any]
-_ARRAYS = (
+#: the arrays with one entry per sample (axis 0 is time)
+PER_SAMPLE = (
     "t",
     "positions",
     "headings",
@@ -33,9 +34,8 @@ _ARRAYS = (
     "H",
     "rho_bar",
     "centroids",
-    "region",
-    "means",
 )
+_ARRAYS = (*PER_SAMPLE, "region", "means")
 
 
 @dataclass
