@@ -109,6 +109,7 @@ class Daemon:
         self._failing_since: float | None = None
         self.stop_time: float | None = None  # when SIGTERM/SIGINT arrived
         self.holding = False  # running, but every peer seen so far is gone (partition)
+        self.peer_count = 0  # fresh peers at the last tick
         self._foreign_seen: set[str] = set()
 
     # -- start-up ---------------------------------------------------------------------------
@@ -267,8 +268,7 @@ class Daemon:
     # -- helpers -----------------------------------------------------------------------------
 
     def status_text(self) -> str:
-        peers = len(self.robot.fresh_peers()) if self.robot is not None else 0
-        text = f"{self.modes.mode}, {peers} peers"
+        text = f"{self.modes.mode}, {self.peer_count} peers"
         if self.holding and self.modes.drives:
             text += ", holding (every peer lost)"
         foreign = len(self.robot.validator.foreign) if self.robot is not None else 0

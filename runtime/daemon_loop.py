@@ -67,12 +67,11 @@ def enter_fault(d: Any, reason: str) -> None:
     d.modes.fault(reason)
 
 
-def should_drive(d: Any) -> bool:
+def should_drive(d: Any, peers: dict) -> bool:
     """Running, interlock released, and not holding for lost peers (DESIGN.md §6)."""
     if not d.modes.drives or d.guard.inhibited:
         return False
-    robot = d.robot
-    holding = d.cfg.options.peer_loss_hold and robot.peers_seen and not robot.fresh_peers()
+    holding = d.cfg.options.peer_loss_hold and d.robot.peers_seen and not peers
     if holding != d.holding:  # log the edges only: a partition may last minutes
         d.holding = holding
         if holding:
@@ -85,7 +84,10 @@ def should_drive(d: Any) -> bool:
 def one_tick(d: Any, sched: Scheduler, tick: Tick) -> bool:
     """One Robot tick; an exception is a fault. False when failures outlasted fault_exit_s."""
     try:
-        d.robot.tick(drive=should_drive(d), mode=d.modes.mode, loop_stats=sched.stats())
+        peers = d.robot.fresh_peers()  # once per period: the hold, the tick and STATUS share it
+        d.peer_count = len(peers)
+        drive = should_drive(d, peers)
+        d.robot.tick(drive=drive, mode=d.modes.mode, loop_stats=sched.stats(), peers=peers)
     except Exception as exc:
         enter_fault(d, f"{type(exc).__name__}: {exc}")
         if d._failing_since is None:

@@ -220,22 +220,34 @@ class Robot:
         return ox + c * odo.x_m - s * odo.y_m, oy + s * odo.x_m + c * odo.y_m, heading
 
     def tick(
-        self, *, drive: bool = True, mode: str = "running", loop_stats: dict | None = None
+        self,
+        *,
+        drive: bool = True,
+        mode: str = "running",
+        loop_stats: dict | None = None,
+        peers: dict[str, Peer] | None = None,
     ) -> TickReport:
-        """One control period. Raises RobotFault (base stopped) when it must not drive."""
+        """One control period. Raises RobotFault (base stopped) when it must not drive.
+
+        ``peers`` is this period's ``fresh_peers()`` when the caller already took it (the daemon
+        decides the peer-loss hold from it), so the peer table is scanned once per period.
+        """
         try:
-            return self._tick(drive, mode, loop_stats)
+            return self._tick(drive, mode, loop_stats, peers)
         except RobotFault:
             raise
         except Exception:
             self._halt()  # DESIGN §6: any exception in a tick stops the motors
             raise
 
-    def _tick(self, drive: bool, mode: str, loop_stats: dict | None) -> TickReport:
+    def _tick(
+        self, drive: bool, mode: str, loop_stats: dict | None, peers: dict[str, Peer] | None
+    ) -> TickReport:
         now = self.clock()
         odo, phi = self._read(now)
         x, y, heading = self.pose(odo)
-        peers = self.fresh_peers()
+        if peers is None:
+            peers = self.fresh_peers()
         result = coverage_tick(
             self.params, self.state, TickInput(x, y, heading, phi, peers, self.parked)
         )

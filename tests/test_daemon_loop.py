@@ -55,7 +55,8 @@ class ScriptedRobot:
     def fresh_peers(self) -> dict:
         return self.peers
 
-    def tick(self, *, drive: bool, mode: str, loop_stats: dict) -> None:
+    def tick(self, *, drive: bool, mode: str, loop_stats: dict, peers: dict) -> None:
+        assert peers is self.peers  # the loop took this period's peers once and handed them on
         k = len(self.ticks)
         self.ticks.append((drive, mode))
         if k + 1 >= self.stop_after:
