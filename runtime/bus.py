@@ -13,6 +13,7 @@ import heapq
 import itertools
 import random
 import threading
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
@@ -21,6 +22,9 @@ from typing import Literal, Self
 Callback = Callable[[str, bytes], None]
 LivelinessCallback = Callable[[str, bool], None]
 Kind = Literal["state", "cmd"]
+#: samples a deferred subscription holds between two ``dispatch()`` calls: 50 ticks of a
+#: 20-robot fleet, and a flood of junk cannot grow it
+DEFERRED_CAPACITY = 1024
 
 
 @functools.lru_cache(maxsize=8192)  # a fleet matches the same few (expr, key) pairs every tick
@@ -63,8 +67,20 @@ class Bus(abc.ABC):
         """Publish. ``state`` never blocks and may be dropped; ``cmd`` is reliable."""
 
     @abc.abstractmethod
-    def subscribe(self, key_expr: str, callback: Callback) -> Subscription:
-        """Receive (key, payload) of every put by *another* session matching ``key_expr``."""
+    def subscribe(
+        self, key_expr: str, callback: Callback, *, deferred: bool = False
+    ) -> Subscription:
+        """Receive (key, payload) of every put by *another* session matching ``key_expr``.
+
+        ``deferred``: samples wait in a ring of ``DEFERRED_CAPACITY`` (oldest dropped when full)
+        and ``callback`` runs on the thread that calls ``dispatch()`` (a control loop draining
+        its peers once per tick, with no bus thread taking the GIL per sample).
+        """
+
+    def dispatch(self) -> int:
+        """Run the deferred subscriptions' callbacks for the samples queued so far, on this
+        thread; returns how many. At most ``DEFERRED_CAPACITY`` per subscription per call."""
+        return 0
 
     @abc.abstractmethod
     def declare_token(self, key: str) -> Subscription:
@@ -240,6 +256,8 @@ class LocalBus(Bus):
         self.hub = hub
         self._subs: list[_Sub] = []
         self._tokens: list[_Token] = []
+        self._deferred: list[tuple[_Sub, deque[tuple[str, bytes]], Callback]] = []
+        self.overflowed = 0  # deferred samples dropped because their ring was full
         self._open = False
 
     def open(self) -> None:
@@ -253,6 +271,7 @@ class LocalBus(Bus):
             self.hub._detach(self)
             for s in self._subs:
                 s.undeclare()
+            self._deferred.clear()
 
     def _require_open(self) -> None:
         if not self._open:
@@ -262,12 +281,35 @@ class LocalBus(Bus):
         self._require_open()
         self.hub._put(self, key, payload, kind)
 
-    def subscribe(self, key_expr: str, callback: Callback) -> Subscription:
+    def subscribe(
+        self, key_expr: str, callback: Callback, *, deferred: bool = False
+    ) -> Subscription:
         self._require_open()
-        sub = _Sub(self, key_expr, callback)
+        if not deferred:
+            sub = _Sub(self, key_expr, callback)
+        else:
+            ring: deque[tuple[str, bytes]] = deque(maxlen=DEFERRED_CAPACITY)
+
+            def enqueue(key: str, payload: bytes) -> None:
+                if len(ring) == DEFERRED_CAPACITY:
+                    self.overflowed += 1
+                ring.append((key, payload))
+
+            sub = _Sub(self, key_expr, enqueue)
+            self._deferred.append((sub, ring, callback))
         self._subs.append(sub)
         self.hub._subscriptions_changed()
         return sub
+
+    def dispatch(self) -> int:
+        done = 0
+        for sub, ring, callback in self._deferred:
+            for _ in range(len(ring)):  # what is queued now: a callback may put more
+                key, payload = ring.popleft()
+                if sub.active:
+                    callback(key, payload)
+                    done += 1
+        return done
 
     def declare_token(self, key: str) -> Subscription:
         self._require_open()

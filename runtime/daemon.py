@@ -189,6 +189,7 @@ class Daemon:
             lux_per_unit=cfg.lux_per_unit,
             stale_after_s=cfg.options.stale_after_s,
             odom_origin=cfg.odom_origin,
+            deferred=True,  # the loop drains its peers: no zenoh thread takes the GIL per state
         )
         self.cmd_validator = CommandValidator(cfg.fleet)
         self.robot.open()

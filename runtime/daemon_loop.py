@@ -84,6 +84,7 @@ def should_drive(d: Any, peers: dict) -> bool:
 def one_tick(d: Any, sched: Scheduler, tick: Tick) -> bool:
     """One Robot tick; an exception is a fault. False when failures outlasted fault_exit_s."""
     try:
+        d.robot.receive()  # the states that arrived since the last tick
         peers = d.robot.fresh_peers()  # once per period: the hold, the tick and STATUS share it
         d.peer_count = len(peers)
         drive = should_drive(d, peers)

@@ -116,6 +116,9 @@ class Scheduler:
             "period_p99_ms": _ms(percentile(periods, 99)),
             "period_err_p99_ms": _ms(percentile([abs(p - self.period_s) for p in periods], 99)),
             "late_p99_ms": _ms(percentile(list(self._late), 99)),
+            # this tick's own values: a listener pools them over a whole fleet and window
+            "period_ms": _ms(periods[-1]) if periods else 0.0,
+            "late_ms": _ms(self._late[-1]) if self._late else 0.0,
             "rate_hz": round(1.0 / p50, 3) if periods and p50 > 0 else 0.0,
             "overruns": float(self.overruns),
             "missed": float(self.missed),

@@ -65,6 +65,8 @@ class Robot:
     Pose in the region frame = ``odom_origin`` composed with the base's odometry. Peers are used
     while their newest state is younger than ``stale_after_s`` and their liveliness token lives;
     peers with another coverage fingerprint are ignored and listed in ``validator.foreign``.
+    ``deferred``: peers' states wait on the bus until ``receive()`` (the daemon's loop calls it
+    once per tick) instead of being validated on a bus thread as they arrive.
     """
 
     def __init__(
@@ -81,6 +83,7 @@ class Robot:
         stale_after_s: float = 1.0,
         odom_origin: tuple[float, float, float] = (0.0, 0.0, 0.0),
         wall_clock: Clock = time.time,
+        deferred: bool = False,
     ) -> None:
         if not lux_per_unit > 0 or not stale_after_s > 0:
             raise ValueError("lux_per_unit and stale_after_s must be > 0")
@@ -102,12 +105,17 @@ class Robot:
         self.peers_seen = False
         self.publish_errors = 0
         self.bad_light = 0
+        # peers whose liveliness token went away, until it is back: a state of theirs still
+        # queued (deferred delivery) must not bring them back after the token said they died
+        self._gone: set[str] = set()
+        self.dropped_gone = 0
         # robot -> (local receive time, newest accepted state); freshness is judged by the
         # receiver's clock, never by the sender's stamp
         self._peers: dict[str, tuple[float, StateMsg]] = {}
         self._lock = threading.Lock()
         self._handles: list[Subscription] = []
         self._key = state_key(fleet, robot_id)
+        self.deferred = deferred
 
     # -- life cycle -------------------------------------------------------------------------
     def open(self) -> None:
@@ -116,7 +124,7 @@ class Robot:
                 dev.open()
         self.bus.open()
         self._handles = [
-            self.bus.subscribe(state_expr(self.fleet), self._on_state),
+            self.bus.subscribe(state_expr(self.fleet), self._on_state, deferred=self.deferred),
             self.bus.watch_liveliness(alive_expr(self.fleet), self._on_alive),
             self.bus.declare_token(alive_key(self.fleet, self.robot_id)),
         ]
@@ -150,6 +158,9 @@ class Robot:
             if msg.robot == self.robot_id:  # another daemon claims our id: never our peer
                 self.validator.rejected["id"] += 1
                 return
+            if msg.robot in self._gone:  # sent before its daemon died; valid, but no peer
+                self.dropped_gone += 1
+                return
             self._peers[msg.robot] = (self.clock(), msg)
             self.peers_seen = True
 
@@ -158,8 +169,16 @@ class Robot:
         with self._lock:
             # a new or vanished token is a new session: its seq may start again at 0
             self.validator.forget(robot)
-            if not alive:
+            if alive:
+                self._gone.discard(robot)
+            else:
+                self._gone.add(robot)
                 self._peers.pop(robot, None)
+
+    def receive(self) -> int:
+        """With ``deferred``: validate the peers' states queued since the last call, on this
+        thread (their receive time is now). Returns how many were handled."""
+        return self.bus.dispatch() if self.deferred else 0
 
     def fresh_peers(self) -> dict[str, Peer]:
         """Peers whose newest state arrived within ``stale_after_s`` of now (local clock)."""

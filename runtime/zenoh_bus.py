@@ -15,7 +15,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from runtime.bus import Bus, Callback, Kind, LivelinessCallback, Subscription
+from runtime.bus import (
+    DEFERRED_CAPACITY,
+    Bus,
+    Callback,
+    Kind,
+    LivelinessCallback,
+    Subscription,
+)
 from runtime.config import CONFIG_DIR, ConfigError, check_keys, integer, join, string
 
 BUS_KEYS = ("mode", "listen", "connect", "zenoh_config", "lease_ms", "multicast_scouting")
@@ -123,6 +130,7 @@ class ZenohBus(Bus):
 
     Zenoh runs each callback subscriber on its own thread and one slow callback stalls the rest, so
     the callbacks handed in must only validate and swap a dict entry (the Robot's do exactly that).
+    The daemon's robot subscribes to its peers ``deferred`` instead and drains them in its loop.
     """
 
     def __init__(self, settings: BusSettings) -> None:
@@ -133,6 +141,7 @@ class ZenohBus(Bus):
         self._publishers: dict[tuple[str, str], Any] = {}
         self._own_tokens: set[str] = set()
         self._subs: list[_ZSub] = []
+        self._deferred: list[tuple[_ZSub, Callback]] = []
         self._lock = threading.Lock()
 
     @property
@@ -161,6 +170,7 @@ class ZenohBus(Bus):
                 pub.undeclare()
         self._publishers.clear()
         self._subs.clear()
+        self._deferred.clear()
         self._own_tokens.clear()
         stack.close()  # leaves the session's ``with``: zenoh closes it and joins its threads
         self._session = None
@@ -203,18 +213,47 @@ class ZenohBus(Bus):
 
         return run
 
-    def subscribe(self, key_expr: str, callback: Callback) -> Subscription:
+    def subscribe(
+        self, key_expr: str, callback: Callback, *, deferred: bool = False
+    ) -> Subscription:
+        """A deferred subscription is a ``RingChannel`` that ``dispatch()`` drains: no zenoh
+        thread ever runs Python for it. Samples beyond its capacity between two drains are
+        dropped by zenoh, oldest first, and are not counted (zenoh does not report them)."""
         import zenoh
 
-        def on_sample(sample: Any) -> None:
-            callback(str(sample.key_expr), sample.payload.to_bytes())
+        local = zenoh.Locality.REMOTE
+        if deferred:
+            ring: Any = zenoh.handlers.RingChannel(DEFERRED_CAPACITY)
+            handle = self.session.declare_subscriber(key_expr, ring, allowed_origin=local)
+            sub = _ZSub(handle)
+            self._deferred.append((sub, callback))
+        else:
 
-        handle = self.session.declare_subscriber(
-            key_expr, self._guard("subscriber", on_sample), allowed_origin=zenoh.Locality.REMOTE
-        )
-        sub = _ZSub(handle)
+            def on_sample(sample: Any) -> None:
+                callback(str(sample.key_expr), sample.payload.to_bytes())
+
+            handler = self._guard("subscriber", on_sample)
+            handle = self.session.declare_subscriber(key_expr, handler, allowed_origin=local)
+            sub = _ZSub(handle)
         self._subs.append(sub)
         return sub
+
+    def dispatch(self) -> int:
+        done = 0
+        for sub, callback in self._deferred:
+            try_recv = sub.handle.try_recv
+            for _ in range(DEFERRED_CAPACITY):  # a flood faster than this loop cannot hold it
+                if not sub.active:
+                    break
+                sample = try_recv()
+                if sample is None:
+                    break
+                try:
+                    callback(str(sample.key_expr), sample.payload.to_bytes())
+                except Exception:  # counted like a callback thread's, never raised
+                    self.errors["subscriber"] += 1
+                done += 1
+        return done
 
     def declare_token(self, key: str) -> Subscription:
         handle = self.session.liveliness().declare_token(key)

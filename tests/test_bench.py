@@ -42,3 +42,27 @@ def test_missing_section_is_reported_not_raised(
     assert main(["bench", "fleet", "--json", str(out)]) == 0
     assert "unavailable" in capsys.readouterr().out
     assert json.loads(out.read_text())["sections"]["fleet"].startswith("unavailable")
+
+
+def test_fleet_loop_stats_pool_every_tick_once() -> None:
+    from types import SimpleNamespace
+
+    from tools.bench_fleet import pooled_loop_stats
+
+    def state(robot: str, seq: int, period_ms: float, late_ms: float = 0.0) -> SimpleNamespace:
+        return SimpleNamespace(
+            robot=robot, seq=seq, loop={"period_ms": period_ms, "late_ms": late_ms}
+        )
+
+    # two robots x 100 ticks 1 ms off the 100 ms period; robot b had one 30 ms late wake (a
+    # 130 ms period then a 70 ms one) and its late state was heard twice: counted once
+    states = [state(r, k, 101.0 if k % 2 else 99.0) for r in "ab" for k in range(100)]
+    states[150] = state("b", 50, 130.0, 30.0)
+    states[151] = state("b", 51, 70.0)
+    states.append(state("b", 50, 130.0, 30.0))
+    stats = pooled_loop_stats(states, 0.1)
+    assert stats["ticks_pooled"] == 200
+    assert stats["period_err_max_ms"] == pytest.approx(30.0)
+    # 2 of 200 ticks are 30 ms off: the 99th percentile (nearest rank 198) is still 1 ms
+    assert stats["period_err_p99_ms"] == pytest.approx(1.0)
+    assert stats["late_p99_ms"] == 0.0

@@ -51,8 +51,14 @@ class ScriptedRobot:
     ticks: list[tuple[bool, str]] = field(default_factory=list)
     stop_after: int = 50
     validator: Any = field(default_factory=lambda: type("V", (), {"foreign": {}})())
+    received: int = 0
+
+    def receive(self) -> int:
+        self.received += 1
+        return 0
 
     def fresh_peers(self) -> dict:
+        assert self.received == len(self.ticks) + 1  # drained once, before this period's peers
         return self.peers
 
     def tick(self, *, drive: bool, mode: str, loop_stats: dict, peers: dict) -> None:

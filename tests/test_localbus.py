@@ -140,3 +140,39 @@ def test_routes_follow_subscriptions_made_and_withdrawn() -> None:
     assert [p for _, p in got_b] == [b"1", b"2"]
     assert [p for _, p in got_c] == [b"2", b"3", b"4"]
     assert [p for _, p in got_d] == [b"4", b"5"]
+
+
+def test_deferred_subscription_waits_for_dispatch_on_the_callers_thread() -> None:
+    import threading
+
+    from runtime.bus import DEFERRED_CAPACITY
+
+    hub = LocalHub()
+    a, b = LocalBus(hub), LocalBus(hub)
+    a.open(), b.open()
+    got: list = []
+    threads: set = set()
+
+    def on(key: str, payload: bytes) -> None:
+        got.append((key, payload))
+        threads.add(threading.get_ident())
+
+    sub = b.subscribe("s/*", on, deferred=True)
+    a.put("s/1", b"x")
+    a.put("s/2", b"y")
+    assert got == []  # queued, not delivered at put time
+    done: list = []
+    worker = threading.Thread(target=lambda: done.append(b.dispatch()))
+    worker.start(), worker.join()
+    assert done == [2] and got == [("s/1", b"x"), ("s/2", b"y")]
+    assert threads == {worker.ident}  # on the thread that dispatched
+    assert b.dispatch() == 0  # nothing twice
+    # a full ring keeps the newest samples and counts what it dropped
+    for i in range(DEFERRED_CAPACITY + 5):
+        a.put("s/1", str(i).encode())
+    got.clear()
+    assert b.dispatch() == DEFERRED_CAPACITY and b.overflowed == 5
+    assert got[0][1] == b"5" and got[-1][1] == str(DEFERRED_CAPACITY + 4).encode()
+    a.put("s/1", b"late")
+    sub.undeclare()
+    assert b.dispatch() == 0 and got[-1][1] != b"late"  # undeclared: never delivered

@@ -87,6 +87,8 @@ def test_stats_report_period_percentiles_and_compute() -> None:
     assert stats["rate_hz"] == pytest.approx(10.0)
     assert stats["overruns"] == 1 and stats["missed"] == 0
     assert stats["compute_max_ms"] == pytest.approx(122.0, abs=1e-6)
+    # this tick's own period and lateness (the last tick was on the grid again)
+    assert stats["period_ms"] == pytest.approx(100.0, abs=1e-6) and stats["late_ms"] == 0.0
     # window of 100: the mean compute covers ticks 100..199 (one of 122 ms, the rest 2 ms)
     assert stats["compute_ms"] == pytest.approx((99 * 2 + 122) / 100, abs=1e-6)
 
@@ -106,3 +108,14 @@ def test_percentile_nearest_rank() -> None:
 def test_bad_period_rejected() -> None:
     with pytest.raises(ValueError):
         Scheduler(0.0)
+
+
+def test_stats_carry_this_ticks_own_period_and_lateness() -> None:
+    sched, clock = make()
+    sched.start()
+    sched.done(sched.wait())
+    clock.t += 0.12  # a 120 ms tick: the next wake is 20 ms after deadline 1
+    sched.wait()
+    stats = sched.stats()
+    assert stats["period_ms"] == pytest.approx(120.0, abs=1e-6)
+    assert stats["late_ms"] == pytest.approx(20.0, abs=1e-6)

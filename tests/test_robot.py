@@ -234,3 +234,25 @@ def test_lone_robot_drives_to_its_centroid(world) -> None:  # type: ignore[no-un
     assert np.hypot(*(np.array(report.pose[:2]) - centroid)) < 2 * b.params.rho_min
     b.close()
     b.close()  # idempotent
+
+
+def test_deferred_peers_wait_for_receive_and_a_dead_peers_queued_state_stays_dead(
+    world,  # type: ignore[no-untyped-def]
+) -> None:
+    hub, clock = world
+    a = make(hub, clock, "a", (0.2, 0.2, 0.0))
+    b = make(hub, clock, "b", (0.8, 0.8, 0.0), deferred=True)
+    a.tick()
+    assert b.fresh_peers() == {}  # queued on the bus, not yet handled
+    assert b.receive() == 1 and set(b.fresh_peers()) == {"a"}
+    # a publishes once more, then its daemon dies (token gone) before b's next tick: the
+    # queued state is valid but must not bring a back (it would linger until stale)
+    a.tick()
+    a.close()
+    assert "a" not in b.fresh_peers()
+    assert b.receive() == 1 and b.fresh_peers() == {} and b.dropped_gone == 1
+    # a restarts (a new token, seq from 1 again): accepted again
+    a2 = make(hub, clock, "a", (0.2, 0.2, 0.0))
+    a2.tick()
+    assert b.receive() == 1 and set(b.fresh_peers()) == {"a"}
+    assert sum(b.validator.rejected.values()) == 0

@@ -147,3 +147,28 @@ def test_router_routes_between_clients_and_stops_on_sigterm(tmp_path: Path) -> N
     finally:
         if router.poll() is None:
             router.kill()
+
+
+def test_deferred_subscription_is_drained_by_dispatch_on_the_callers_thread(
+    pair: tuple[ZenohBus, ZenohBus],
+) -> None:
+    a, b = pair
+    got: list[tuple[str, bytes, int]] = []
+
+    def on(key: str, payload: bytes) -> None:
+        got.append((key, payload, threading.get_ident()))
+        if payload == b"boom":
+            raise ValueError("a buggy callback")
+
+    b.subscribe("adacov/t/state/*", on, deferred=True)
+
+    def delivered() -> bool:
+        a.put("adacov/t/state/a", b"x")
+        return b.dispatch() > 0
+
+    assert poll(delivered, 5.0)  # nothing runs until dispatch() is called
+    a.put("adacov/t/state/a", b"boom", kind="cmd")
+    a.put("adacov/t/state/a", b"after", kind="cmd")
+    assert poll(lambda: b.dispatch() >= 0 and got[-1][1] == b"after", 5.0)
+    assert {t for _, _, t in got} == {threading.get_ident()}  # all on this thread
+    assert b.errors["subscriber"] == 1  # the raising sample was counted, the next delivered
