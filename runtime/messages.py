@@ -131,12 +131,41 @@ _STATE_FIELDS = tuple(f.name for f in fields(StateMsg))
 _ENCODER = json.JSONEncoder(separators=(",", ":"), check_circular=False)
 
 
+#: a_hat goes on the wire with 12 significant digits (relative error <= 5e-12, far below what
+#: the estimate resolves: prediction errors are >= 1e-7): such numbers format in half the time
+#: of Python's shortest exact repr, and numbers of at most 15 digits parse on the decoder's fast
+#: path (17-digit ones take its slow path)
+A_HAT_DIGITS = 12
+_A_HAT_FORMAT = f"%.{A_HAT_DIGITS}g".__mod__
+_BEFORE_A_HAT = _STATE_FIELDS[: _STATE_FIELDS.index("a_hat")]
+_AFTER_A_HAT = _STATE_FIELDS[_STATE_FIELDS.index("a_hat") + 1 :]
+
+
 def encode_state(fleet: str, msg: StateMsg) -> bytes:
-    """UTF-8 JSON, schema and fleet first; memoised for in-process receivers (state_memo)."""
+    """UTF-8 JSON, schema and fleet first, ``a_hat`` to ``A_HAT_DIGITS`` significant digits;
+    memoised for in-process receivers (state_memo) as the message a decoder makes of it."""
     body = vars(msg)  # the fields in order, unless a cached property was added (asdict: slow)
     body = body if len(body) == len(_STATE_FIELDS) else {k: getattr(msg, k) for k in _STATE_FIELDS}
-    payload = _ENCODER.encode({"schema": SCHEMA_STATE, "fleet": fleet, **body}).encode()
+    a = msg.a_hat
+    if not (type(a) is tuple and state_memo.exact_floats(a) and state_memo.all_finite(a)):
+        # NaN, infinity, odd types: the plain encoder, exact (the receivers reject or convert)
+        payload = _ENCODER.encode({"schema": SCHEMA_STATE, "fleet": fleet, **body}).encode()
+        if type(msg) is StateMsg and valid_id(msg.robot):
+            state_memo.remember(payload, fleet, msg)
+        return payload
+    # (12 digits never round a finite float up to infinity: the largest rounds down)
+    pieces = list(map(_A_HAT_FORMAT, a))
+    head = _ENCODER.encode(
+        {"schema": SCHEMA_STATE, "fleet": fleet, **{k: body[k] for k in _BEFORE_A_HAT}}
+    )
+    tail = _ENCODER.encode({k: body[k] for k in _AFTER_A_HAT})
+    payload = f'{head[:-1]},"a_hat":[{",".join(pieces)}],{tail[1:]}'.encode()
     if type(msg) is StateMsg and valid_id(msg.robot):
+        wire_a = tuple(map(float, pieces))  # what the decoder reads back
+        if wire_a != a:  # a copy with the wire's a_hat (no cached property of the original)
+            sent = object.__new__(StateMsg)
+            sent.__dict__.update({k: body[k] for k in _STATE_FIELDS}, a_hat=wire_a)
+            msg = sent
         state_memo.remember(payload, fleet, msg)
     return payload
 

@@ -74,8 +74,10 @@ def _shapely_cells(region: Region, pts: np.ndarray) -> list[Polygon]:
     return [g.intersection(poly) for g in diagram.geoms]
 
 
-def _shared_length(a: Polygon, b: Polygon) -> float:
-    return float(a.boundary.intersection(b.boundary).length)
+def _shared_length(a: Polygon, b: Polygon, eps: float) -> float:
+    """Length of b's boundary within ``eps`` of a: two cells computed separately may put their
+    common edge 1e-16 apart, and then an exact boundary intersection is only points."""
+    return float(b.boundary.intersection(a.buffer(eps)).length)
 
 
 def _positions(region: Region, n_max: int = 14):
@@ -106,9 +108,9 @@ def _check_against_shapely(region: Region, pts: np.ndarray) -> None:
     for i in range(len(pts)):
         for j in range(i + 1, len(pts)):
             assert cells[i].intersection(cells[j]).area < 1e-9 * region.area
-            shared = _shared_length(ref[i], ref[j])
+            shared = _shared_length(ref[i], ref[j], 1e-9 * scale)
             if 1e-12 * scale < shared < 1e-6 * scale:
-                continue  # a near-degenerate Voronoi vertex: either answer is right
+                continue  # cells meeting at a (near-degenerate) vertex: either answer is right
             expected = shared >= 1e-6 * scale
             assert (names[j] in neigh[i]) == expected, (i, j, shared)
             assert (names[i] in neigh[j]) == expected, (i, j, shared)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -222,12 +223,16 @@ def test_memoised_state_is_what_the_decoder_makes(
 
     m = msg(seq=seq, a_hat=tuple(a_hat), rho=rho, phi_meas=phi)
     payload = encode_state("f", m)
-    assert state_memo.recall(payload) == ("f", m, "")
     parsed = _parsed(payload)
-    assert parsed == m
+    assert parsed is not None
+    assert state_memo.recall(payload) == ("f", parsed, "")  # the memo is what a decoder makes
+    # a_hat travels with 12 significant digits: within half a unit of the 12th digit
+    for sent, got_a in zip(m.a_hat, parsed.a_hat, strict=True):
+        assert abs(got_a - sent) <= 5e-12 * abs(sent)
+    assert parsed == dataclasses.replace(m, a_hat=parsed.a_hat)  # everything else exact
     assert {k: type(v) for k, v in vars(parsed).items()} == {k: type(v) for k, v in vars(m).items()}
     got = validator().validate(state_key("f", "r1"), payload)
-    assert got == m
+    assert got == parsed
 
 
 def test_states_that_do_not_round_trip_are_parsed() -> None:
@@ -293,3 +298,14 @@ def test_words_nan_and_infinity_in_strings_still_round_trip() -> None:
     huge = msg(a_hat=(1.7e308, 1.7e308, 0.5, 0.25))  # finite, though their sum overflows
     payload = encode_state("f", huge)
     assert state_memo.recall(payload) == ("f", huge, "") and _parsed(payload) == huge
+
+
+def test_a_hat_on_the_wire_has_12_digits_and_the_largest_floats_stay_finite() -> None:
+    m = msg(a_hat=(1 / 3, 2 / 3, 1e-300, 0.125))
+    body = json.loads(encode_state("f", m))
+    assert body["a_hat"] == [0.333333333333, 0.666666666667, 1e-300, 0.125]
+    assert list(body) == ["schema", "fleet", *(f.name for f in dataclasses.fields(StateMsg))]
+    # the largest float rounds down at 12 digits: still finite on the wire
+    top = msg(a_hat=(1.7976931348623157e308, 0.5, 0.25, 0.125))
+    parsed = _parsed(encode_state("f", top))
+    assert parsed is not None and parsed.a_hat[0] == 1.79769313486e308

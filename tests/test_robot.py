@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -149,9 +150,10 @@ def test_published_state_matches_the_tick(world) -> None:  # type: ignore[no-unt
     report = b.tick(loop_stats={"period_p50_ms": 100.0})
     validator = StateValidator("t", 64, (0, 0, 1, 1), 0.1, b.fingerprint)
     msg = validator.validate(*got[0])
-    assert msg is not None and msg == report.msg
+    # the estimate travels with 12 significant digits, everything else exactly
+    assert msg is not None and dataclasses.replace(msg, a_hat=report.msg.a_hat) == report.msg
     assert msg.pose == pytest.approx((0.3, 0.6, 0.5))
-    np.testing.assert_array_equal(msg.a_hat, report.result.state.a_hat)
+    np.testing.assert_allclose(msg.a_hat, report.result.state.a_hat, rtol=5e-12, atol=0)
     assert msg.phi_meas == pytest.approx(field(0.3, 0.6, 0.0))  # lux / lux_per_unit
     assert msg.velocity == (report.result.steering.u, report.result.steering.omega)
     assert msg.loop == {"period_p50_ms": 100.0} and msg.battery_v == 13.0
