@@ -184,3 +184,38 @@ def test_unknown_scenario_name_exits_2(capsys) -> None:  # type: ignore[no-untyp
         main(["sim", "no-such-scenario", "--no-plots"])
     assert err.value.code == 2
     assert "no-such-scenario.yaml" in capsys.readouterr().err
+
+
+def test_fleet_split_over_two_processes_is_deterministic_and_converges() -> None:
+    from tools.sim_split import shares
+
+    for n in (2, 3, 8, 20, 101):
+        lead, rest = shares(n)
+        assert sorted(lead + rest) == list(range(n)) and lead and rest
+        assert len(lead) <= len(rest)  # the recording process ticks fewer robots
+    scen = load_scenario("paper", robots=8, duration_s=8.0)
+    trace, split = simulate(scen, seed=3, workers=2)
+    _, again = simulate(scen, seed=3, workers=2)
+    _, single = simulate(scen, seed=3, workers=1)
+    assert split["workers"] == 2 and single["workers"] == 1
+    assert split["final_positions"] == again["final_positions"]  # lock-step: reproducible
+    assert split["c_a_final"] == again["c_a_final"]
+    # every robot's state reached every other one intact across the process boundary
+    assert split["rejected"] == {} and split["nan_count"] == 0
+    assert trace.robot_ids == [f"r{i:02d}" for i in range(8)]
+    for summary in (split, single):  # the same fleet converges either way
+        assert summary["rho_bar_final"] < 0.1 * trace.rho_bar[0]
+        assert summary["H_final"] / summary["H_lloyd"] < 1.05
+
+
+def test_a_failing_split_run_raises_and_leaves_no_worker() -> None:
+    import multiprocessing
+
+    def fail(k: int, total: int) -> None:
+        if k >= 20:
+            raise KeyboardInterrupt  # as a Ctrl-C in the middle of the run
+
+    scen = load_scenario("paper", robots=8, duration_s=5.0)
+    with pytest.raises(KeyboardInterrupt):
+        simulate(scen, seed=0, workers=2, progress=fail)
+    assert multiprocessing.active_children() == []

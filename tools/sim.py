@@ -51,6 +51,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robots", type=int, default=None, help="override the number of robots")
     parser.add_argument("--duration", type=float, default=None, help="override duration [s]")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        choices=(1, 2),
+        default=None,
+        help="processes to split the fleet over (default: 2 for 8+ robots on 2+ cores)",
+    )
 
 
 @dataclass
@@ -181,33 +188,46 @@ class Fleet:
     bases: list[Any]  # LoopbackBase
 
 
+def robot_ids(n: int) -> list[str]:
+    """r00, r01, ... (zero-padded to at least two digits)."""
+    width = max(2, len(str(n - 1)))
+    return [f"r{i:0{width}d}" for i in range(n)]
+
+
+def make_robot(scen: Scenario, seed: int, i: int, robot_id: str, clock: SimClock, bus: Any) -> Any:
+    """Robot i of the scenario with its loopback base and light on ``bus``; (robot, base)."""
+    from drivers.loopback import LoopbackBase, LoopbackLight
+    from runtime.robot import Robot
+
+    pose = scen.start_poses(seed)[i]
+    s = seed * 10_000 + i
+    base = LoopbackBase(clock=clock, start_pose=pose, seed=s, **scen.base)
+    light = LoopbackLight(
+        clock=clock, base=base, field=scen.truth.phi, noise_std=scen.noise_std, seed=s + 5000
+    )
+    robot = Robot(
+        robot_id=robot_id,
+        fleet=scen.fleet,
+        params=scen.params,
+        base=base,
+        light=light,
+        bus=bus,
+        clock=clock,
+        wall_clock=clock,  # stamps in simulated seconds keep traces reproducible
+    )
+    return robot, base
+
+
 def build_fleet(scen: Scenario, seed: int) -> Fleet:
     """One LoopbackBase + LoopbackLight + LocalBus per robot, all on one clock and hub."""
-    from drivers.loopback import LoopbackBase, LoopbackLight
     from runtime.bus import LocalBus, LocalHub
-    from runtime.robot import Robot
 
     clock = SimClock()
     hub = LocalHub(clock=clock, latency_s=scen.latency_s, loss=scen.loss, seed=seed)
     robots, bases = [], []
-    poses = scen.start_poses(seed)
-    width = max(2, len(str(len(poses) - 1)))
-    for i, pose in enumerate(poses):
-        s = seed * 10_000 + i
-        base = LoopbackBase(clock=clock, start_pose=pose, seed=s, **scen.base)
-        light = LoopbackLight(
-            clock=clock, base=base, field=scen.truth.phi, noise_std=scen.noise_std, seed=s + 5000
-        )
-        robot = Robot(
-            robot_id=f"r{i:0{width}d}",
-            fleet=scen.fleet,
-            params=scen.params,
-            base=base,
-            light=light,
-            bus=LocalBus(hub),
-            clock=clock,
-            wall_clock=clock,  # stamps in simulated seconds keep traces reproducible
-        )
+    ids = robot_ids(len(scen.start_poses(seed)))
+    for i, rid in enumerate(ids):
+        robot, base = make_robot(scen, seed, i, rid, clock, LocalBus(hub))
         robots.append(robot)
         bases.append(base)
     for robot in robots:
@@ -215,17 +235,47 @@ def build_fleet(scen: Scenario, seed: int) -> Fleet:
     return Fleet(clock, hub, robots, bases)
 
 
+def default_workers(scen: Scenario, seed: int) -> int:
+    """2 (one process per core) for fleets of 8 or more on a machine with 2 or more cores."""
+    import os
+
+    n = len(scen.start_poses(seed))
+    return 2 if n >= 8 and (os.cpu_count() or 1) >= 2 else 1
+
+
 def simulate(
-    scen: Scenario, seed: int, *, progress: Callable[[int, int], None] | None = None
+    scen: Scenario,
+    seed: int,
+    *,
+    progress: Callable[[int, int], None] | None = None,
+    workers: int | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Run the scenario; returns (RunTrace, summary dict).
 
     Within a step robots tick in order; with zero bus latency robot i sees the states robots
     0..i-1 published this step and the others' from the step before, as in an unsynchronised
-    fleet. ``wall_s`` and ``cpu_s`` cover the stepping loop only (not Lloyd, not the plots).
+    fleet. With ``workers`` = 2 (default: ``default_workers``) the fleet is split over two
+    processes (tools.sim_split): a robot then sees the states of the robots before it in its own
+    process this step and every other one from the step before. ``wall_s`` and ``cpu_s`` (of
+    every process) cover the stepping loop only (not Lloyd, not the plots).
     """
     from tools.trace import Recorder
 
+    workers = default_workers(scen, seed) if workers is None else workers
+    if workers not in (1, 2):
+        raise ValueError(f"workers must be 1 or 2, got {workers}")
+    if len(scen.start_poses(seed)) < 2:
+        workers = 1  # one robot cannot be split
+    if workers == 2:
+        from tools.sim_split import simulate_split
+
+        def recorder_for(fleet: Any, ticks: int) -> Recorder:
+            return Recorder(scen, fleet, ticks)
+
+        rec, wall_s, cpu_s = simulate_split(scen, seed, recorder_for, progress)
+        trace, summary = rec.finish(seed, wall_s, cpu_s)
+        summary["workers"] = 2
+        return trace, summary
     fleet = build_fleet(scen, seed)
     dt = scen.params.dt
     ticks = int(round(scen.duration_s / dt))
@@ -243,7 +293,9 @@ def simulate(
         for robot in fleet.robots:
             robot.close()
     wall_s, cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0
-    return rec.finish(seed, wall_s, cpu_s)
+    trace, summary = rec.finish(seed, wall_s, cpu_s)
+    summary["workers"] = 1
+    return trace, summary
 
 
 def run(args: argparse.Namespace) -> int:
@@ -263,7 +315,7 @@ def run(args: argparse.Namespace) -> int:
             t = k * scen.params.dt
             bar.update(task, completed=k, total=total, t=f"t = {t:6.1f} / {scen.duration_s:g} s")
 
-        trace, summary = simulate(scen, args.seed, progress=show)
+        trace, summary = simulate(scen, args.seed, progress=show, workers=args.workers)
     out.mkdir(parents=True, exist_ok=True)
     trace.save(out)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

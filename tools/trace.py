@@ -201,6 +201,19 @@ def relative_prediction_errors(basis: Any, positions: Array, a_hats: Array, a: A
     return np.abs(np.einsum("nm,nm->n", K, a_hats - a)) / (K @ a)
 
 
+#: a robot's row for ``Recorder.record_rows``: true x, y, heading, centroid x, y, rho, alpha,
+#: theta, then a_hat (m)
+ROW_FIXED = 8
+
+
+def report_row(report: Any, true_pose: Sequence[float]) -> Array:
+    """One robot's tick as a ``Recorder`` row (see ROW_FIXED)."""
+    st = report.result.steering
+    cx, cy = report.msg.centroid
+    head = (true_pose[0], true_pose[1], true_pose[2], cx, cy, st.rho, st.alpha, st.theta)
+    return np.concatenate((head, report.result.state.a_hat))
+
+
 class Recorder:
     """Fills a RunTrace tick by tick from a simulated fleet and summarises the run at the end.
 
@@ -225,18 +238,21 @@ class Recorder:
         self._H_key, self._H_last = b"", math.nan
 
     def record(self, k: int, reports: Sequence[Any]) -> None:
+        """Tick ``k`` from the robots' TickReports (in fleet order) and the bases' true poses."""
+        poses = [b.true_pose for b in self.fleet.bases]
+        self.record_rows(
+            k, np.array([report_row(r, p) for r, p in zip(reports, poses, strict=True)])
+        )
+
+    def record_rows(self, k: int, rows: Array) -> None:
+        """Tick ``k`` from ``report_row`` rows, one per robot in fleet order: (n, ROW_FIXED + m)."""
         from runtime.coverage import metrics
 
         params, truth = self.scen.params, self.scen.truth
-        poses = np.array([b.true_pose for b in self.fleet.bases])
-        a_hats = np.array([r.result.state.a_hat for r in reports])
-        steer = [r.result.steering for r in reports]
+        poses, a_hats = rows[:, 0:3], rows[:, ROW_FIXED:]
         self.pos[k], self.head[k] = poses[:, :2], poses[:, 2]
-        self.cen[k] = [r.msg.centroid for r in reports]
-        # one conversion for the three angles/distances of law (16)
-        self.rho[k], self.alpha[k], self.theta[k] = np.array(
-            [(s.rho, s.alpha, s.theta) for s in steer]
-        ).T
+        self.cen[k] = rows[:, 3:5]
+        self.rho[k], self.alpha[k], self.theta[k] = rows[:, 5], rows[:, 6], rows[:, 7]
         self.a_hat[k] = a_hats
         self._last_a_hats = a_hats
         a = truth.a(float(self.t[k]))
