@@ -118,23 +118,22 @@ def bench_centroids(cells_wanted: int) -> dict[str, float]:
     return {"median": float(np.median(errors)), "max": float(max(errors)), "cells": len(errors)}
 
 
-def bench_sim(duration_s: float | None) -> tuple[float, float]:
-    """Simulated seconds per wall second and per CPU second, ``paper`` scenario (20 robots).
-
-    The CPU figure is what the machine would give without other processes competing for it.
-    """
+def bench_sim(duration_s: float | None) -> tuple[float, float, int]:
+    """Simulated seconds per wall second and per CPU second (of every process), ``paper``
+    scenario (20 robots), and the number of processes ``adacov sim`` split the fleet over."""
     from tools.sim import load_scenario, simulate
 
     scen = load_scenario("paper", duration_s=duration_s)
     _, summary = simulate(scen, seed=0)
-    return float(summary["realtime_factor"]), summary["duration_s"] / summary["cpu_s"]
+    cpu_factor = summary["duration_s"] / summary["cpu_s"]
+    return float(summary["realtime_factor"]), cpu_factor, int(summary["workers"])
 
 
 def run_core(quick: bool) -> dict[str, Any]:
     samples = 100 if quick else 1000
     tick = {str(n): bench_tick(n, samples, warmup_s=1.0 if quick else 3.0) for n in FLEET_SIZES}
     cen = bench_centroids(200 if quick else 400)
-    factor, factor_cpu = bench_sim(15.0 if quick else None)
+    factor, factor_cpu, workers = bench_sim(15.0 if quick else None)
     rows = []
     for n, r in tick.items():  # the targets are set for the paper's fleet of 20
         rows.append((f"Robot.tick p50, {n} robots", r["p50"], "ms", "<= 0.3" if n == "20" else ""))
@@ -142,13 +141,14 @@ def run_core(quick: bool) -> dict[str, Any]:
     rows.append((f"centroid error median ({cen['cells']} cells)", cen["median"], "m", "<= 1e-6"))
     rows.append(("centroid error max", cen["max"], "m", "<= 1e-4"))
     label = "sim paper (15 s)" if quick else "sim paper (150 s)"
-    rows.append((f"{label} speed, wall clock", factor, "x real time", ">= 20"))
-    rows.append((f"{label} speed, CPU time", factor_cpu, "x real time", ""))
+    rows.append((f"{label} speed, wall clock, {workers} proc.", factor, "x real time", ">= 20"))
+    rows.append((f"{label} speed per CPU second", factor_cpu, "x real time", ""))
     data = {
         "tick_ms": tick,
         "centroid_error": cen,
         "sim_realtime_factor": factor,
         "sim_realtime_factor_cpu": factor_cpu,
+        "sim_workers": workers,
     }
     return {"rows": rows, "json": data}
 
