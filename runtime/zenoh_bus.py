@@ -214,15 +214,33 @@ class ZenohBus(Bus):
         return run
 
     def subscribe(
-        self, key_expr: str, callback: Callback, *, deferred: bool = False
+        self,
+        key_expr: str,
+        callback: Callback,
+        *,
+        deferred: bool = False,
+        network_thread: bool = False,
     ) -> Subscription:
         """A deferred subscription is a ``RingChannel`` that ``dispatch()`` drains: no zenoh
         thread ever runs Python for it. Samples beyond its capacity between two drains are
-        dropped by zenoh, oldest first, and are not counted (zenoh does not report them)."""
+        dropped by zenoh, oldest first, and are not counted (zenoh does not report them).
+
+        ``network_thread``: the callback runs on zenoh's receiving thread itself (zenoh's
+        ``Callback(indirect=False)``), not on a Python thread behind a queue: for instruments
+        that stamp arrival times; it must only append, it holds up the session's reception.
+        """
         import zenoh
 
         local = zenoh.Locality.REMOTE
-        if deferred:
+        if network_thread:
+
+            def on_arrival(sample: Any) -> None:
+                callback(str(sample.key_expr), sample.payload.to_bytes())
+
+            direct = zenoh.handlers.Callback(self._guard("subscriber", on_arrival), indirect=False)
+            handle = self.session.declare_subscriber(key_expr, direct, allowed_origin=local)
+            sub = _ZSub(handle)
+        elif deferred:
             ring: Any = zenoh.handlers.RingChannel(DEFERRED_CAPACITY)
             handle = self.session.declare_subscriber(key_expr, ring, allowed_origin=local)
             sub = _ZSub(handle)

@@ -1,13 +1,16 @@
 """``adacov bench fleet``: N loopback daemons as real processes on 127.0.0.1, measured from outside.
 
-Per fleet size: period error p99 over every tick of every daemon in the window (each state
-carries its tick's own period), and each daemon's own p99 over its last 100 ticks (the worst
-daemon's is an extreme of 20: one stall of the machine decides it); state latency p99 (receive
-wall time minus the sender's stamp: one machine, one clock), CPU and RSS per daemon (from
-/proc), estop latency (command put to the first state showing estop with zero velocity) and the
-SIGTERM-to-exit time. A process that only sleeps 1 ms at a time measures how long the machine
-itself stalls during the window (a virtual machine's vCPUs pause now and then): no daemon can
-be on time while that process is late.
+Per fleet size:
+- period error p99 over every tick of every daemon in the window (each state carries its tick's
+  own period), and each daemon's own p99 over its last 100 ticks (the worst daemon's is an
+  extreme of 20: one stall of the machine decides it);
+- state latency p99: arrival wall time minus the sender's stamp (one machine, one clock), with
+  arrivals stamped on zenoh's receiving thread, where a daemon's ring receives them, and also
+  by a Python callback thread (one more thread wake-up);
+- CPU and RSS per daemon (from /proc), estop latency (command put to the first state showing
+  estop with zero velocity) and the SIGTERM-to-exit time;
+- how long the machine itself stalls: a process that only sleeps 1 ms at a time (a virtual
+  machine's vCPUs pause now and then); no daemon can be on time while that process is late.
 """
 
 from __future__ import annotations
@@ -88,7 +91,7 @@ def pooled_loop_stats(states: list[Any], period_s: float) -> dict[str, float]:
 
 
 def measure(n: int, window_s: float, workdir: Path) -> dict[str, float]:
-    from runtime.messages import CommandMsg, cmd_key, encode_command
+    from runtime.messages import CommandMsg, cmd_key, encode_command, state_expr
     from tools.demo_fleet import (
         LAB_M,
         Processes,
@@ -115,6 +118,13 @@ def measure(n: int, window_s: float, workdir: Path) -> dict[str, float]:
             # importing numpy and zenoh on 2 cores) leave the window first
             time.sleep(11.0)
             pids = {r: procs.procs[r].pid for r in ids}
+            # arrival times stamped on zenoh's receiving thread: where a daemon's ring gets them
+            arrivals: list[tuple[float, bytes]] = []
+            arrival_sub = obs.bus.subscribe(
+                state_expr(f"bench{n}"),
+                lambda key, payload: arrivals.append((time.time(), payload)),
+                network_thread=True,
+            )
             with StallProbe(window_s) as probe:
                 cpu0, t0 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
                 time.sleep(window_s)
@@ -124,10 +134,17 @@ def measure(n: int, window_s: float, workdir: Path) -> dict[str, float]:
             out["cpu_pct_mean"] = 100 * sum(cpu1[r] - cpu0[r] for r in ids) / n / (t1 - t0)
             out["cpu_pct_max"] = max(100 * (cpu1[r] - cpu0[r]) / (t1 - t0) for r in ids)
             out["rss_mb_max"] = max(rss_mb(p) for p in pids.values())
+            arrival_sub.undeclare()
             window = [(w, m) for t, w, m in obs.since(t0) if t <= t1]
-            latencies = [1000 * (w - m.stamp) for w, m in window]
+            w0, w1 = window[0][0] if window else 0.0, window[-1][0] if window else 0.0
+            latencies = [
+                1000 * (w - json.loads(p)["stamp"]) for w, p in list(arrivals) if w0 <= w <= w1
+            ]
             out["latency_p50_ms"] = percentile(latencies, 50)
             out["latency_p99_ms"] = percentile(latencies, 99)
+            # the same states as seen by a Python callback thread (one more thread wake-up)
+            at_thread = [1000 * (w - m.stamp) for w, m in window]
+            out["latency_callback_thread_p99_ms"] = percentile(at_thread, 99)
             out.update(pooled_loop_stats([m for _, m in window], 0.1))
             last = obs.fresh()
             errs = [m.loop.get("period_err_p99_ms", float("nan")) for m in last.values()]
@@ -192,7 +209,13 @@ def run(quick: bool) -> dict[str, Any]:
                     "",
                 ),
                 (f"fleet {n}: loop rate (slowest daemon)", r["rate_hz_min"], "Hz", "10"),
-                (f"fleet {n}: state latency p99", r["latency_p99_ms"], "ms", "<= 5"),
+                (f"fleet {n}: state latency p99 (arrival)", r["latency_p99_ms"], "ms", "<= 5"),
+                (
+                    f"fleet {n}: state latency p99 (Python callback thread)",
+                    r["latency_callback_thread_p99_ms"],
+                    "ms",
+                    "",
+                ),
                 (f"fleet {n}: CPU per daemon (mean)", r["cpu_pct_mean"], "% core", ""),
                 (f"fleet {n}: RSS per daemon (max)", r["rss_mb_max"], "MB", "<= 120"),
                 (f"fleet {n}: estop to stopped state (worst)", r["estop_ms_max"], "ms", "<= 200"),

@@ -172,3 +172,24 @@ def test_deferred_subscription_is_drained_by_dispatch_on_the_callers_thread(
     assert poll(lambda: b.dispatch() >= 0 and got[-1][1] == b"after", 5.0)
     assert {t for _, _, t in got} == {threading.get_ident()}  # all on this thread
     assert b.errors["subscriber"] == 1  # the raising sample was counted, the next delivered
+
+
+def test_network_thread_subscription_runs_on_zenohs_own_thread(
+    pair: tuple[ZenohBus, ZenohBus],
+) -> None:
+    a, b = pair
+    got: list[tuple[bytes, int]] = []
+    b.subscribe(
+        "adacov/t/state/*",
+        lambda key, payload: got.append((payload, threading.get_ident())),
+        network_thread=True,
+    )
+    python_threads = {t.ident for t in threading.enumerate()}
+
+    def delivered() -> bool:
+        a.put("adacov/t/state/a", b"x")
+        return bool(got)
+
+    assert poll(delivered, 5.0)
+    assert got[0][0] == b"x"
+    assert got[0][1] not in python_threads  # zenoh's receiving thread, not a Python one
