@@ -96,6 +96,7 @@ class Daemon:
 
         self.cfg = cfg
         self.clock = time.monotonic
+        self.wall_clock = time.time  # only to place the loop's phase (daemon.phase_ms)
         self.epoch = monotonic_epoch(epoch_unix)
         self.modes = ModeMachine(autostart=cfg.options.autostart)
         self.notifier = Notifier.from_env()

@@ -39,6 +39,7 @@ DAEMON_KEYS = (
     "overrun_limit_s",
     "peer_loss_hold",
     "fault_exit_s",
+    "phase_ms",
 )
 
 
@@ -52,11 +53,33 @@ class DaemonOptions:
     overrun_limit_s: float = 0.5  # a tick starting this much later than due is a fault
     peer_loss_hold: bool = True  # hold position when every peer seen so far is gone
     fault_exit_s: float = 5.0  # ticks failing this long: exit 4 so systemd restarts us
+    # where in the control period this robot ticks, on the wall clock (None: when it started);
+    # a fleet file gives robot k of n the slot k * period / n unless the file sets it
+    phase_ms: float | None = None
 
     @classmethod
-    def from_config(cls, mapping: Mapping[str, Any], path: str = "daemon") -> DaemonOptions:
+    def from_config(
+        cls,
+        mapping: Mapping[str, Any],
+        path: str = "daemon",
+        *,
+        period_ms: float = 100.0,
+        default_phase_ms: float | None = None,
+    ) -> DaemonOptions:
         check_keys(mapping, DAEMON_KEYS, path)
+        phase = mapping.get("phase_ms", default_phase_ms)
+        if phase is not None:
+            if isinstance(phase, bool) or not isinstance(phase, int | float):
+                raise ConfigError(
+                    join(path, "phase_ms"), f"must be a number or null, got {phase!r}"
+                )
+            if not 0.0 <= phase < period_ms:
+                raise ConfigError(
+                    join(path, "phase_ms"), f"must be in [0, {period_ms:g}) ms, got {phase!r}"
+                )
+            phase = float(phase)
         return cls(
+            phase_ms=phase,
             autostart=boolean(mapping, "autostart", path, False),
             stale_after_s=number(mapping, "stale_after_s", path, 1.0, lo=0.0, strict_lo=True),
             odom_max_age_s=number(mapping, "odom_max_age_s", path, 0.5, lo=0.0, strict_lo=True),
@@ -174,7 +197,12 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
     check_constructible(base_cls, base_kwargs, "base")
     check_constructible(light_cls, light_kwargs, "light")
     bus = BusSettings.from_config(section(data, "bus", ""), "bus", Path(path).parent)
-    options = DaemonOptions.from_config(section(data, "daemon", ""), "daemon")
+    options = DaemonOptions.from_config(
+        section(data, "daemon", ""),
+        "daemon",
+        period_ms=1000.0 * params.dt,
+        default_phase_ms=fleet_slot_ms(raw, robot, 1000.0 * params.dt),
+    )
     truth = _truth(data, light_cls, params)
     return DaemonConfig(
         source=Path(path),
@@ -191,6 +219,15 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
         lux_per_unit=lux_per_unit,
         truth=truth,
     )
+
+
+def fleet_slot_ms(raw: Mapping[str, Any], robot: str | None, period_ms: float) -> float | None:
+    """Robot k of a fleet file's n robots ticks k * period / n into the period; a robot file
+    has no slot (its loop keeps the phase it started with)."""
+    robots = raw.get("robots")
+    if not isinstance(robots, Mapping) or robot not in robots:
+        return None
+    return list(robots).index(robot) * period_ms / len(robots)
 
 
 def _truth(data: Mapping[str, Any], light_cls: type, params: CoverageParams) -> dict | None:

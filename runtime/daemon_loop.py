@@ -17,8 +17,9 @@ EXIT_FAULT = 4
 
 def run_loop(d: Any) -> int:
     """Run until a stop is requested (returns 0) or ticks fail for too long (returns 4)."""
-    sched = Scheduler(d.cfg.params.dt, clock=d.clock, sleep=d.sleep)
-    sched.start()
+    sched = Scheduler(d.cfg.params.dt, clock=d.clock, sleep=d.sleep, wall_clock=d.wall_clock)
+    phase = d.cfg.options.phase_ms
+    sched.start(phase_s=None if phase is None else phase / 1000.0)
     last: Tick | None = None
     while not d.stop_requested.is_set():
         tick = sched.wait()

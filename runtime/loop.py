@@ -49,12 +49,14 @@ class Scheduler:
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
         window: int = 100,
+        wall_clock: Callable[[], float] = time.time,
     ) -> None:
         if not period_s > 0:
             raise ValueError("period_s must be > 0")
         self.period_s = period_s
         self.clock = clock
         self.sleep = sleep
+        self.wall_clock = wall_clock
         self.t0: float | None = None
         self._next = 0
         self._last_actual: float | None = None
@@ -66,9 +68,17 @@ class Scheduler:
         self.overruns = 0
         self.last_compute_s = 0.0
 
-    def start(self, now: float | None = None) -> None:
-        """Anchor deadline 0 at ``now`` (default: the clock now); the first wait() is immediate."""
-        self.t0 = self.clock() if now is None else now
+    def start(self, now: float | None = None, *, phase_s: float | None = None) -> None:
+        """Anchor deadline 0 at ``now`` (default: the clock now); the first wait() is immediate.
+
+        With ``phase_s`` deadline 0 is instead the first instant from now at which the wall
+        clock reads ``phase_s`` past a whole multiple of the period: processes (or NTP-synced
+        robots) given different phases tick, and publish, at different moments of the period.
+        """
+        now = self.clock() if now is None else now
+        if phase_s is not None:
+            now += (phase_s - self.wall_clock()) % self.period_s
+        self.t0 = now
         self._next = 0
         self._last_actual = None
 

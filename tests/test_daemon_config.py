@@ -82,6 +82,8 @@ def test_fleet_file_needs_a_known_robot(robot: str | None, path: str) -> None:
         ({"fleet": "a/b"}, "fleet", "A-Za-z"),
         ({"coverage": {"dt": 0}}, "coverage.dt", ""),
         ({"truth": {"kind": "nope"}}, "truth.kind", "light_sources"),
+        ({"daemon": {"phase_ms": 100.0}}, "daemon.phase_ms", "[0, 100)"),
+        ({"daemon": {"phase_ms": "early"}}, "daemon.phase_ms", "number or null"),
     ],
 )
 def test_errors_name_the_key(tmp_path: Path, changes: dict[str, Any], path: str, text: str) -> None:
@@ -127,3 +129,19 @@ def test_bus_settings_json_values() -> None:
     assert values["mode"] == '"peer"' and values["scouting/multicast/enabled"] == "false"
     assert values["listen/endpoints"] == '["tcp/127.0.0.1:7001"]'
     assert values["transport/link/tx/lease"] == "1500" and "connect/endpoints" not in values
+
+
+def test_fleet_file_slots_spread_the_robots_over_the_period(tmp_path: Path) -> None:
+    phases = [
+        load_daemon_config(ROBOTS / "loopback.yaml", f"loop-{i}").options.phase_ms
+        for i in (1, 2, 3, 4)
+    ]
+    assert phases == [0.0, 25.0, 50.0, 75.0]  # 4 robots, dt = 0.1 s
+    assert load_daemon_config(write(tmp_path, loopback_one())).options.phase_ms is None
+    explicit = loopback_one(daemon={"phase_ms": 12.5})
+    assert load_daemon_config(write(tmp_path, explicit)).options.phase_ms == 12.5
+    raw = load_yaml(ROBOTS / "loopback.yaml")
+    raw["daemon"]["phase_ms"] = None  # a fleet file may turn the slots off
+    fleet = tmp_path / "fleet.yaml"
+    fleet.write_text(yaml.safe_dump(raw))
+    assert load_daemon_config(fleet, "loop-3").options.phase_ms is None

@@ -88,7 +88,7 @@ def make(script: Callable[[int], None] = lambda k: None, **options: Any) -> tupl
     cfg = DaemonConfig(**{**cfg.__dict__, "options": opts})
     d = Daemon(cfg)
     clock = FakeClock()
-    d.clock, d.sleep = clock, clock.sleep
+    d.clock, d.sleep, d.wall_clock = clock, clock.sleep, clock
     base = RecordingBase()
     d.guard = MotorGuard(base, odom_max_age_s=opts.odom_max_age_s, clock=clock)
     d.robot = ScriptedRobot(d, clock, script)

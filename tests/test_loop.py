@@ -119,3 +119,16 @@ def test_stats_carry_this_ticks_own_period_and_lateness() -> None:
     stats = sched.stats()
     assert stats["period_ms"] == pytest.approx(120.0, abs=1e-6)
     assert stats["late_ms"] == pytest.approx(20.0, abs=1e-6)
+
+
+def test_phase_places_the_deadlines_on_the_wall_clock() -> None:
+    sched, clock = make()
+    wall = {"t": 1_765_000_000.437}  # the wall clock reads .437 s when the loop starts
+    sched.wall_clock = lambda: wall["t"] + (clock.t - 100.0)
+    sched.start(phase_s=0.025)
+    tick = sched.wait()
+    # the first deadline is the next wall-clock instant .x25: 88 ms later (.525)
+    assert tick.expected == pytest.approx(100.0 + 0.088, abs=1e-6)  # (1.8e9 s: 2e-7 steps)
+    assert (wall["t"] + tick.actual - 100.0) % 0.1 == pytest.approx(0.025, abs=1e-6)
+    ticks = [sched.wait() for _ in range(3)]
+    assert [t.expected - tick.expected for t in ticks] == pytest.approx([0.1, 0.2, 0.3])

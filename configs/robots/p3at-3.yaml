@@ -38,3 +38,5 @@ daemon:
   overrun_limit_s: 0.5
   peer_loss_hold: true
   fault_exit_s: 5.0
+  phase_ms: 50            # tick 50 ms into each 100 ms on the wall clock: NTP-synced
+                          # robots publish 25 ms apart instead of all at once on the radio
