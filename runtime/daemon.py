@@ -18,6 +18,7 @@ import argparse
 import faulthandler
 import gc
 import logging
+import os
 import signal
 import sys
 import threading
@@ -59,11 +60,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log-level", default="INFO", help="DEBUG, INFO, WARNING (default INFO)")
 
 
+#: zenoh's runtime config (RON) for a daemon unless $ZENOH_RUNTIME is set
+ZENOH_RUNTIME = "(rx: (worker_threads: 1))"
+
+
 def run(args: argparse.Namespace) -> int:
     faulthandler.enable()  # a watchdog abort (SIGABRT) dumps every thread's stack to the journal
-    # zenoh's callback threads decode peers' states; with the default 5 ms GIL switch interval
-    # the loop, waking at its deadline, could wait that long for the GIL
+    # zenoh's callback threads (commands, liveliness) take the GIL too; with the default 5 ms
+    # switch interval the loop, waking at its deadline, could wait that long for it
     sys.setswitchinterval(0.0005)
+    # one zenoh receive worker (default 2): a robot hears <= ~20 states per period, and each
+    # thread woken per message competes with the loop for the CPU; the environment may override
+    os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
     logging.basicConfig(
         stream=sys.stderr, level=args.log_level.upper(), format="%(levelname)s %(message)s"
     )

@@ -127,6 +127,10 @@ def test_notify_ready_watchdog_status_and_sigterm(
     assert all(0.15 <= g <= 0.5 for g in gaps), gaps
     # the daemon is publishing: its state is visible to the observer
     assert observer.wait_for(lambda s: ids[0] in s, 10.0) is not None
+    # one zenoh receive worker (runtime.daemon.ZENOH_RUNTIME), not zenoh's default two
+    pid = procs.procs[ids[0]].pid
+    names = {(t / "comm").read_text().strip() for t in Path(f"/proc/{pid}/task").iterdir()}
+    assert "rx-0" in names and "rx-1" not in names, names
     t_term = time.monotonic()
     procs.signal(ids[0], signal.SIGTERM)
     sock.settimeout(5.0)
