@@ -197,6 +197,7 @@ class Daemon:
             clock=self.clock,
             lux_per_unit=cfg.lux_per_unit,
             stale_after_s=cfg.options.stale_after_s,
+            reading_max_age_s=cfg.options.odom_max_age_s,  # the same limit as the motor guard's
             odom_origin=cfg.odom_origin,
             deferred=True,  # the loop drains its peers: no zenoh thread takes the GIL per state
         )

@@ -65,8 +65,10 @@ class Robot:
     Pose in the region frame = ``odom_origin`` composed with the base's odometry. Peers are used
     while their newest state is younger than ``stale_after_s`` and their liveliness token lives;
     peers with another coverage fingerprint are ignored and listed in ``validator.foreign``.
-    ``deferred``: peers' states wait on the bus until ``receive()`` (the daemon's loop calls it
-    once per tick) instead of being validated on a bus thread as they arrive.
+    A driver reading (odometry, light) older than ``reading_max_age_s`` (default
+    ``stale_after_s``) is a fault. ``deferred``: peers' states wait on the bus until
+    ``receive()`` (the daemon's loop calls it once per tick) instead of being validated on a
+    bus thread as they arrive.
     """
 
     def __init__(
@@ -84,14 +86,17 @@ class Robot:
         odom_origin: tuple[float, float, float] = (0.0, 0.0, 0.0),
         wall_clock: Clock = time.time,
         deferred: bool = False,
+        reading_max_age_s: float | None = None,
     ) -> None:
-        if not lux_per_unit > 0 or not stale_after_s > 0:
-            raise ValueError("lux_per_unit and stale_after_s must be > 0")
+        reading_max_age_s = stale_after_s if reading_max_age_s is None else reading_max_age_s
+        if not (lux_per_unit > 0 and stale_after_s > 0 and reading_max_age_s > 0):
+            raise ValueError("lux_per_unit, stale_after_s and reading_max_age_s must be > 0")
         self.robot_id, self.fleet, self.params = robot_id, fleet, params
         self.base, self.light, self.bus = base, light, bus
         self.clock, self.wall_clock = clock, wall_clock
         self.lux_per_unit = float(lux_per_unit)
         self.stale_after_s = float(stale_after_s)
+        self.reading_max_age_s = float(reading_max_age_s)
         self.odom_origin = tuple(float(c) for c in odom_origin)
         self.fingerprint = params.fingerprint()
         xmin, ymin, xmax, ymax = params.region.bounds
@@ -217,13 +222,13 @@ class Robot:
             odo = self.base.read()
         except DriverError as exc:
             raise self._fault("odometry", str(exc), exc) from exc
-        if now - odo.stamp > self.stale_after_s:
+        if now - odo.stamp > self.reading_max_age_s:
             raise self._fault("odometry", f"odometry is {now - odo.stamp:.2f} s old")
         try:
             reading = self.light.read()
         except DriverError as exc:
             raise self._fault("light", str(exc), exc) from exc
-        if now - reading.stamp > self.stale_after_s:
+        if now - reading.stamp > self.reading_max_age_s:
             raise self._fault("light", f"light reading is {now - reading.stamp:.2f} s old")
         phi: float | None = reading.lux / self.lux_per_unit
         if not (math.isfinite(reading.lux) and reading.lux >= 0):

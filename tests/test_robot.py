@@ -200,6 +200,21 @@ def test_stale_light_faults_and_stops(world) -> None:  # type: ignore[no-untyped
     b.close()
 
 
+def test_reading_age_limit_is_separate_from_peer_freshness(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    a = make(hub, clock, "a", (0.7, 0.7, 0.0))
+    b = make(hub, clock, "b", (0.3, 0.6, 0.0), stale_after_s=1.0, reading_max_age_s=0.3)
+    a.tick()
+    b.tick()
+    b.light.freeze()
+    clock.t = 0.5  # a's state is 0.5 s old: a fresh peer; b's light reading too: too old
+    assert set(b.fresh_peers()) == {"a"}
+    with pytest.raises(RobotFault) as err:
+        b.tick()
+    assert err.value.reason == "light" and b.base.command == (0.0, 0.0)
+    a.close(), b.close()
+
+
 def test_exception_in_the_tick_stops_the_base(world, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     hub, clock = world
     b = make(hub, clock, "b", (0.3, 0.6, 0.0))
