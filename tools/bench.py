@@ -141,8 +141,8 @@ def run_core(quick: bool) -> dict[str, Any]:
     rows.append((f"centroid error median ({cen['cells']} cells)", cen["median"], "m", "<= 1e-6"))
     rows.append(("centroid error max", cen["max"], "m", "<= 1e-4"))
     label = "sim paper (15 s)" if quick else "sim paper (150 s)"
-    rows.append((f"{label} speed, wall clock, {workers} proc.", factor, "x real time", ">= 20"))
-    rows.append((f"{label} speed per CPU second", factor_cpu, "x real time", ""))
+    rows.append((f"{label}, {workers} processes", factor, "x real time", ">= 20"))
+    rows.append((f"{label}, per CPU second", factor_cpu, "x real time", ""))
     data = {
         "tick_ms": tick,
         "centroid_error": cen,
