@@ -17,6 +17,7 @@ import multiprocessing
 import pickle
 import time
 import traceback
+from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
@@ -25,7 +26,7 @@ import numpy as np
 from runtime.bus import Kind, LocalBus, LocalHub
 from runtime.messages import alive_key, robot_of
 from tools.sim import Scenario, SimClock, make_robot, robot_ids
-from tools.trace import ROW_FIXED, Recorder, report_row
+from tools.trace import ROW_FIXED, Recorder, rejected_total, report_row
 
 #: processes the fleet is split over: this one (rank 0, which also records) and one worker
 WORKERS = 2
@@ -105,11 +106,7 @@ class _Part:
             self.ghosts[robot_of(key)].put(key, payload)
 
     def rejected(self) -> dict[str, int]:
-        total: dict[str, int] = {}
-        for robot in self.robots:
-            for reason, count in robot.validator.rejected.items():
-                total[reason] = total.get(reason, 0) + count
-        return total
+        return rejected_total(self.robots)
 
     def close(self) -> None:
         for robot in self.robots:
@@ -134,7 +131,8 @@ def _worker(scen: Scenario, seed: int, ticks: int, conn: Any) -> None:
         conn.send(("done", (part.rejected(), time.process_time() - cpu0)))
         part.close()
     except BaseException:
-        conn.send(("error", traceback.format_exc()))
+        with contextlib.suppress(OSError):  # the leader may be gone already
+            conn.send(("error", traceback.format_exc()))
     finally:
         conn.close()
 
@@ -164,13 +162,13 @@ def simulate_split(
 
     dt = scen.params.dt
     ticks = int(round(scen.duration_s / dt))
+    part = _Part(scen, seed, rank=0)  # first: a bad scenario fails before any process starts
+    n = len(part.ids)
     ctx = multiprocessing.get_context("spawn")  # never fork a process that may hold threads
     here, there = ctx.Pipe()
     worker = ctx.Process(target=_worker, args=(scen, seed, ticks, there), daemon=True)
     worker.start()
     there.close()
-    part = _Part(scen, seed, rank=0)
-    n = len(part.ids)
     holders = [
         SimpleNamespace(robot_id=r, validator=SimpleNamespace(rejected={})) for r in part.ids
     ]
@@ -216,8 +214,6 @@ def simulate_split(
         if worker.is_alive():
             worker.terminate()
         here.close()
-    total = dict(part_rejected)
-    for reason, count in rejected_there.items():
-        total[reason] = total.get(reason, 0) + count
+    total = dict(Counter(part_rejected) + Counter(rejected_there))
     holders[0].validator.rejected = total  # Recorder.finish sums them: the total rides on one
     return rec, wall_s, cpu_s

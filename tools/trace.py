@@ -332,7 +332,7 @@ class Recorder:
             "rho_min": params.rho_min,
             "H_every_ticks": scen.H_every,
             "nan_count": self.nan_count,
-            "rejected": _rejected_total(self.fleet.robots),
+            "rejected": rejected_total(self.fleet.robots),
         }
         trace = RunTrace(
             t=self.t,
@@ -364,7 +364,7 @@ class Recorder:
         return trace, summary
 
 
-def _rejected_total(robots: Sequence[Any]) -> dict[str, int]:
+def rejected_total(robots: Sequence[Any]) -> dict[str, int]:
     total: dict[str, int] = {}
     for robot in robots:
         for reason, count in robot.validator.rejected.items():
