@@ -107,7 +107,10 @@ def _check_against_shapely(region: Region, pts: np.ndarray) -> None:
     assert sum(c.area for c in cells) == pytest.approx(region.area, rel=1e-9)
     for i in range(len(pts)):
         for j in range(i + 1, len(pts)):
-            assert cells[i].intersection(cells[j]).area < 1e-9 * region.area
+            # shrunk by 1e-9 first: two cells sharing an edge whose ends differ by 1e-16 can
+            # make GEOS's overlay of the touching pair return one of them whole
+            shrunk = cells[i].buffer(-1e-9 * scale)
+            assert shrunk.intersection(cells[j]).area < 1e-9 * region.area
             shared = _shared_length(ref[i], ref[j], 1e-9 * scale)
             if 1e-12 * scale < shared < 1e-6 * scale:
                 continue  # cells meeting at a (near-degenerate) vertex: either answer is right

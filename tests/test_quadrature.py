@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+from fractions import Fraction
+from math import comb
 
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
-from numpy.polynomial import Polynomial
 from scipy import integrate
 from shapely.geometry import MultiPoint, Polygon
 
@@ -35,13 +36,18 @@ def paper_a(t_s: float = 40.0) -> np.ndarray:
 
 
 def monomial_integral(poly: np.ndarray, a: int, b: int) -> float:
-    """∫∫ x^a y^b dA by Green's theorem: ∮ x^(a+1) y^b / (a+1) dy, exact on each edge."""
-    total = 0.0
-    for (x0, y0), (x1, y1) in zip(poly, np.roll(poly, -1, axis=0), strict=True):
-        f = Polynomial([x0, x1 - x0]) ** (a + 1) * Polynomial([y0, y1 - y0]) ** b
-        F = f.integ()
-        total += (F(1.0) - F(0.0)) * (y1 - y0) / (a + 1)
-    return total
+    """∫∫ x^a y^b dA by Green's theorem, ∮ x^(a+1) y^b / (a+1) dy, in exact rational arithmetic
+    on the vertices' floats (a float-coefficient expansion loses 1e-8 at degree 14)."""
+    pts = [(Fraction(float(x)), Fraction(float(y))) for x, y in poly]
+    total = Fraction(0)
+    for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1], strict=True):
+        dx, dy = x1 - x0, y1 - y0
+        # ∫_0^1 (x0 + dx t)^(a+1) (y0 + dy t)^b dt, term by term of both binomial expansions
+        xs = [comb(a + 1, i) * x0 ** (a + 1 - i) * dx**i for i in range(a + 2)]
+        ys = [comb(b, j) * y0 ** (b - j) * dy**j for j in range(b + 1)]
+        edge = sum(xi * yj / (i + j + 1) for i, xi in enumerate(xs) for j, yj in enumerate(ys))
+        total += edge * dy / (a + 1)
+    return float(total)
 
 
 def ccw_hull(pts: np.ndarray) -> np.ndarray:

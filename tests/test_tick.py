@@ -181,7 +181,8 @@ def test_tick_against_independent_pieces(seed: int, n_peers: int) -> None:
     rho = math.hypot(ex, ey)
     assert r.steering.rho == pytest.approx(rho, abs=1e-7)
     if rho > 2 * P.rho_min and abs(abs(alpha) - math.pi) > 1e-6:
-        assert r.steering.alpha == pytest.approx(alpha, abs=1e-6)
+        # the centroids agree to 1e-7 m, so the bearing of a centroid rho away to 1e-7 / rho
+        assert r.steering.alpha == pytest.approx(alpha, abs=max(1e-6, 2e-7 / rho))
         assert r.steering.u == pytest.approx(P.gamma * math.cos(alpha) * rho, abs=1e-6)
     assert np.all(np.isfinite(r.state.a_hat)) and np.min(r.state.a_hat) >= P.beta
     assert set(r.neighbours) <= set(peers)

@@ -169,7 +169,8 @@ def test_deferred_subscription_is_drained_by_dispatch_on_the_callers_thread(
     assert poll(delivered, 5.0)  # nothing runs until dispatch() is called
     a.put("adacov/t/state/a", b"boom", kind="cmd")
     a.put("adacov/t/state/a", b"after", kind="cmd")
-    assert poll(lambda: b.dispatch() >= 0 and got[-1][1] == b"after", 5.0)
+    # (a late b"x" of the lower state priority may still arrive after these two)
+    assert poll(lambda: b.dispatch() >= 0 and b"after" in [p for _, p, _ in got], 5.0)
     assert {t for _, _, t in got} == {threading.get_ident()}  # all on this thread
     assert b.errors["subscriber"] == 1  # the raising sample was counted, the next delivered
 
