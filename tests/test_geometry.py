@@ -81,8 +81,14 @@ def _shared_length(a: Polygon, b: Polygon, eps: float) -> float:
 
 
 def _positions(region: Region, n_max: int = 14):
+    """Points of the bounding box; those outside the region moved to its nearest boundary point
+    (robots on the edge are cases too; filtering them out starved hypothesis on the hexagon)."""
     xmin, ymin, xmax, ymax = region.bounds
-    coords = st.tuples(st.floats(xmin, xmax), st.floats(ymin, ymax))
+
+    def inside(p: tuple[float, float]) -> tuple[float, float]:
+        return p if region.contains(*p) else tuple(region.closest_point(p).tolist())
+
+    coords = st.tuples(st.floats(xmin, xmax), st.floats(ymin, ymax)).map(inside)
     return st.lists(coords, min_size=2, max_size=n_max).map(np.array)
 
 
@@ -91,7 +97,7 @@ def _check_against_shapely(region: Region, pts: np.ndarray) -> None:
     d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
     np.fill_diagonal(d, np.inf)
     assume(d.min() > 1e-3 * scale)
-    assume(all(region.contains(x, y) for x, y in pts))
+    assume(all(region.contains(x, y, tol=1e-12 * scale) for x, y in pts))
     ref = _shapely_cells(region, pts)
     names = [f"r{i}" for i in range(len(pts))]
     cells, neigh = [], []
@@ -101,7 +107,12 @@ def _check_against_shapely(region: Region, pts: np.ndarray) -> None:
         assert polygon_area(cell) > 0  # counter-clockwise
         ours = Polygon(cell)
         assert ours.is_valid
-        assert ours.symmetric_difference(ref[i]).area < 1e-9 * region.area
+        # the same polygon, by Hausdorff distance and area (no overlay op: GEOS's overlay of two
+        # copies of one polygon with vertices 1e-16 apart can fail). A vertex within the clip's
+        # "on the line" tolerance (1e-9 |Q|^0.5) of a bisector is kept: at a grazing angle the
+        # corner then sits up to a few 1e-9 from shapely's
+        assert ours.hausdorff_distance(ref[i]) < 1e-6 * scale
+        assert abs(ours.area - ref[i].area) < 1e-9 * region.area
         cells.append(ours)
         neigh.append(set(nb))
     assert sum(c.area for c in cells) == pytest.approx(region.area, rel=1e-9)

@@ -161,7 +161,8 @@ def test_tick_against_independent_pieces(seed: int, n_peers: int) -> None:
     peers = {f"p{j}": Peer(pts[j], a) for j in range(1, n_peers + 1)}
     r = tick(pts[0, 0], pts[0, 1], heading, a, peers)
     ref = _shapely_cell(pts, 0)
-    assert Polygon(r.cell).symmetric_difference(ref).area < 1e-9
+    assert Polygon(r.cell).hausdorff_distance(ref) < 1e-6  # the same polygon (no overlay op)
+    assert abs(Polygon(r.cell).area - ref.area) < 1e-9
     coords = np.array(ref.exterior.coords)[:-1]
     if not ref.exterior.is_ccw:
         coords = coords[::-1]
