@@ -9,34 +9,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import pytest
+from fake_drivers import RecordingBase
 
-from drivers.base import BaseDriver, DriverTimeout, Odometry
+from drivers.base import DriverTimeout
 from runtime.config import CONFIG_DIR
 from runtime.daemon import Daemon
 from runtime.daemon_config import DaemonConfig, DaemonOptions, load_daemon_config
 from runtime.daemon_loop import run_loop
 from runtime.messages import CommandMsg, cmd_key, encode_command
 from runtime.modes import MotorGuard
-
-
-class RecordingBase(BaseDriver):
-    def __init__(self) -> None:
-        self.calls: list[tuple[str, float, float]] = []
-
-    def open(self) -> None:
-        self._is_open = True
-
-    def close(self) -> None:
-        self._is_open = False
-
-    def drive(self, v_m_s: float, omega_rad_s: float) -> None:
-        self.calls.append(("drive", v_m_s, omega_rad_s))
-
-    def stop(self) -> None:
-        self.calls.append(("stop", 0.0, 0.0))
-
-    def read(self) -> Odometry:
-        return Odometry(stamp=0.0, x_m=0.0, y_m=0.0, heading_rad=0.0)
 
 
 @dataclass
