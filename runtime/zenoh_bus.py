@@ -10,7 +10,7 @@ import contextlib
 import json
 import threading
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -141,7 +141,7 @@ class ZenohBus(Bus):
         self._publishers: dict[tuple[str, str], Any] = {}
         self._own_tokens: set[str] = set()
         self._subs: list[_ZSub] = []
-        self._deferred: list[tuple[_ZSub, Callback]] = []
+        self._deferred: list[tuple[_ZSub, Callable[[Any], None]]] = []
         self._lock = threading.Lock()
 
     @property
@@ -232,33 +232,25 @@ class ZenohBus(Bus):
         import zenoh
 
         local = zenoh.Locality.REMOTE
-        if network_thread:
 
-            def on_arrival(sample: Any) -> None:
-                callback(str(sample.key_expr), sample.payload.to_bytes())
+        def deliver(sample: Any) -> None:
+            callback(str(sample.key_expr), sample.payload.to_bytes())
 
-            direct = zenoh.handlers.Callback(self._guard("subscriber", on_arrival), indirect=False)
-            handle = self.session.declare_subscriber(key_expr, direct, allowed_origin=local)
-            sub = _ZSub(handle)
-        elif deferred:
-            ring: Any = zenoh.handlers.RingChannel(DEFERRED_CAPACITY)
-            handle = self.session.declare_subscriber(key_expr, ring, allowed_origin=local)
-            sub = _ZSub(handle)
-            self._deferred.append((sub, callback))
-        else:
-
-            def on_sample(sample: Any) -> None:
-                callback(str(sample.key_expr), sample.payload.to_bytes())
-
-            handler = self._guard("subscriber", on_sample)
-            handle = self.session.declare_subscriber(key_expr, handler, allowed_origin=local)
-            sub = _ZSub(handle)
+        guarded = self._guard("subscriber", deliver)
+        if deferred:  # nothing runs per sample: dispatch() drains the ring
+            handler: Any = zenoh.handlers.RingChannel(DEFERRED_CAPACITY)
+        else:  # on zenoh's receiving thread itself, or a Python thread behind a queue
+            handler = zenoh.handlers.Callback(guarded, indirect=not network_thread)
+        handle = self.session.declare_subscriber(key_expr, handler, allowed_origin=local)
+        sub = _ZSub(handle)
+        if deferred:
+            self._deferred.append((sub, guarded))
         self._subs.append(sub)
         return sub
 
     def dispatch(self) -> int:
         done = 0
-        for sub, callback in self._deferred:
+        for sub, deliver in self._deferred:
             try_recv = sub.handle.try_recv
             for _ in range(DEFERRED_CAPACITY):  # a flood faster than this loop cannot hold it
                 if not sub.active:
@@ -266,10 +258,7 @@ class ZenohBus(Bus):
                 sample = try_recv()
                 if sample is None:
                     break
-                try:
-                    callback(str(sample.key_expr), sample.payload.to_bytes())
-                except Exception:  # counted like a callback thread's, never raised
-                    self.errors["subscriber"] += 1
+                deliver(sample)  # its exceptions are counted, never raised
                 done += 1
         return done
 

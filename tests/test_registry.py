@@ -130,12 +130,12 @@ def plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
 
                 def open(self): self._is_open = True
                 def close(self): self._is_open = False
-                def drive(self, v_m_s, omega_rad_s): pass
-                def stop(self): pass
+                def drive(self, v_m_s, omega_rad_s): self.command = (v_m_s, omega_rad_s)
+                def stop(self): self.command = (0.0, 0.0)
                 def read(self): return Odometry(0.0, 0.0, 0.0, 0.0)
 
             class NotADriver:
-                pass
+                kind = "none of a driver's methods"
             """
         )
     )

@@ -184,6 +184,26 @@ def _stop_timed(procs: Any, ids: list[str]) -> float:
     return worst
 
 
+#: the table: (label, key of measure()'s result, unit, target)
+ROWS = (
+    ("period error p99 (all ticks)", "period_err_p99_ms", "ms", "<= 10"),
+    ("period error max (all ticks)", "period_err_max_ms", "ms", ""),
+    ("lateness p99 (all ticks)", "late_p99_ms", "ms", ""),
+    ("period error p99 (worst daemon's 100 ticks)", "period_err_p99_ms_max", "ms", ""),
+    ("period error p99 (median daemon's 100 ticks)", "period_err_p99_ms_median", "ms", ""),
+    ("loop rate (slowest daemon)", "rate_hz_min", "Hz", "10"),
+    ("state latency p99 (arrival)", "latency_p99_ms", "ms", "<= 5"),
+    ("state latency p99 (Python callback thread)", "latency_callback_thread_p99_ms", "ms", ""),
+    ("CPU per daemon (mean)", "cpu_pct_mean", "% core", ""),
+    ("RSS per daemon (max)", "rss_mb_max", "MB", "<= 120"),
+    ("estop to stopped state (worst)", "estop_ms_max", "ms", "<= 200"),
+    ("SIGTERM to exit (worst)", "sigterm_exit_s_max", "s", "<= 1"),
+    ("machine load average during the run", "load_avg_1min", "", ""),
+    ("stall p99 of a 1 ms sleeper", "machine_stall_p99_ms", "ms", ""),
+    ("stall max of a 1 ms sleeper", "machine_stall_max_ms", "ms", ""),
+)
+
+
 def run(quick: bool) -> dict[str, Any]:
     window_s = 3.0 if quick else 30.0
     rows: list[tuple[str, float, str, str]] = []
@@ -193,36 +213,7 @@ def run(quick: bool) -> dict[str, Any]:
             r = measure(n, window_s, Path(tmp))
             results[str(n)] = r
             rows += [
-                (f"fleet {n}: period error p99 (all ticks)", r["period_err_p99_ms"], "ms", "<= 10"),
-                (f"fleet {n}: period error max (all ticks)", r["period_err_max_ms"], "ms", ""),
-                (f"fleet {n}: lateness p99 (all ticks)", r["late_p99_ms"], "ms", ""),
-                (
-                    f"fleet {n}: period error p99 (worst daemon's 100 ticks)",
-                    r["period_err_p99_ms_max"],
-                    "ms",
-                    "",
-                ),
-                (
-                    f"fleet {n}: period error p99 (median daemon's 100 ticks)",
-                    r["period_err_p99_ms_median"],
-                    "ms",
-                    "",
-                ),
-                (f"fleet {n}: loop rate (slowest daemon)", r["rate_hz_min"], "Hz", "10"),
-                (f"fleet {n}: state latency p99 (arrival)", r["latency_p99_ms"], "ms", "<= 5"),
-                (
-                    f"fleet {n}: state latency p99 (Python callback thread)",
-                    r["latency_callback_thread_p99_ms"],
-                    "ms",
-                    "",
-                ),
-                (f"fleet {n}: CPU per daemon (mean)", r["cpu_pct_mean"], "% core", ""),
-                (f"fleet {n}: RSS per daemon (max)", r["rss_mb_max"], "MB", "<= 120"),
-                (f"fleet {n}: estop to stopped state (worst)", r["estop_ms_max"], "ms", "<= 200"),
-                (f"fleet {n}: SIGTERM to exit (worst)", r["sigterm_exit_s_max"], "s", "<= 1"),
-                (f"fleet {n}: machine load average during the run", r["load_avg_1min"], "", ""),
-                (f"fleet {n}: stall p99 of a 1 ms sleeper", r["machine_stall_p99_ms"], "ms", ""),
-                (f"fleet {n}: stall max of a 1 ms sleeper", r["machine_stall_max_ms"], "ms", ""),
+                (f"fleet {n}: {label}", r[key], unit, target) for label, key, unit, target in ROWS
             ]
     return {"rows": rows, "json": {"window_s": window_s, "fleets": results}}
 
