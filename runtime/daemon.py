@@ -182,8 +182,9 @@ class Daemon:
             bus.close()
 
     def _with_robot(self, bus: Any, light: Any) -> int:
+        from runtime.commands import CommandValidator
         from runtime.daemon_loop import run_loop
-        from runtime.messages import CommandValidator, cmd_expr
+        from runtime.messages import cmd_expr
         from runtime.robot import Robot
 
         cfg = self.cfg

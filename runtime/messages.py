@@ -23,31 +23,30 @@ Command payload: ``{"schema": "adacov/cmd/1", "fleet", "command" (one of COMMAND
 
 Every received payload is validated and a bad one is dropped and counted in ``.rejected`` by
 reason: json, schema, fleet, key, id, type, nonfinite, length, bounds, seq, fingerprint (and
-command for an unknown command). Freshness is never judged from ``stamp``: receivers use their
-own clock. An in-process fleet parses each message at most once (``runtime.state_memo`` and a
-decode cache); the per-receiver checks (fleet, key, length, bounds, fingerprint, seq) always run.
+command for an unknown command; commands are in ``runtime.commands``). Freshness is never
+judged from ``stamp``: receivers use their own clock. An in-process fleet parses each message
+at most once (``runtime.state_memo`` and a decode cache); the per-receiver checks (fleet, key,
+length, bounds, fingerprint, seq) always run.
 """
 
 from __future__ import annotations
 
 import functools
 import json
-import math
 import re
 import struct
 from collections import Counter
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from runtime import state_memo
+from runtime.checks import Invalid, integer, json_object, opt_real, real, reals, text
 from runtime.coverage.tick import Peer
 
 SCHEMA_STATE = "adacov/state/1"
-SCHEMA_CMD = "adacov/cmd/1"
-COMMANDS = ("start", "pause", "stop", "estop", "clear")
 
 _ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
@@ -128,7 +127,7 @@ class StateMsg:
 _STATE_FIELDS = tuple(f.name for f in fields(StateMsg))
 #: compact separators; NaN is written as NaN (Python's json default) so a robot's own bug shows
 #: up at its peers as a "nonfinite" rejection instead of an exception in its control loop
-_ENCODER = json.JSONEncoder(separators=(",", ":"), check_circular=False)
+ENCODER = json.JSONEncoder(separators=(",", ":"), check_circular=False)
 
 
 #: a_hat goes on the wire with 12 significant digits (relative error <= 5e-12, far below what
@@ -149,16 +148,16 @@ def encode_state(fleet: str, msg: StateMsg) -> bytes:
     a = msg.a_hat
     if not (type(a) is tuple and state_memo.exact_floats(a) and state_memo.all_finite(a)):
         # NaN, infinity, odd types: the plain encoder, exact (the receivers reject or convert)
-        payload = _ENCODER.encode({"schema": SCHEMA_STATE, "fleet": fleet, **body}).encode()
+        payload = ENCODER.encode({"schema": SCHEMA_STATE, "fleet": fleet, **body}).encode()
         if type(msg) is StateMsg and valid_id(msg.robot):
             state_memo.remember(payload, fleet, msg)
         return payload
     # (12 digits never round a finite float up to infinity: the largest rounds down)
     pieces = list(map(_A_HAT_FORMAT, a))
-    head = _ENCODER.encode(
+    head = ENCODER.encode(
         {"schema": SCHEMA_STATE, "fleet": fleet, **{k: body[k] for k in _BEFORE_A_HAT}}
     )
-    tail = _ENCODER.encode({k: body[k] for k in _AFTER_A_HAT})
+    tail = ENCODER.encode({k: body[k] for k in _AFTER_A_HAT})
     payload = f'{head[:-1]},"a_hat":[{",".join(pieces)}],{tail[1:]}'.encode()
     if type(msg) is StateMsg and valid_id(msg.robot):
         wire_a = tuple(map(float, pieces))  # what the decoder reads back
@@ -170,99 +169,42 @@ def encode_state(fleet: str, msg: StateMsg) -> bytes:
     return payload
 
 
-class _Invalid(Exception):
-    def __init__(self, reason: str) -> None:
-        self.reason = reason
-
-
-def _real(value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise _Invalid("type")
-    if not math.isfinite(value):
-        raise _Invalid("nonfinite")
-    return float(value)
-
-
-def _opt_real(value: Any) -> float | None:
-    return None if value is None else _real(value)
-
-
-_NUMBER_TYPES = frozenset((float, int))
-_FLOAT_ONLY = {float}
-
-
-def _reals(value: Any, n: int | None = None) -> tuple[float, ...]:
-    if not isinstance(value, list):
-        raise _Invalid("type")
-    kinds = set(map(type, value))  # C-level passes: a_hat has m entries in every message
-    if not kinds <= _NUMBER_TYPES:  # bool is not a number here
-        raise _Invalid("type")
-    out = tuple(value) if kinds == _FLOAT_ONLY else tuple(map(float, value))
-    if not all(map(math.isfinite, out)):
-        raise _Invalid("nonfinite")
-    if n is not None and len(out) != n:
-        raise _Invalid("length")
-    return out
-
-
-def _int(value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise _Invalid("type")
-    return value
-
-
-def _str(value: Any) -> str:
-    if not isinstance(value, str):
-        raise _Invalid("type")
-    return value
-
-
-def _json_object(payload: bytes) -> dict[str, Any]:
-    try:
-        data = json.loads(payload)
-    except (ValueError, UnicodeDecodeError, TypeError) as exc:
-        raise _Invalid("json") from exc
-    if not isinstance(data, dict):
-        raise _Invalid("json")
-    return data
-
-
 def _state_from(data: dict[str, Any]) -> StateMsg:
     try:
         robot = data["robot"]
         if not valid_id(robot):
-            raise _Invalid("id")
+            raise Invalid("id")
         loop = data.get("loop", {})
         rejected = data.get("rejected", {})
         neighbours = data.get("neighbours", [])
         if not isinstance(loop, dict) or not isinstance(rejected, dict):
-            raise _Invalid("type")
+            raise Invalid("type")
         if not isinstance(neighbours, list):
-            raise _Invalid("type")
+            raise Invalid("type")
         return StateMsg(
             robot=robot,
-            seq=_int(data["seq"]),
-            stamp=_real(data["stamp"]),
-            pose=_reals(data["pose"], 3),  # type: ignore[arg-type]
-            velocity=_reals(data["velocity"], 2),  # type: ignore[arg-type]
-            a_hat=_reals(data["a_hat"]),
-            centroid=_reals(data["centroid"], 2),  # type: ignore[arg-type]
-            rho=_real(data["rho"]),
-            alpha=_real(data["alpha"]),
-            theta=_real(data["theta"]),
-            mode=_str(data["mode"]),
-            neighbours=tuple(_str(n) for n in neighbours),
-            fingerprint=_str(data.get("fingerprint", "")),
-            loop={_str(k): _real(v) for k, v in loop.items()},
-            battery_v=_opt_real(data.get("battery_v")),
-            rejected={_str(k): _int(v) for k, v in rejected.items()},
-            phi_meas=_opt_real(data.get("phi_meas")),
-            peers=_int(data.get("peers", 0)),
+            seq=integer(data["seq"]),
+            stamp=real(data["stamp"]),
+            pose=reals(data["pose"], 3),  # type: ignore[arg-type]
+            velocity=reals(data["velocity"], 2),  # type: ignore[arg-type]
+            a_hat=reals(data["a_hat"]),
+            centroid=reals(data["centroid"], 2),  # type: ignore[arg-type]
+            rho=real(data["rho"]),
+            alpha=real(data["alpha"]),
+            theta=real(data["theta"]),
+            mode=text(data["mode"]),
+            neighbours=tuple(text(n) for n in neighbours),
+            fingerprint=text(data.get("fingerprint", "")),
+            loop={text(k): real(v) for k, v in loop.items()},
+            battery_v=opt_real(data.get("battery_v")),
+            rejected={text(k): integer(v) for k, v in rejected.items()},
+            phi_meas=opt_real(data.get("phi_meas")),
+            peers=integer(data.get("peers", 0)),
         )
     except KeyError as exc:
-        raise _Invalid("type") from exc
+        raise Invalid("type") from exc
     except OverflowError as exc:  # an integer too large for a float
-        raise _Invalid("nonfinite") from exc
+        raise Invalid("nonfinite") from exc
 
 
 # In-process receivers of a payload not in state_memo share one decode; over zenoh, a miss.
@@ -272,14 +214,14 @@ def _decode_state(payload: bytes) -> tuple[str, StateMsg | None, str]:
     if type(payload) is not bytes:
         raise TypeError("payload must be bytes")
     try:
-        data = _json_object(payload)
+        data = json_object(payload)
         if data.get("schema") != SCHEMA_STATE:
-            raise _Invalid("schema")
+            raise Invalid("schema")
         fleet = data.get("fleet")
         if not isinstance(fleet, str):
-            raise _Invalid("fleet")
+            raise Invalid("fleet")
         return fleet, _state_from(data), ""
-    except _Invalid as bad:
+    except Invalid as bad:
         return "", None, bad.reason
 
 
@@ -367,62 +309,3 @@ class StateValidator:
         self._last_seq.pop(robot, None)
         if robot in self.foreign:
             self._drop_foreign(robot)
-
-
-@dataclass(frozen=True)
-class CommandMsg:
-    """An operator command; ``target`` None means the whole fleet."""
-
-    command: str
-    target: str | None = None
-    sender: str = "operator"
-    seq: int = 0
-    stamp: float = 0.0
-
-
-def encode_command(fleet: str, cmd: CommandMsg) -> bytes:
-    return _ENCODER.encode({"schema": SCHEMA_CMD, "fleet": fleet, **asdict(cmd)}).encode()
-
-
-class CommandValidator:
-    """Validates command payloads (JSON, schema, fleet, key/target match, known command)."""
-
-    def __init__(self, fleet: str) -> None:
-        self.fleet = fleet
-        self.rejected: Counter[str] = Counter()
-
-    def _check(self, key: str, payload: bytes) -> CommandMsg:
-        data = _json_object(bytes(payload))
-        if data.get("schema") != SCHEMA_CMD:
-            raise _Invalid("schema")
-        if data.get("fleet") != self.fleet:
-            raise _Invalid("fleet")
-        command, target = data.get("command"), data.get("target")
-        if not isinstance(command, str):
-            raise _Invalid("type")
-        if command not in COMMANDS:
-            raise _Invalid("command")
-        if target is not None and not valid_id(target):
-            raise _Invalid("id")
-        if key != cmd_key(self.fleet, target):
-            raise _Invalid("key")
-        try:
-            return CommandMsg(
-                command=command,
-                target=target,
-                sender=_str(data.get("sender", "")),
-                seq=_int(data.get("seq", 0)),
-                stamp=_real(data.get("stamp", 0.0)),
-            )
-        except KeyError as exc:
-            raise _Invalid("type") from exc
-
-    def validate(self, key: str, payload: bytes) -> CommandMsg | None:
-        """The command, or None (counted under its reason). Never raises."""
-        try:
-            return self._check(key, payload)
-        except _Invalid as bad:
-            self.rejected[bad.reason] += 1
-        except Exception:
-            self.rejected["json"] += 1
-        return None

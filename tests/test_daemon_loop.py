@@ -12,11 +12,12 @@ import pytest
 from fake_drivers import RecordingBase
 
 from drivers.base import DriverTimeout
+from runtime.commands import CommandMsg, encode_command
 from runtime.config import CONFIG_DIR
 from runtime.daemon import Daemon
 from runtime.daemon_config import DaemonConfig, DaemonOptions, load_daemon_config
 from runtime.daemon_loop import run_loop
-from runtime.messages import CommandMsg, cmd_key, encode_command
+from runtime.messages import cmd_key
 from runtime.modes import MotorGuard
 
 
@@ -73,7 +74,7 @@ def make(script: Callable[[int], None] = lambda k: None, **options: Any) -> tupl
     base = RecordingBase()
     d.guard = MotorGuard(base, odom_max_age_s=opts.odom_max_age_s, clock=clock)
     d.robot = ScriptedRobot(d, clock, script)
-    from runtime.messages import CommandValidator
+    from runtime.commands import CommandValidator
 
     d.cmd_validator = CommandValidator(cfg.fleet)
     return d, base, clock

@@ -10,15 +10,9 @@ import numpy as np
 import pytest
 
 from runtime.bus import LocalBus, LocalHub
+from runtime.commands import CommandValidator
 from runtime.coverage.params import CoverageParams
-from runtime.messages import (
-    CommandValidator,
-    StateMsg,
-    alive_key,
-    cmd_expr,
-    encode_state,
-    state_key,
-)
+from runtime.messages import StateMsg, alive_key, cmd_expr, encode_state, state_key
 from tools.fleet import CommandWaiter, send
 from tools.fleet_view import FleetView
 from tools.monitor import attach, render

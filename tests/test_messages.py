@@ -11,18 +11,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from runtime.bus import key_matches
+from runtime.commands import COMMANDS, CommandMsg, CommandValidator, encode_command
 from runtime.messages import (
-    COMMANDS,
     SCHEMA_STATE,
-    CommandMsg,
-    CommandValidator,
     StateMsg,
     StateValidator,
     alive_expr,
     alive_key,
     cmd_expr,
     cmd_key,
-    encode_command,
     encode_state,
     state_expr,
     state_key,

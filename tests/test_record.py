@@ -100,7 +100,8 @@ def test_round_trip_through_our_reader_and_mcaps(tmp_path: Path) -> None:
 
 
 def test_commands_are_recorded_under_their_own_schema(tmp_path: Path) -> None:
-    from runtime.messages import CommandMsg, cmd_key, encode_command
+    from runtime.commands import CommandMsg, encode_command
+    from runtime.messages import cmd_key
 
     path = tmp_path / "cmd.mcap"
     with McapRecorder(path, fsync=False) as rec:

@@ -91,7 +91,8 @@ def pooled_loop_stats(states: list[Any], period_s: float) -> dict[str, float]:
 
 
 def measure(n: int, window_s: float, workdir: Path) -> dict[str, float]:
-    from runtime.messages import CommandMsg, cmd_key, encode_command, state_expr
+    from runtime.commands import CommandMsg, encode_command
+    from runtime.messages import cmd_key, state_expr
     from tools.demo_fleet import (
         LAB_M,
         Processes,

@@ -132,7 +132,8 @@ def discover(view: Any, wanted: Iterable[str], window_s: float, clock: Callable[
 
 
 def send(bus: Any, fleet: str, command: str, target: str | None, seq: int) -> None:
-    from runtime.messages import CommandMsg, cmd_key, encode_command
+    from runtime.commands import CommandMsg, encode_command
+    from runtime.messages import cmd_key
 
     sender = f"adacov-fleet@{socket.gethostname()}:{os.getpid()}"
     msg = CommandMsg(command=command, target=target, sender=sender, seq=seq, stamp=time.time())

@@ -14,8 +14,9 @@ from typing import Any
 import pytest
 import yaml
 
+from runtime.commands import CommandMsg, encode_command
 from runtime.config import load_yaml
-from runtime.messages import CommandMsg, StateMsg, cmd_key, encode_command, encode_state, state_key
+from runtime.messages import StateMsg, cmd_key, encode_state, state_key
 from tools.demo_fleet import LAB_M as M
 from tools.demo_fleet import Processes, daemon_cmd, free_ports, observer_bus, seeded_fleet
 from tools.demo_watch import Observer, poll
