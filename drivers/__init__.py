@@ -10,7 +10,7 @@ from __future__ import annotations
 import importlib
 from importlib.metadata import entry_points
 
-from drivers.base import (
+from adacov.drivers.base import (
     BaseDriver,
     Driver,
     DriverError,
@@ -25,12 +25,12 @@ from drivers.base import (
 #: kind -> name -> "module:Class"
 BACKENDS: dict[str, dict[str, str]] = {
     "base": {
-        "loopback": "drivers.loopback:LoopbackBase",
-        "arcos": "drivers.arcos.client:ArcosBase",
+        "loopback": "adacov.drivers.loopback:LoopbackBase",
+        "arcos": "adacov.drivers.arcos.client:ArcosBase",
     },
     "light": {
-        "loopback": "drivers.loopback:LoopbackLight",
-        "phidgets": "drivers.phidgets:PhidgetsLight",
+        "loopback": "adacov.drivers.loopback:LoopbackLight",
+        "phidgets": "adacov.drivers.phidgets:PhidgetsLight",
     },
 }
 

@@ -12,7 +12,14 @@ import random
 import time
 from collections.abc import Callable
 
-from drivers.base import BaseDriver, DriverError, DriverTimeout, LightReading, LightSensor, Odometry
+from adacov.drivers.base import (
+    BaseDriver,
+    DriverError,
+    DriverTimeout,
+    LightReading,
+    LightSensor,
+    Odometry,
+)
 
 Clock = Callable[[], float]
 #: longest integration step while a speed is still ramping (the arc is exact once it is not)

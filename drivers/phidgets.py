@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from drivers.base import DriverTimeout, DriverUnavailable, LightReading, LightSensor
+from adacov.drivers.base import DriverTimeout, DriverUnavailable, LightReading, LightSensor
 
 MODELS = ("1127", "1143", "lux1000")
 

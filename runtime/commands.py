@@ -10,8 +10,8 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import asdict, dataclass
 
-from runtime.checks import Invalid, integer, json_object, real, text
-from runtime.messages import ENCODER, cmd_key, valid_id
+from adacov.runtime.checks import Invalid, integer, json_object, real, text
+from adacov.runtime.messages import ENCODER, cmd_key, valid_id
 
 SCHEMA_CMD = "adacov/cmd/1"
 COMMANDS = ("start", "pause", "stop", "estop", "clear")

@@ -7,6 +7,7 @@ path, e.g. ``base.baudrat: unknown option (did you mean 'baudrate'?)``. Loading 
 from __future__ import annotations
 
 import difflib
+import importlib.resources
 import inspect
 import math
 from collections.abc import Callable, Iterable, Mapping
@@ -15,13 +16,47 @@ from typing import Any, TypeVar
 
 import yaml
 
-import drivers
-from drivers.base import Driver
+from adacov import drivers
+from adacov.drivers.base import Driver
 
 T = TypeVar("T")
 
-#: the project's configs/ folder (the repository is installed in editable mode)
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+#: the configs shipped as package data (``adacov.configs``), read through importlib.resources
+#: (a regular on-disk install, wheel or editable, so the resource root is a real folder)
+CONFIG_DIR = Path(str(importlib.resources.files("adacov.configs")))
+
+#: the kinds of shipped config, by folder
+SHIPPED_KINDS = ("scenarios", "robots", "zenoh", "systemd")
+
+
+def shipped_configs() -> list[tuple[str, str, Path]]:
+    """Every shipped config as (kind, name, path): ``("scenarios", "paper", .../paper.yaml)``."""
+    found = []
+    for kind in SHIPPED_KINDS:
+        folder = CONFIG_DIR / kind
+        for path in sorted(folder.iterdir()) if folder.is_dir() else []:
+            if path.is_file() and not path.name.startswith((".", "_")):
+                found.append((kind, path.stem, path))
+    return found
+
+
+def shipped_config(name: str) -> Path:
+    """A shipped config by name: ``paper``, ``robots/p3at-1``, ``robot.json5``, ``adacov@.service``.
+
+    Raises ConfigError naming the shipped configs when none or several match."""
+    matches = [
+        path
+        for kind, stem, path in shipped_configs()
+        if name in (stem, path.name, f"{kind}/{stem}", f"{kind}/{path.name}")
+    ]
+    if len(matches) == 1:
+        return matches[0]
+    names = ", ".join(f"{k}/{p.name}" for k, _, p in shipped_configs())
+    if not matches:
+        raise ConfigError(name, f"no shipped config of that name (shipped: {names})")
+    raise ConfigError(
+        name, "ambiguous: name it as KIND/NAME (" + ", ".join(map(str, matches)) + ")"
+    )
 
 
 class ConfigError(ValueError):

@@ -27,7 +27,7 @@ from collections import deque
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from runtime.daemon_config import DaemonConfig
+    from adacov.runtime.daemon_config import DaemonConfig
 
 EXIT_OK, EXIT_CONFIG, EXIT_HARDWARE, EXIT_FAULT = 0, 2, 3, 4
 EPILOG = """\
@@ -75,8 +75,8 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(
         stream=sys.stderr, level=args.log_level.upper(), format="%(levelname)s %(message)s"
     )
-    from runtime.config import ConfigError
-    from runtime.daemon_config import load_daemon_config
+    from adacov.runtime.config import ConfigError
+    from adacov.runtime.daemon_config import load_daemon_config
 
     try:
         cfg = load_daemon_config(args.config, args.robot)
@@ -99,8 +99,8 @@ class Daemon:
     """Owns drivers, bus and robot for one process lifetime; ``main()`` returns the exit code."""
 
     def __init__(self, cfg: DaemonConfig, *, epoch_unix: float | None = None) -> None:
-        from runtime.modes import ModeMachine
-        from runtime.notify import Notifier
+        from adacov.runtime.modes import ModeMachine
+        from adacov.runtime.notify import Notifier
 
         self.cfg = cfg
         self.clock = time.monotonic
@@ -133,7 +133,7 @@ class Daemon:
     def _injected(self, cls: type, base: Any) -> dict[str, Any]:
         available: dict[str, Any] = {"clock": self.clock, "base": base}
         if self.cfg.truth is not None:
-            from runtime.truth import TrueDensity
+            from adacov.runtime.truth import TrueDensity
 
             truth = TrueDensity.from_config(self.cfg.truth, self.cfg.params.basis, "truth")
             epoch = self.epoch
@@ -149,8 +149,8 @@ class Daemon:
             return EXIT_FAULT
 
     def _main(self) -> int:
-        from drivers.base import DriverError
-        from runtime.modes import MotorGuard
+        from adacov.drivers.base import DriverError
+        from adacov.runtime.modes import MotorGuard
 
         self._install_signals()
         base, light = self.build_drivers()
@@ -168,7 +168,7 @@ class Daemon:
             self._close_quietly(light, self.guard)
 
     def _with_bus(self, light: Any) -> int:
-        from runtime.zenoh_bus import ZenohBus
+        from adacov.runtime.zenoh_bus import ZenohBus
 
         bus = ZenohBus(self.cfg.bus)
         try:
@@ -182,10 +182,10 @@ class Daemon:
             bus.close()
 
     def _with_robot(self, bus: Any, light: Any) -> int:
-        from runtime.commands import CommandValidator
-        from runtime.daemon_loop import run_loop
-        from runtime.messages import cmd_expr
-        from runtime.robot import Robot
+        from adacov.runtime.commands import CommandValidator
+        from adacov.runtime.daemon_loop import run_loop
+        from adacov.runtime.messages import cmd_expr
+        from adacov.runtime.robot import Robot
 
         cfg = self.cfg
         self.robot = Robot(

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from drivers.base import BaseDriver, Driver, LightSensor
-from runtime.config import (
+from adacov.drivers.base import BaseDriver, Driver, LightSensor
+from adacov.runtime.config import (
     ConfigError,
     boolean,
     check_keys,
@@ -26,9 +26,9 @@ from runtime.config import (
     section,
     string,
 )
-from runtime.coverage.params import CoverageParams
-from runtime.messages import valid_id
-from runtime.zenoh_bus import BusSettings
+from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.messages import valid_id
+from adacov.runtime.zenoh_bus import BusSettings
 
 TOP_KEYS = ("fleet", "robot", "coverage", "truth", "base", "light", "bus", "daemon", "robots")
 ROBOT_KEYS = ("id", "odom_origin", "lux_per_unit")
@@ -240,7 +240,7 @@ def _truth(data: Mapping[str, Any], light_cls: type, params: CoverageParams) -> 
         raise ConfigError("truth", "only a simulated light sensor (loopback) reads a truth")
     if not truth:
         return None
-    from runtime.truth import TrueDensity
+    from adacov.runtime.truth import TrueDensity
 
     TrueDensity.from_config(truth, params.basis, "truth")
     return truth

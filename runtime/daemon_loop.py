@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-from runtime.loop import Scheduler, Tick
+from adacov.runtime.loop import Scheduler, Tick
 
 log = logging.getLogger("adacov.daemon")
 EXIT_FAULT = 4

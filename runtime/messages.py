@@ -42,9 +42,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from runtime import state_memo
-from runtime.checks import Invalid, integer, json_object, opt_real, real, reals, text
-from runtime.coverage.tick import Peer
+from adacov.runtime import state_memo
+from adacov.runtime.checks import Invalid, integer, json_object, opt_real, real, reals, text
+from adacov.runtime.coverage.tick import Peer
 
 SCHEMA_STATE = "adacov/state/1"
 

@@ -11,7 +11,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from drivers.base import BaseDriver, DriverTimeout, Odometry
+from adacov.drivers.base import BaseDriver, DriverTimeout, Odometry
 
 MODES = ("paused", "running", "stopped", "estop", "fault")
 

@@ -14,12 +14,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from drivers.base import BaseDriver, DriverError, LightSensor, Odometry
-from runtime.bus import Bus, Subscription
-from runtime.coverage.estimator import EstimatorState
-from runtime.coverage.params import CoverageParams
-from runtime.coverage.tick import Peer, TickInput, TickResult, coverage_tick
-from runtime.messages import (
+from adacov.drivers.base import BaseDriver, DriverError, LightSensor, Odometry
+from adacov.runtime.bus import Bus, Subscription
+from adacov.runtime.coverage.estimator import EstimatorState
+from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.coverage.tick import Peer, TickInput, TickResult, coverage_tick
+from adacov.runtime.messages import (
     StateMsg,
     StateValidator,
     alive_expr,

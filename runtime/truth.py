@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from runtime.config import ConfigError, check_keys, integer, join, number, points, string
-from runtime.coverage.basis import GaussianBasis
+from adacov.runtime.config import ConfigError, check_keys, integer, join, number, points, string
+from adacov.runtime.coverage.basis import GaussianBasis
 
 Array = npt.NDArray[np.float64]
 KINDS = ("expanding_circle", "peaks", "light_sources")

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from runtime.bus import (
+from adacov.runtime.bus import (
     DEFERRED_CAPACITY,
     Bus,
     Callback,
@@ -23,7 +23,7 @@ from runtime.bus import (
     LivelinessCallback,
     Subscription,
 )
-from runtime.config import CONFIG_DIR, ConfigError, check_keys, integer, join, string
+from adacov.runtime.config import CONFIG_DIR, ConfigError, check_keys, integer, join, string
 
 BUS_KEYS = ("mode", "listen", "connect", "zenoh_config", "lease_ms", "multicast_scouting")
 ENDPOINT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")

@@ -1,4 +1,4 @@
-"""The ``adacov`` command: one subcommand per module in tools/ (or runtime/ for the daemon).
+"""The ``adacov`` command: one subcommand per module under tools/ (or runtime/ for the daemon).
 
 Each subcommand module defines ``add_arguments(parser)`` and ``run(args) -> int`` and keeps heavy
 imports (numpy, zenoh, matplotlib) inside ``run`` so that ``adacov --help`` stays fast.
@@ -12,17 +12,36 @@ import sys
 
 #: name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("tools.demo", "run a loopback fleet of daemons over zenoh on 127.0.0.1 and plot it"),
-    "sim": ("tools.sim", "simulate a scenario in lock-step through the per-robot code"),
-    "daemon": ("runtime.daemon", "run one robot's onboard daemon (what systemd starts)"),
-    "router": ("tools.router", "run a zenoh router for a base station or a laptop"),
-    "monitor": ("tools.monitor", "live terminal view of the fleet"),
-    "fleet": ("tools.fleet", "send start/pause/stop/estop/clear to the fleet and wait for it"),
-    "record": ("tools.record", "record every state message to an MCAP file"),
-    "plot": ("tools.plot", "plot a run (MCAP recording or sim/demo output folder)"),
-    "probe": ("tools.probe", "bring-up check of a base or light sensor"),
-    "arcos-emulator": ("tools.arcos_emulator", "a fake P3-AT speaking ARCOS on a pty or TCP"),
-    "bench": ("tools.bench", "benchmarks: tick cost, centroid accuracy, parser, fleet"),
+    "demo": (
+        "adacov.tools.demo.command",
+        "run a loopback fleet of daemons over zenoh on 127.0.0.1 and plot it",
+    ),
+    "sim": (
+        "adacov.tools.sim.command",
+        "simulate a scenario in lock-step through the per-robot code",
+    ),
+    "daemon": ("adacov.runtime.daemon", "run one robot's onboard daemon (what systemd starts)"),
+    "router": ("adacov.tools.ops.router", "run a zenoh router for a base station or a laptop"),
+    "monitor": ("adacov.tools.ops.monitor", "live terminal view of the fleet"),
+    "fleet": (
+        "adacov.tools.ops.fleet",
+        "send start/pause/stop/estop/clear to the fleet and wait for it",
+    ),
+    "record": ("adacov.tools.record.command", "record every state message to an MCAP file"),
+    "plot": ("adacov.tools.plots.command", "plot a run (MCAP recording or sim/demo output folder)"),
+    "probe": ("adacov.tools.ops.probe", "bring-up check of a base or light sensor"),
+    "arcos-emulator": (
+        "adacov.tools.ops.arcos_emulator",
+        "a fake P3-AT speaking ARCOS on a pty or TCP",
+    ),
+    "bench": (
+        "adacov.tools.bench.command",
+        "benchmarks: tick cost, centroid accuracy, parser, fleet",
+    ),
+    "config": (
+        "adacov.tools.ops.configs",
+        "list the shipped configs or print one to copy and edit",
+    ),
 }
 
 

@@ -13,10 +13,10 @@ from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
-from drivers.arcos.handshake import Session, connect, limits_from_config
-from drivers.arcos.link import Link
-from drivers.arcos.odometry import WrapSafeOdometry, odometry_from_sip
-from drivers.arcos.protocol import (
+from adacov.drivers.arcos.handshake import Session, connect, limits_from_config
+from adacov.drivers.arcos.link import Link
+from adacov.drivers.arcos.odometry import WrapSafeOdometry, odometry_from_sip
+from adacov.drivers.arcos.protocol import (
     SIP_TYPES,
     ArcosConfig,
     Cmd,
@@ -27,8 +27,8 @@ from drivers.arcos.protocol import (
     decode_sip,
     encode_command,
 )
-from drivers.arcos.state import ArcosState
-from drivers.base import BaseDriver, DriverError, DriverLinkLost, DriverTimeout, Odometry
+from adacov.drivers.arcos.state import ArcosState
+from adacov.drivers.base import BaseDriver, DriverError, DriverLinkLost, DriverTimeout, Odometry
 
 KEEPALIVE_S = 0.2  # PULSE when nothing went out for this long (ARIA's limit is 500 ms)
 READ_WAIT_S = 0.02  # reader thread's poll period

@@ -7,9 +7,16 @@ kinematics in emulator_motion.py); ``PtyServer`` and ``TcpServer`` run it in rea
 
 from __future__ import annotations
 
-from drivers.arcos.emulator_core import GOT_SYNC0, GOT_SYNC1, OPEN, SYNCED, WAIT_SYNC, ArcosEmulator
-from drivers.arcos.emulator_motion import TRACK_M, Motion, MotionLimits, ramp
-from drivers.arcos.emulator_server import PtyServer, TcpServer
+from adacov.drivers.arcos.emulator_core import (
+    GOT_SYNC0,
+    GOT_SYNC1,
+    OPEN,
+    SYNCED,
+    WAIT_SYNC,
+    ArcosEmulator,
+)
+from adacov.drivers.arcos.emulator_motion import TRACK_M, Motion, MotionLimits, ramp
+from adacov.drivers.arcos.emulator_server import PtyServer, TcpServer
 
 __all__ = [
     "GOT_SYNC0",

@@ -11,8 +11,8 @@ import struct
 from collections import Counter
 from collections.abc import Callable
 
-from drivers.arcos import protocol as p
-from drivers.arcos.emulator_motion import Motion
+from adacov.drivers.arcos import protocol as p
+from adacov.drivers.arcos.emulator_motion import Motion
 
 C = p.Cmd
 TICKS_MM = 128  # encoder ticks per mm reported in CONFIG and used for ENCODER packets

@@ -12,9 +12,9 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable
 
-from drivers.arcos import protocol as p
-from drivers.arcos.emulator_commands import TICKS_MM, CommandHandlers
-from drivers.arcos.emulator_motion import Motion, MotionLimits
+from adacov.drivers.arcos import protocol as p
+from adacov.drivers.arcos.emulator_commands import TICKS_MM, CommandHandlers
+from adacov.drivers.arcos.emulator_motion import Motion, MotionLimits
 
 WAIT_SYNC, GOT_SYNC0, GOT_SYNC1, SYNCED, OPEN = (
     "wait_sync", "got_sync0", "got_sync1", "synced", "open"

@@ -18,7 +18,7 @@ import tty
 from types import TracebackType
 from typing import Any, Self
 
-from drivers.arcos.emulator_core import ArcosEmulator
+from adacov.drivers.arcos.emulator_core import ArcosEmulator
 
 _MAX_WAIT_S = 0.05  # the thread checks for stop() at least this often
 _NO_CLIENT_POLL_S = 0.02

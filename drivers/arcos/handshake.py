@@ -12,8 +12,8 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from drivers.arcos.link import Link
-from drivers.arcos.protocol import (
+from adacov.drivers.arcos.link import Link
+from adacov.drivers.arcos.protocol import (
     BAUD_CODES,
     SIP_TYPES,
     ArcosConfig,
@@ -25,7 +25,7 @@ from drivers.arcos.protocol import (
     decode_sync2_reply,
     encode_command,
 )
-from drivers.base import DriverUnavailable
+from adacov.drivers.base import DriverUnavailable
 
 SYNC_REPLY_TIMEOUT_S = 1.0  # wait per SYNC try
 CONFIG_TIMEOUT_S = 1.0  # wait for the CONFIG packet in all

@@ -16,8 +16,8 @@ from collections.abc import Callable
 
 import serial
 
-from drivers.arcos.protocol import Packet, PacketParser
-from drivers.base import DriverLinkLost, DriverUnavailable
+from adacov.drivers.arcos.protocol import Packet, PacketParser
+from adacov.drivers.base import DriverLinkLost, DriverUnavailable
 
 #: arcos.md §3.1/§3.3: give up a half-received packet after ~100 ms of silence (ARIA's value)
 PARTIAL_TIMEOUT_S = 0.1

@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from drivers.arcos.protocol import ConvFactors, Sip
-from drivers.base import Odometry
+from adacov.drivers.arcos.protocol import ConvFactors, Sip
+from adacov.drivers.base import Odometry
 
 _XY_MOD = 0x8000  # only the low 15 bits of XPOS/YPOS are valid
 _XY_HALF = 0x4000

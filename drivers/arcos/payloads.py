@@ -9,7 +9,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass, field, fields
 
-from drivers.arcos.framing import encode_packet
+from adacov.drivers.arcos.framing import encode_packet
 
 SIP_STOPPED = 0x32
 SIP_MOVING = 0x33

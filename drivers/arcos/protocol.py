@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
-from drivers.arcos.framing import (
+from adacov.drivers.arcos.framing import (
     HEADER,
     MAX_PACKET_BYTES,
     Packet,
@@ -18,7 +18,7 @@ from drivers.arcos.framing import (
     checksum,
     encode_packet,
 )
-from drivers.arcos.payloads import (
+from adacov.drivers.arcos.payloads import (
     CONFIG_TYPE,
     ENCODER_TYPE,
     IO_TYPE,

@@ -8,10 +8,10 @@ from __future__ import annotations
 import math
 import threading
 
-from drivers.arcos.handshake import Session
-from drivers.arcos.link import Link
-from drivers.arcos.protocol import ArcosConfig, Sip
-from drivers.base import Odometry
+from adacov.drivers.arcos.handshake import Session
+from adacov.drivers.arcos.link import Link
+from adacov.drivers.arcos.protocol import ArcosConfig, Sip
+from adacov.drivers.base import Odometry
 
 
 class ArcosState:

@@ -21,18 +21,18 @@ DESIGN §2 steps 1-4   ``tick.coverage_tick``
 ====================  =====================================================================
 """
 
-from runtime.coverage.basis import GaussianBasis
-from runtime.coverage.estimator import (
+from adacov.runtime.coverage.basis import GaussianBasis
+from adacov.runtime.coverage.estimator import (
     EstimatorState,
     consensus_gain_warning,
     estimator_step,
     explicit_euler_step,
 )
-from runtime.coverage.geometry import Region, voronoi_cell, voronoi_partition
-from runtime.coverage.params import CoverageParams
-from runtime.coverage.quadrature import CellIntegrals, integrate_cell, polygon_integral
-from runtime.coverage.steering import Steering, steer
-from runtime.coverage.tick import Peer, TickInput, TickResult, coverage_tick
+from adacov.runtime.coverage.geometry import Region, voronoi_cell, voronoi_partition
+from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.coverage.quadrature import CellIntegrals, integrate_cell, polygon_integral
+from adacov.runtime.coverage.steering import Steering, steer
+from adacov.runtime.coverage.tick import Peer, TickInput, TickResult, coverage_tick
 
 __all__ = [
     "CellIntegrals",

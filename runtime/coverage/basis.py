@@ -13,7 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 if TYPE_CHECKING:
-    from runtime.coverage.geometry import Region
+    from adacov.runtime.coverage.geometry import Region
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from runtime.config import ConfigError, points
+from adacov.runtime.config import ConfigError, points
 
 FloatArray = npt.NDArray[np.float64]
 

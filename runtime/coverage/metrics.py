@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from runtime.coverage.basis import GaussianBasis
-from runtime.coverage.geometry import Region, voronoi_partition
-from runtime.coverage.quadrature import integrate_cell, polar_moment
+from adacov.runtime.coverage.basis import GaussianBasis
+from adacov.runtime.coverage.geometry import Region, voronoi_partition
+from adacov.runtime.coverage.quadrature import integrate_cell, polar_moment
 
 FloatArray = npt.NDArray[np.float64]
 

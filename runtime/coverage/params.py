@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from runtime.config import (
+from adacov.runtime.config import (
     ConfigError,
     boolean,
     check_keys,
@@ -27,9 +27,9 @@ from runtime.config import (
     section,
     string,
 )
-from runtime.coverage.basis import GaussianBasis
-from runtime.coverage.estimator import PROJECTIONS, consensus_gain_warning
-from runtime.coverage.geometry import Region
+from adacov.runtime.coverage.basis import GaussianBasis
+from adacov.runtime.coverage.estimator import PROJECTIONS, consensus_gain_warning
+from adacov.runtime.coverage.geometry import Region
 
 FloatArray = npt.NDArray[np.float64]
 

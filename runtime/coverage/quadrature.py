@@ -15,7 +15,7 @@ from functools import lru_cache
 import numpy as np
 import numpy.typing as npt
 
-from runtime.coverage.basis import GaussianBasis
+from adacov.runtime.coverage.basis import GaussianBasis
 
 FloatArray = npt.NDArray[np.float64]
 

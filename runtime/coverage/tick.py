@@ -14,12 +14,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from runtime.coverage.basis import GaussianBasis
-from runtime.coverage.estimator import EstimatorState, estimator_step
-from runtime.coverage.geometry import Region, voronoi_cell_xy
-from runtime.coverage.params import CoverageParams
-from runtime.coverage.quadrature import CellIntegrals, basis_moments, integrals_from_moments
-from runtime.coverage.steering import Steering, steer
+from adacov.runtime.coverage.basis import GaussianBasis
+from adacov.runtime.coverage.estimator import EstimatorState, estimator_step
+from adacov.runtime.coverage.geometry import Region, voronoi_cell_xy
+from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.coverage.quadrature import CellIntegrals, basis_moments, integrals_from_moments
+from adacov.runtime.coverage.steering import Steering, steer
 
 FloatArray = npt.NDArray[np.float64]
 

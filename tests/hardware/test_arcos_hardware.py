@@ -21,7 +21,7 @@ pytestmark = [
     pytest.mark.skipif(not os.environ.get(ARCOS_PORT_ENV), reason=f"{ARCOS_PORT_ENV} not set"),
 ]
 
-_SUITE = Path(__file__).resolve().parents[1] / "test_arcos_client.py"
+_SUITE = Path(__file__).resolve().parents[1] / "integration" / "test_arcos_client.py"
 _spec = importlib.util.spec_from_file_location("arcos_client_suite", _SUITE)
 assert _spec is not None and _spec.loader is not None
 _suite = importlib.util.module_from_spec(_spec)

@@ -9,8 +9,8 @@ from typing import Any
 
 import pytest
 
-from tools.demo_fleet import LAB_M, Processes, free_ports, observer_bus, seeded_fleet
-from tools.demo_watch import Observer
+from adacov.tools.demo.fleet import LAB_M, Processes, free_ports, observer_bus, seeded_fleet
+from adacov.tools.ops.observer import Observer
 
 FleetFactory = Callable[..., tuple[Path, list[str]]]
 

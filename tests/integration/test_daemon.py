@@ -15,9 +15,9 @@ from typing import Any
 import pytest
 import yaml
 
-from runtime.config import CONFIG_DIR, load_yaml
-from tools.demo_fleet import Processes, adacov_cmd, daemon_cmd, free_ports
-from tools.demo_watch import Observer, poll
+from adacov.runtime.config import CONFIG_DIR, load_yaml
+from adacov.tools.demo.fleet import Processes, adacov_cmd, daemon_cmd, free_ports
+from adacov.tools.ops.observer import Observer, poll
 
 pytestmark = pytest.mark.integration
 

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from tools.demo_fleet import adacov_cmd
-from tools.demo_watch import poll
+from adacov.tools.demo.fleet import adacov_cmd
+from adacov.tools.ops.observer import poll
 
 pytestmark = pytest.mark.integration
 

@@ -14,12 +14,12 @@ from typing import Any
 import pytest
 import yaml
 
-from runtime.commands import CommandMsg, encode_command
-from runtime.config import load_yaml
-from runtime.messages import StateMsg, cmd_key, encode_state, state_key
-from tools.demo_fleet import LAB_M as M
-from tools.demo_fleet import Processes, daemon_cmd, free_ports, observer_bus, seeded_fleet
-from tools.demo_watch import Observer, poll
+from adacov.runtime.commands import CommandMsg, encode_command
+from adacov.runtime.config import load_yaml
+from adacov.runtime.messages import StateMsg, cmd_key, encode_state, state_key
+from adacov.tools.demo.fleet import LAB_M as M
+from adacov.tools.demo.fleet import Processes, daemon_cmd, free_ports, observer_bus, seeded_fleet
+from adacov.tools.ops.observer import Observer, poll
 
 pytestmark = pytest.mark.integration
 FLEET = "itest"

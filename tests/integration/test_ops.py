@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from runtime.zenoh_bus import BusSettings, ZenohBus
-from tools.demo_fleet import (
+from adacov.runtime.zenoh_bus import BusSettings, ZenohBus
+from adacov.tools.demo.fleet import (
     Processes,
     adacov_cmd,
     daemon_cmd,
@@ -23,10 +23,10 @@ from tools.demo_fleet import (
     free_ports,
     write_config,
 )
-from tools.demo_watch import Observer, poll
-from tools.fleet_view import FleetView
-from tools.monitor import attach
-from tools.recording import CONFIG_METADATA, read_mcap, recorded_states
+from adacov.tools.ops.monitor import attach
+from adacov.tools.ops.observer import Observer, poll
+from adacov.tools.ops.view import FleetView
+from adacov.tools.record.mcap_io import CONFIG_METADATA, read_mcap, recorded_states
 
 pytestmark = pytest.mark.integration
 FLEET = "opstest"

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from runtime.zenoh_bus import BusSettings, ZenohBus, make_config
-from tools.demo_fleet import endpoint, free_ports
-from tools.demo_watch import poll
+from adacov.runtime.zenoh_bus import BusSettings, ZenohBus, make_config
+from adacov.tools.demo.fleet import endpoint, free_ports
+from adacov.tools.ops.observer import poll
 
 pytestmark = pytest.mark.integration
 
@@ -120,7 +120,7 @@ def test_router_routes_between_clients_and_stops_on_sigterm(tmp_path: Path) -> N
     import signal
     import subprocess
 
-    from tools.demo_fleet import adacov_cmd
+    from adacov.tools.demo.fleet import adacov_cmd
 
     port = free_ports(1)[0]
     log = tmp_path / "router.log"

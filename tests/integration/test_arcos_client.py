@@ -1,0 +1,396 @@
+"""The ``arcos`` base driver against the ARCOS emulator over a real pty and over TCP.
+
+Real-time tests (each a few seconds). The tests named in PORTABLE take only ``arcos_target`` and
+rerun against a real robot from tests/hardware/ when ADACOV_ARCOS_PORT is set; they check the
+emulator's side only when ``target.server`` is there.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from adacov.drivers.arcos.client import ArcosBase
+from adacov.drivers.arcos.emulator import PtyServer, TcpServer
+from adacov.drivers.arcos.odometry import wrap_angle
+from adacov.drivers.base import DriverLinkLost, DriverTimeout, DriverUnavailable, Odometry
+
+pytestmark = pytest.mark.integration
+REPO = Path(__file__).resolve().parents[1]
+# arcos.md §9: AMRISim's p3at-sh model (and so the emulator) accelerates at 0.3 m/s², 100 deg/s²
+ACCEL_M_S2 = 0.3
+ALPHA_RAD_S2 = math.radians(100.0)
+
+
+@dataclass
+class Target:
+    url: str
+    server: PtyServer | TcpServer | None  # None: a real robot
+
+
+@pytest.fixture(params=["pty", "tcp"])
+def arcos_target(request: pytest.FixtureRequest) -> Iterator[Target]:
+    server: PtyServer | TcpServer = PtyServer() if request.param == "pty" else TcpServer(port=0)
+    with server:
+        yield Target(server.path if isinstance(server, PtyServer) else server.url, server)
+
+
+def wait_for(predicate: Callable[[], object], timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.02)
+
+
+def fresh_read(base: ArcosBase, timeout_s: float = 2.0) -> Odometry:
+    """The next odometry newer than now (polls with a deadline)."""
+    t0 = base._clock()
+    box: list[Odometry] = []
+
+    def got() -> bool:
+        try:
+            odo = base.read()
+        except (DriverTimeout, DriverLinkLost):
+            return False
+        if odo.stamp > t0:
+            box.append(odo)
+        return bool(box)
+
+    wait_for(got, timeout_s, "a fresh SIP")
+    return box[0]
+
+
+def drive_for(base: ArcosBase, v: float, w: float, seconds: float) -> tuple[float, Odometry]:
+    """Run a 10 Hz loop of drive + read; returns the time of the first command and the last read."""
+    t_cmd = base._clock()
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        base.drive(v, w)
+        time.sleep(0.1)
+    return t_cmd, fresh_read(base)
+
+
+def ramp_distance(v: float, accel: float, t: float) -> float:
+    """Distance after t seconds ramping from rest to v at a constant acceleration, then cruising."""
+    t_ramp = v / accel
+    return 0.5 * accel * t * t if t < t_ramp else v * (t - t_ramp / 2.0)
+
+
+# --- portable tests (emulator here, a real robot in tests/hardware) --------------------------
+
+
+def test_handshake(arcos_target: Target) -> None:
+    with ArcosBase(port=arcos_target.url) as base:
+        name, cls, subclass = base.identity
+        assert cls == "Pioneer" and subclass in ("p3at-sh", "p3at") and name
+        assert base.limits["from_config"] and base.limits["v_max_m_s"] > 0
+        odo = fresh_read(base)
+        assert odo.motors_enabled and base.motors_enabled
+        assert 9.0 < odo.battery_v < 16.0 and not odo.stall
+        assert 0 < base.v_max_m_s <= 0.75
+        assert base.link_stats["packets"] > 0 and base.link_stats["bad_packets"] == 0
+        if arcos_target.server is not None:
+            emu = arcos_target.server.emulator
+            assert base.identity == ("adacov-emu", "Pioneer", "p3at-sh")
+            assert base.limits["accel_m_s2"] == ACCEL_M_S2 and base.limits["watchdog_s"] == 2.0
+            assert emu.is_open and emu.motion.enabled
+            assert base.battery_v == 13.0
+
+
+def test_straight_line_follows_the_ramp(arcos_target: Target) -> None:
+    with ArcosBase(port=arcos_target.url) as base:
+        accel = base.limits["accel_m_s2"]
+        o0 = fresh_read(base)
+        t_cmd, o1 = drive_for(base, 0.3, 0.0, 2.0)
+        moved = math.hypot(o1.x_m - o0.x_m, o1.y_m - o0.y_m)
+        predicted = ramp_distance(0.3, accel, o1.stamp - t_cmd)
+        # a SIP period of timing slack at 0.3 m/s is 0.03 m; a real robot also lags its profile
+        emulated = arcos_target.server is not None
+        assert moved == pytest.approx(predicted, abs=0.035 if emulated else 0.08)
+        if emulated:
+            assert 0.4 < moved < 0.5  # 0.45 m for 2 s at 0.3 m/s² (issue 3)
+        assert o1.v_m_s == pytest.approx(0.3, abs=0.005 if emulated else 0.03)
+        assert abs(wrap_angle(o1.heading_rad - o0.heading_rad)) < 0.05
+
+
+def test_turning_follows_the_ramp(arcos_target: Target) -> None:
+    with ArcosBase(port=arcos_target.url) as base:
+        alpha = base.limits["alpha_rad_s2"]
+        w = math.radians(30.0)  # RVEL is in whole deg/s
+        o0 = fresh_read(base)
+        t_cmd, o1 = drive_for(base, 0.0, w, 1.5)
+        turned = wrap_angle(o1.heading_rad - o0.heading_rad)
+        emulated = arcos_target.server is not None
+        predicted = ramp_distance(w, alpha, o1.stamp - t_cmd)
+        assert turned == pytest.approx(predicted, abs=0.03 if emulated else 0.1)
+        assert o1.omega_rad_s == pytest.approx(w, abs=0.01 if emulated else 0.05)
+        assert math.hypot(o1.x_m - o0.x_m, o1.y_m - o0.y_m) < 0.03  # on the spot
+
+
+def test_close_stops_the_robot(arcos_target: Target) -> None:
+    base = ArcosBase(port=arcos_target.url)
+    base.open()
+    drive_for(base, 0.3, 0.2, 1.0)
+    base.close()
+    base.close()  # idempotent
+    assert not base.is_open
+    if arcos_target.server is not None:
+        emu = arcos_target.server.emulator
+        wait_for(lambda: not emu.is_open, 1.0, "the emulator to end the session")
+        assert emu.motion.v_target == 0.0 and emu.motion.omega_target == 0.0
+        assert not emu.motion.enabled
+    with ArcosBase(port=arcos_target.url) as again:
+        time.sleep(1.0)  # the decel ramp (0.6 m/s² on the P3-AT) is over by now
+        assert fresh_read(again).v_m_s == pytest.approx(0.0, abs=0.005)
+
+
+PORTABLE = (
+    "test_handshake",
+    "test_straight_line_follows_the_ramp",
+    "test_turning_follows_the_ramp",
+    "test_close_stops_the_robot",
+)
+
+
+# --- emulator-only tests ----------------------------------------------------------------------
+
+
+@pytest.fixture
+def tcp() -> Iterator[TcpServer]:
+    with TcpServer(port=0) as server:
+        yield server
+
+
+@pytest.fixture
+def pty() -> Iterator[PtyServer]:
+    with PtyServer() as server:
+        yield server
+
+
+def test_drive_is_clamped_to_robot_and_configured_limits(tcp: TcpServer) -> None:
+    motion = tcp.emulator.motion
+    with ArcosBase(port=tcp.url) as base:
+        assert base.v_max_m_s == 0.7  # the emulator's CONFIG TransVelMax beats the 0.75 default
+        base.drive(5.0, -10.0)
+        wait_for(lambda: motion.v_target > 0, 1.0, "VEL to arrive")
+        assert motion.v_target == pytest.approx(0.7)
+        assert motion.omega_target == pytest.approx(-math.radians(round(math.degrees(1.74))))
+    with ArcosBase(port=tcp.url, v_max_m_s=0.25, omega_max_rad_s=0.5) as base:
+        base.drive(1.0, 1.0)
+        wait_for(lambda: motion.v_target > 0, 1.0, "VEL to arrive")
+        assert motion.v_target == pytest.approx(0.25)
+        assert motion.omega_target == pytest.approx(math.radians(29))
+        with pytest.raises(ValueError):
+            base.drive(math.nan, 0.0)
+
+
+def test_sensors_are_exposed() -> None:
+    with PtyServer(sonar=True) as pty:
+        with pty.lock:
+            pty.emulator.stall_bumpers = 0x0101 | (1 << 10)  # both wheels stalled, front bumper 2
+        with ArcosBase(port=pty.path) as base:
+            odo = fresh_read(base)
+            assert odo.stall and base.stall
+            assert base.bumpers == (0b10, 0) and odo.bumpers == 1 << 10
+            assert base.sonar_mm == {i: 5000.0 for i in range(16)}
+            assert base.last_sip is not None and base.last_sip.flags & 0x1E
+
+
+def test_corrupt_and_dropped_packets_are_counted_not_raised() -> None:
+    tcp = TcpServer(port=0, corrupt_rate=0.2, drop_rate=0.1, seed=3)
+    with tcp, ArcosBase(port=tcp.url) as base:
+        o0 = fresh_read(base)
+        time.sleep(1.0)
+        o1 = fresh_read(base)
+        assert o1.stamp > o0.stamp and base.link_stats["bad_packets"] > 0
+        assert tcp.emulator.stats["corrupted_out"] > 0
+
+
+def test_stale_odometry_raises_timeout_on_the_injected_clock(pty: PtyServer) -> None:
+    now = [100.0]
+    with ArcosBase(port=pty.path, stale_after_s=0.5, clock=lambda: now[0]) as base:
+        wait_for(lambda: base._latest is not None, 1.0, "a SIP")
+        assert base.read().stamp == 100.0
+        pty.silent = True
+        time.sleep(0.3)  # let a SIP already on the wire land before moving the clock
+        now[0] = 100.4
+        assert base.read().stamp == 100.0
+        now[0] = 100.6
+        with pytest.raises(DriverTimeout, match="old"):
+            base.read()
+
+
+def test_deadman_and_keepalive(tcp: TcpServer) -> None:
+    emu = tcp.emulator
+    with ArcosBase(port=tcp.url, command_timeout_s=0.5) as base:
+        base.drive(0.3, 0.0)
+        wait_for(lambda: emu.motion.v_target > 0, 1.0, "VEL to arrive")
+        t0 = time.monotonic()
+        wait_for(lambda: emu.motion.v_target == 0.0, 1.5, "the dead-man STOP")
+        assert time.monotonic() - t0 < 1.2  # well before the 2 s firmware watchdog
+        assert base.stats["deadman_stops"] == 1
+        time.sleep(2.5)  # idle past the 2 s firmware watchdog: PULSE keeps the session healthy
+        assert emu.stats["watchdog_trips"] == 0 and emu.is_open
+        assert fresh_read(base).stamp > 0
+
+
+def raw_handshake(sock: socket.socket) -> None:
+    from adacov.drivers.arcos.protocol import Cmd, PacketParser, encode_command
+
+    parser = PacketParser()
+    for cmd in (Cmd.SYNC0, Cmd.SYNC1, Cmd.SYNC2):
+        sock.sendall(encode_command(cmd))
+        got: list[int] = []
+        while cmd not in got:
+            got += [p.type for p in parser.feed(sock.recv(4096))]
+    sock.sendall(encode_command(Cmd.OPEN, 1) + encode_command(Cmd.ENABLE, 1))
+
+
+def test_silent_client_trips_the_emulator_watchdog(tcp: TcpServer) -> None:
+    from adacov.drivers.arcos.protocol import Cmd, PacketParser, decode_sip, encode_command
+
+    with socket.create_connection((tcp.host, tcp.port), timeout=2.0) as sock:
+        raw_handshake(sock)
+        sock.sendall(encode_command(Cmd.VEL, 300))
+        t_last = time.monotonic()  # the client goes silent after this packet
+        parser = PacketParser()
+        speeds: list[tuple[float, int]] = []
+        while time.monotonic() - t_last < 3.5:
+            for packet in parser.feed(sock.recv(4096)):
+                if packet.type in (0x32, 0x33):
+                    sip = decode_sip(packet.payload)
+                    speeds.append((time.monotonic() - t_last, (sip.lvel + sip.rvel) // 2))
+    assert max(v for _, v in speeds) >= 295  # it did get going
+    stopped = [t for t, v in speeds if v == 0 and t > 0.5]
+    # watchdog at 2.0 s, then 0.3 m/s at 0.6 m/s² decel takes 0.5 s
+    assert stopped and 2.3 < stopped[0] < 3.0
+    assert tcp.emulator.stats["watchdog_trips"] == 1
+
+
+def test_robot_left_open_is_closed_and_resynced(pty: PtyServer) -> None:
+    fd = os.open(pty.path, os.O_RDWR | os.O_NOCTTY)
+    try:
+        from adacov.drivers.arcos.protocol import Cmd, encode_command
+
+        for cmd in (Cmd.SYNC0, Cmd.SYNC1, Cmd.SYNC2):
+            os.write(fd, encode_command(cmd))
+            time.sleep(0.05)
+        os.write(fd, encode_command(Cmd.OPEN, 1))
+        wait_for(lambda: pty.emulator.is_open, 1.0, "the first session to open")
+    finally:
+        os.close(fd)  # a client that went away without CLOSE: SIPs keep coming
+    with ArcosBase(port=pty.path) as base:
+        assert base.identity[2] == "p3at-sh"
+        fresh_read(base)
+    assert pty.emulator.stats["sessions"] == 2
+
+
+def test_unknown_subclass_is_refused(pty: PtyServer) -> None:
+    with pty.lock:
+        pty.emulator.identity = ("x", "Pioneer", "p3dx-sh")
+    with pytest.raises(DriverUnavailable, match="unknown ARCOS robot subclass 'p3dx-sh'"):
+        ArcosBase(port=pty.path).open()
+    assert not pty.emulator.is_open
+
+
+def test_nothing_answers(pty: PtyServer) -> None:
+    pty.silent = True
+    base = ArcosBase(port=pty.path, connect_timeout_s=1.0)
+    with pytest.raises(DriverUnavailable, match="timed out|did not complete"):
+        base.open()
+    assert not base.is_open
+    with pytest.raises(DriverUnavailable, match="cannot open"):
+        ArcosBase(port="/dev/nonexistent-arcos").open()
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start_emulator_process(port: int) -> subprocess.Popen[str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "adacov.tools.cli", "arcos-emulator", "--tcp", f"127.0.0.1:{port}"],
+        cwd=REPO, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert proc.stdout is not None
+    line = proc.stdout.readline()  # the process prints its URL once it listens
+    assert line.strip() == f"socket://127.0.0.1:{port}", line
+    return proc
+
+
+def test_emulator_killed_and_restarted_client_reconnects() -> None:
+    port = free_port()
+    proc = start_emulator_process(port)
+    try:
+        with ArcosBase(port=f"socket://127.0.0.1:{port}") as base:
+            _, before = drive_for(base, 0.3, 0.0, 0.6)
+            proc.kill()
+            proc.wait(5)
+            with pytest.raises(DriverLinkLost):
+                wait_for(lambda: base.read() is None, 2.0, "the link loss")
+            with pytest.raises(DriverLinkLost):
+                base.drive(0.1, 0.0)
+            proc = start_emulator_process(port)
+            wait_for(lambda: base.stats["reconnects"] >= 1, 8.0, "the reconnect")
+            resumed = fresh_read(base)
+            # the new emulator starts at 0; the client re-bases, so the pose continues
+            assert resumed.x_m == pytest.approx(before.x_m, abs=0.05)
+            _, after = drive_for(base, 0.3, 0.0, 1.5)
+            assert after.x_m - resumed.x_m > 0.1
+    finally:
+        proc.kill()
+        proc.wait(5)
+
+
+def test_manual_reconnect_without_auto(tcp: TcpServer) -> None:
+    with ArcosBase(port=tcp.url, reconnect=False) as base:
+        fresh_read(base)
+        tcp.drop_connection()
+        wait_for(lambda: base._link_error is not None, 3.0, "the link loss")
+        with pytest.raises(DriverLinkLost):
+            base.read()
+        time.sleep(0.5)
+        assert base.stats["reconnects"] == 0  # nothing happens by itself
+        base.reconnect()
+        assert fresh_read(base).stamp > 0 and tcp.emulator.stats["sessions"] == 2
+
+
+def test_bench_records_a_clean_sip_stream() -> None:
+    from adacov.drivers.arcos.protocol import SIP_TYPES, PacketParser
+    from adacov.tools.bench.arcos import parser_throughput, record_sip_stream
+
+    stream = record_sip_stream(50)
+    packets = PacketParser().feed(stream)
+    assert len(stream) == 50 * 89 and len(packets) == 50
+    assert all(p.type in SIP_TYPES for p in packets)
+    assert parser_throughput(stream, 4096, 1)["mb_s"] > 0
+
+
+def test_constructor_validates_and_does_no_io() -> None:
+    from adacov.drivers import resolve
+    from adacov.drivers.base import DriverError
+
+    assert resolve("base", "arcos") is ArcosBase
+    base = ArcosBase(port="/dev/nonexistent-arcos")  # no I/O: constructing cannot fail on it
+    assert not base.is_open and base.identity == ("", "", "") and math.isnan(base.battery_v)
+    with pytest.raises(DriverError, match="before open"):
+        base.drive(0.1, 0.0)
+    with pytest.raises(DriverError, match="before open"):
+        base.read()
+    base.close()  # closing a driver never opened is fine
+    with pytest.raises(ValueError, match="stale_after_s"):
+        ArcosBase(port="socket://127.0.0.1:1", stale_after_s=0)
+    with pytest.raises(ValueError, match="pyserial URL"):
+        ArcosBase(port="")

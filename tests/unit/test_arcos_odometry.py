@@ -1,0 +1,102 @@
+"""Wrap-safe odometry (arcos.md §10.2) across the 15-bit XPOS wrap: more than 33 m driven.
+
+No real time: synthetic SIPs with large steps, and the emulator core on an injected clock.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from adacov.drivers.arcos.odometry import wrap_angle
+
+
+@pytest.mark.parametrize("subclass", ["p3at-sh", "p3at"])
+def test_odometry_across_the_wrap_with_large_synthetic_steps(subclass: str) -> None:
+    import random
+
+    from adacov.drivers.arcos.odometry import WrapSafeOdometry
+    from adacov.drivers.arcos.protocol import Sip, conv_factors
+
+    f = conv_factors(subclass)
+    odo = WrapSafeOdometry(f)
+    rng = random.Random(7)
+    x = y = th = 0  # true counters, unbounded
+    odo.update(Sip(x=0, y=0, th=0))
+    for _ in range(400):
+        # steps up to 4000 units (the largest ARIA accepts is 4096) and up to half a turn
+        x += rng.randint(-1000, 4000)
+        y += rng.randint(-4000, 1000)
+        th += rng.randint(-2000, 2000)
+        sip = Sip(x=x % 0x8000 | (rng.getrandbits(1) << 15), y=y % 0x8000,
+                  th=(th + 2048) % 4096 - 2048)  # fmt: skip  # bit 15 of XPOS is junk: masked
+        odo.update(sip)
+    assert abs(x) > 0x8000 * 4  # wrapped several times
+    assert odo.x_m == pytest.approx(x * f.dist_mm / 1000.0, abs=1e-9)
+    assert odo.y_m == pytest.approx(y * f.dist_mm / 1000.0, abs=1e-9)
+    assert odo.heading_rad == pytest.approx(wrap_angle(th * f.angle_rad), abs=1e-9)
+
+
+def test_odometry_across_the_wrap_driving_the_emulator_core() -> None:
+    """More than 33 m driven by the emulator on an injected clock, read back through the parser."""
+    from adacov.drivers.arcos.emulator import ArcosEmulator
+    from adacov.drivers.arcos.odometry import WrapSafeOdometry
+    from adacov.drivers.arcos.protocol import (
+        SIP_TYPES,
+        Cmd,
+        PacketParser,
+        conv_factors,
+        decode_sip,
+        encode_command,
+    )
+
+    now = [0.0]
+    emu = ArcosEmulator(clock=lambda: now[0])
+    out: list[bytes] = []
+    for cmd in (Cmd.SYNC0, Cmd.SYNC1, Cmd.SYNC2):
+        out += emu.receive(encode_command(cmd))
+    out += emu.receive(encode_command(Cmd.OPEN, 1) + encode_command(Cmd.ENABLE, 1))
+    parser, odo = PacketParser(), WrapSafeOdometry(conv_factors("p3at-sh"))
+    for k in range(1, 650):
+        now[0] = k * 0.1
+        out += emu.step()
+        if k % 4 == 0:  # a client refreshing its command, well inside the 2 s watchdog
+            out += emu.receive(encode_command(Cmd.VEL, 700) + encode_command(Cmd.RVEL, 0))
+    sips = [p for p in parser.feed(b"".join(out)) if p.type in SIP_TYPES]
+    assert len(sips) > 600 and parser.bad_packets == 0
+    for packet in sips:
+        odo.update(decode_sip(packet.payload))
+    assert emu.motion.x_m > 33.0  # past the 32.768 m wrap of XPOS
+    assert odo.x_m == pytest.approx(emu.motion.x_m, abs=0.002)  # XPOS is whole millimetres
+    assert odo.y_m == pytest.approx(emu.motion.y_m, abs=0.002)
+
+
+def test_first_sip_is_signed_and_velocities_convert() -> None:
+    import math
+
+    from adacov.drivers.arcos.odometry import WrapSafeOdometry
+    from adacov.drivers.arcos.protocol import Sip, conv_factors
+
+    odo = WrapSafeOdometry(conv_factors("p3at-sh"))
+    pose = odo.update(Sip(x=0x7FF0, y=16, th=1024, lvel=-294, rvel=294))
+    assert (pose.x_m, pose.y_m) == (-0.016, 0.016)  # just behind the origin, not at +32.75 m
+    assert pose.heading_rad == pytest.approx(math.pi / 2)
+    # no ROTVEL in the SIP: omega from the wheels, (vR - vL) / 2 * DiffConv (arcos.md §9)
+    assert pose.v_m_s == 0.0 and pose.omega_rad_s == pytest.approx(294 * 0.0034)
+    pose = odo.update(Sip(x=0x7FF0, y=16, th=1024, lvel=290, rvel=310, rotvel=430))
+    assert pose.v_m_s == pytest.approx(0.3) and pose.omega_rad_s == pytest.approx(math.radians(43))
+    # p3at (P2OS era): 0.465 mm per XPOS unit
+    old = WrapSafeOdometry(conv_factors("p3at"))
+    old.update(Sip(x=0))
+    assert old.update(Sip(x=1000)).x_m == pytest.approx(0.465)
+
+
+def test_rebase_keeps_the_pose_across_a_counter_reset() -> None:
+    from adacov.drivers.arcos.odometry import WrapSafeOdometry
+    from adacov.drivers.arcos.protocol import Sip, conv_factors
+
+    odo = WrapSafeOdometry(conv_factors("p3at-sh"))
+    odo.update(Sip(x=0))
+    odo.update(Sip(x=1500))
+    odo.rebase()  # a reconnect: the new session's counters start again at 0
+    assert odo.update(Sip(x=0)).x_m == pytest.approx(1.5)
+    assert odo.update(Sip(x=200)).x_m == pytest.approx(1.7)

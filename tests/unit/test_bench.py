@@ -1,0 +1,68 @@
+"""``adacov bench``: the JSON keys of a quick run, the reference rule, missing sections."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import Polygon
+
+from adacov.tools.bench import command as bench
+from adacov.tools.cli import main
+
+
+def test_reference_centroid_of_a_flat_density_is_the_polygon_centroid() -> None:
+    cell = np.array([[0.1, 0.0], [0.9, 0.2], [1.0, 0.7], [0.4, 1.0], [0.0, 0.6]])
+    means = np.array([[0.5, 0.5]])
+    c = bench._reference_centroid(cell, means, 1e8, np.array([1.0]))
+    ref = Polygon(cell).centroid
+    assert c == pytest.approx((ref.x, ref.y), abs=1e-9)
+
+
+def test_quick_core_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "bench.json"
+    assert main(["bench", "core", "--quick", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert set(data["tick_ms"]) == {"4", "20", "100"}
+    for stats in data["tick_ms"].values():
+        assert 0 < stats["p50"] <= stats["p99"]
+    assert data["centroid_error"]["cells"] >= 200
+    assert 0 <= data["centroid_error"]["median"] <= data["centroid_error"]["max"] < 1e-3
+    assert data["sim_realtime_factor"] > 0
+    assert "Robot.tick p50, 20 robots" in capsys.readouterr().out
+
+
+def test_missing_section_is_reported_not_raised(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setitem(bench.SECTIONS, "fleet", "adacov.tools.no_such_module:run")
+    out = tmp_path / "b.json"
+    assert main(["bench", "fleet", "--json", str(out)]) == 0
+    assert "unavailable" in capsys.readouterr().out
+    assert json.loads(out.read_text())["sections"]["fleet"].startswith("unavailable")
+
+
+def test_fleet_loop_stats_pool_every_tick_once() -> None:
+    from types import SimpleNamespace
+
+    from adacov.tools.bench.fleet import pooled_loop_stats
+
+    def state(robot: str, seq: int, period_ms: float, late_ms: float = 0.0) -> SimpleNamespace:
+        return SimpleNamespace(
+            robot=robot, seq=seq, loop={"period_ms": period_ms, "late_ms": late_ms}
+        )
+
+    # two robots x 100 ticks 1 ms off the 100 ms period; robot b had one 30 ms late wake (a
+    # 130 ms period then a 70 ms one) and its late state was heard twice: counted once
+    states = [state(r, k, 101.0 if k % 2 else 99.0) for r in "ab" for k in range(100)]
+    states[150] = state("b", 50, 130.0, 30.0)
+    states[151] = state("b", 51, 70.0)
+    states.append(state("b", 50, 130.0, 30.0))
+    stats = pooled_loop_stats(states, 0.1)
+    assert stats["ticks_pooled"] == 200
+    assert stats["period_err_max_ms"] == pytest.approx(30.0)
+    # 2 of 200 ticks are 30 ms off: the 99th percentile (nearest rank 198) is still 1 ms
+    assert stats["period_err_p99_ms"] == pytest.approx(1.0)
+    assert stats["late_p99_ms"] == 0.0

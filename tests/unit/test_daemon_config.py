@@ -1,0 +1,147 @@
+"""The daemon's config schema: shipped files load, fleet files merge, every error names its key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from adacov.runtime.config import CONFIG_DIR, ConfigError, load_yaml
+from adacov.runtime.daemon_config import DaemonOptions, deep_merge, load_daemon_config
+from adacov.runtime.zenoh_bus import BusSettings
+
+ROBOTS = CONFIG_DIR / "robots"
+LAB_POSES = [(0.5, 0.5, 0.0), (1.0, 0.5, 0.0), (0.5, 1.0, 0.0), (1.0, 1.0, 0.0)]
+
+
+def write(tmp_path: Path, data: dict[str, Any]) -> Path:
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def loopback_one(**changes: Any) -> dict[str, Any]:
+    """loop-1 of the shipped loopback fleet as a single-robot file, with changes on top."""
+    raw = load_yaml(ROBOTS / "loopback.yaml")
+    robots = raw.pop("robots")
+    data = deep_merge(raw, robots["loop-1"])
+    data["robot"] = {"id": "loop-1"}
+    return deep_merge(data, changes)
+
+
+@pytest.mark.parametrize("i", [1, 2, 3, 4])
+def test_lab_robot_files(i: int) -> None:
+    cfg = load_daemon_config(ROBOTS / f"p3at-{i}.yaml")
+    assert cfg.robot_id == f"p3at-{i}" and cfg.fleet == "lab"
+    assert cfg.odom_origin == LAB_POSES[i - 1]
+    assert cfg.base_cls.__name__ == "ArcosBase" and cfg.base_kwargs["port"] == "/dev/ttyUSB0"
+    assert cfg.light_cls.__name__ == "PhidgetsLight" and cfg.light_kwargs["model"] == "1127"
+    assert cfg.params.region.area == pytest.approx(4.7 * 6.6)
+    assert cfg.params.basis.m == 64 and cfg.params.basis.sigma2 == pytest.approx(0.7)
+    assert cfg.params.xi == 1000.0 and cfg.params.zeta == 1.0 and cfg.params.beta == 0.1
+    assert cfg.bus.mode == "peer" and not cfg.bus.multicast_scouting and cfg.bus.connect
+    assert cfg.bus.zenoh_config == CONFIG_DIR / "zenoh" / "robot.json5"
+    assert cfg.options.autostart is False and cfg.truth is None
+
+
+def test_loopback_fleet_matches_the_lab() -> None:
+    lab = load_daemon_config(ROBOTS / "p3at-1.yaml").params.fingerprint()
+    for i in range(1, 5):
+        cfg = load_daemon_config(ROBOTS / "loopback.yaml", f"loop-{i}")
+        assert cfg.robot_id == f"loop-{i}"
+        # the same coverage config as the real fleet: same fingerprint
+        assert cfg.params.fingerprint() == lab
+        assert tuple(cfg.base_kwargs["start_pose"]) == LAB_POSES[i - 1]
+        assert cfg.loopback_light and cfg.truth is not None
+        assert cfg.bus.listen == (f"tcp/127.0.0.1:{7450 + i}",)
+
+
+@pytest.mark.parametrize(("robot", "path"), [(None, "robots"), ("loop-9", "robots.loop-9")])
+def test_fleet_file_needs_a_known_robot(robot: str | None, path: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_daemon_config(ROBOTS / "loopback.yaml", robot)
+    assert err.value.path == path and "loop-1" in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("changes", "path", "text"),
+    [
+        ({"daemn": {}}, "daemn", "did you mean 'daemon'"),
+        ({"daemon": {"stale_after_s": -1}}, "daemon.stale_after_s", "> 0"),
+        ({"daemon": {"autostart": "yes"}}, "daemon.autostart", "true or false"),
+        ({"daemon": {"odom_max_ag_s": 1}}, "daemon.odom_max_ag_s", "odom_max_age_s"),
+        ({"bus": {"listen": ["127.0.0.1:7447"]}}, "bus.listen[0]", "not an endpoint"),
+        ({"bus": {"mode": "client", "connect": []}}, "bus.connect", "client"),
+        ({"bus": {"zenoh_config": "nope.json5"}}, "bus.zenoh_config", "no such file"),
+        ({"base": {"v_max_m_s": -1.0}}, "base", "v_max_m_s"),
+        ({"base": {"v_max": 1.0}}, "base.v_max", "did you mean"),
+        ({"robot": {"odom_origin": [0, 0]}}, "robot.odom_origin", "heading"),
+        ({"robot": {"id": "bad id"}}, "robot.id", "A-Za-z"),
+        ({"fleet": "a/b"}, "fleet", "A-Za-z"),
+        ({"coverage": {"dt": 0}}, "coverage.dt", ""),
+        ({"truth": {"kind": "nope"}}, "truth.kind", "light_sources"),
+        ({"daemon": {"phase_ms": 100.0}}, "daemon.phase_ms", "[0, 100)"),
+        ({"daemon": {"phase_ms": "early"}}, "daemon.phase_ms", "number or null"),
+    ],
+)
+def test_errors_name_the_key(tmp_path: Path, changes: dict[str, Any], path: str, text: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        load_daemon_config(write(tmp_path, loopback_one(**changes)))
+    assert err.value.path == path
+    assert text in str(err.value)
+
+
+def test_truth_required_for_loopback_light_and_refused_for_a_real_one(tmp_path: Path) -> None:
+    data = loopback_one()
+    del data["truth"]
+    with pytest.raises(ConfigError) as err:
+        load_daemon_config(write(tmp_path, data))
+    assert err.value.path == "truth"
+    lab = load_yaml(ROBOTS / "p3at-1.yaml")
+    lab["truth"] = loopback_one()["truth"]
+    with pytest.raises(ConfigError) as err:
+        load_daemon_config(write(tmp_path, lab))
+    assert err.value.path == "truth"
+
+
+def test_robot_override_and_defaults(tmp_path: Path) -> None:
+    data = loopback_one()
+    del data["daemon"]
+    cfg = load_daemon_config(write(tmp_path, data), "other-7")
+    assert cfg.robot_id == "other-7"
+    assert cfg.options == DaemonOptions()
+    assert cfg.options.stale_after_s == 1.0 and not cfg.options.autostart
+    assert cfg.lux_per_unit == 1.0 and cfg.odom_origin == (0.0, 0.0, 0.0)
+
+
+def test_deep_merge_nested_and_replacing() -> None:
+    base = {"a": {"b": 1, "c": [1, 2]}, "d": 1}
+    out = deep_merge(base, {"a": {"c": [3], "e": 2}})
+    assert out == {"a": {"b": 1, "c": [3], "e": 2}, "d": 1}
+    assert base == {"a": {"b": 1, "c": [1, 2]}, "d": 1}  # not modified
+
+
+def test_bus_settings_json_values() -> None:
+    s = BusSettings.from_config({"listen": "tcp/127.0.0.1:7001", "lease_ms": 1500})
+    values = s.zenoh_config_json()
+    assert values["mode"] == '"peer"' and values["scouting/multicast/enabled"] == "false"
+    assert values["listen/endpoints"] == '["tcp/127.0.0.1:7001"]'
+    assert values["transport/link/tx/lease"] == "1500" and "connect/endpoints" not in values
+
+
+def test_fleet_file_slots_spread_the_robots_over_the_period(tmp_path: Path) -> None:
+    phases = [
+        load_daemon_config(ROBOTS / "loopback.yaml", f"loop-{i}").options.phase_ms
+        for i in (1, 2, 3, 4)
+    ]
+    assert phases == [0.0, 25.0, 50.0, 75.0]  # 4 robots, dt = 0.1 s
+    assert load_daemon_config(write(tmp_path, loopback_one())).options.phase_ms is None
+    explicit = loopback_one(daemon={"phase_ms": 12.5})
+    assert load_daemon_config(write(tmp_path, explicit)).options.phase_ms == 12.5
+    raw = load_yaml(ROBOTS / "loopback.yaml")
+    raw["daemon"]["phase_ms"] = None  # a fleet file may turn the slots off
+    fleet = tmp_path / "fleet.yaml"
+    fleet.write_text(yaml.safe_dump(raw))
+    assert load_daemon_config(fleet, "loop-3").options.phase_ms is None

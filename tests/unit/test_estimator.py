@@ -1,0 +1,385 @@
+"""Adaptation law: the explicit form fails, the semi-implicit form is bounded and correct."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import lsq_linear
+
+from adacov.runtime.coverage.estimator import (
+    EstimatorState,
+    consensus_gain_warning,
+    estimator_step,
+    explicit_euler_step,
+    project_active_set,
+)
+from adacov.runtime.coverage.params import CoverageParams
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    PAPER = CoverageParams.from_config(
+        {"region": [[0, 0], [1, 0], [1, 1], [0, 1]], "basis": {"grid": [8, 8], "sigma2": 0.05}}
+    )
+BASIS = PAPER.basis
+M = BASIS.m
+ZERO_G = np.zeros((M, 2))
+
+
+def true_a() -> np.ndarray:
+    """A two-bump density on the paper's grid (values 0.1 .. ~6)."""
+    d1 = np.sum((BASIS.means - (0.3, 0.3)) ** 2, axis=1)
+    d2 = np.sum((BASIS.means - (0.7, 0.8)) ** 2, axis=1)
+    return 0.1 + 5 * np.exp(-d1 / 0.02) + 3 * np.exp(-d2 / 0.05)
+
+
+def with_(**kw: object) -> CoverageParams:
+    return dataclasses.replace(PAPER, **kw)
+
+
+def run_fixed_point(step, params: CoverageParams, n: int = 40) -> list[np.ndarray]:
+    """A parked robot sensing phi at one point: the stiffest case for (30)."""
+    p = np.array([0.4, 0.55])
+    K = BASIS.K(p)
+    phi = float(K @ true_a())
+    state = EstimatorState.initial(M, params.beta)
+    out = []
+    for _ in range(n):
+        state = step(params, state, K, phi, ZERO_G, (0.0, 0.0), [])
+        out.append(state.a_hat.copy())
+    return out
+
+
+def test_explicit_euler_diverges_without_projection() -> None:
+    hist = run_fixed_point(explicit_euler_step, with_(projection="off"), n=20)
+    assert np.max(np.abs(hist[-1])) > 1e12
+
+
+def test_explicit_euler_with_clip_flips_every_tick() -> None:
+    hist = run_fixed_point(explicit_euler_step, with_(projection="clip"), n=40)
+    at_beta = np.array([np.allclose(a, PAPER.beta) for a in hist])
+    # DESIGN §2: it does not crash, it alternates between beta everywhere and huge values
+    assert np.all(at_beta[1:] != at_beta[:-1])
+    assert min(np.max(a) for a, b in zip(hist, at_beta, strict=True) if not b) > 100
+    K = BASIS.K((0.4, 0.55))
+    fit = [abs(float(K @ a) / float(K @ true_a()) - 1) for a in hist[-10:]]
+    assert min(fit) > 0.5  # and never fits the reading
+
+
+@pytest.mark.parametrize("projection", ["off", "clip", "active_set"])
+def test_semi_implicit_is_bounded_and_fits_the_reading(projection: str) -> None:
+    params = with_(projection=projection)
+    hist = run_fixed_point(estimator_step, params, n=300)
+    assert max(np.max(np.abs(a)) for a in hist) < 20 * np.max(true_a())
+    K = BASIS.K((0.4, 0.55))
+    assert float(K @ hist[-1]) == pytest.approx(float(K @ true_a()), rel=1e-6)
+    if projection != "off":
+        assert np.min(hist[-1]) >= PAPER.beta
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.1, 3.0), st.floats(0.02, 0.5))
+def test_forgetting_bounds_lambda(seed: int, delta: float, dt: float) -> None:
+    params = with_(delta=delta, dt=dt)
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(0, 1, (60, 2))
+    k_max2 = max(float(BASIS.K(q) @ BASIS.K(q)) for q in pts)
+    bound = dt * k_max2 / (1 - math.exp(-delta * dt))
+    state = EstimatorState.initial(M, params.beta)
+    for q in pts:
+        K = BASIS.K(q)
+        state = estimator_step(params, state, K, float(K @ true_a()), ZERO_G, (0, 0), [])
+        assert np.linalg.norm(state.Lambda, 2) <= bound * (1 + 1e-12)
+        assert np.allclose(state.Lambda, state.Lambda.T)
+
+
+def test_forgetting_bound_is_attained_under_constant_excitation() -> None:
+    params = with_(delta=0.5, dt=0.2)
+    K = BASIS.K((0.3, 0.6))
+    state = EstimatorState.initial(M, params.beta)
+    for _ in range(400):  # e^(-0.1 * 400) ~ 4e-18 of the start remains
+        state = estimator_step(params, state, K, 1.0, ZERO_G, (0, 0), [])
+    limit = params.dt * float(K @ K) / (1 - math.exp(-params.delta * params.dt))
+    assert np.linalg.norm(state.Lambda, 2) == pytest.approx(limit, rel=1e-9)
+
+
+def test_bad_reading_means_no_excitation() -> None:
+    state = run_fixed_point(estimator_step, PAPER, n=5)
+    s0 = EstimatorState(state[-1], np.eye(M), np.ones(M))
+    decay = math.exp(-PAPER.delta * PAPER.dt)
+    for bad in (None, float("nan"), float("inf")):
+        s1 = estimator_step(PAPER, s0, BASIS.K((0.5, 0.5)), bad, ZERO_G, (0, 0), [])
+        assert np.allclose(s1.Lambda, decay * np.eye(M))
+        assert np.allclose(s1.lam, decay * np.ones(M))
+        assert np.all(np.isfinite(s1.a_hat))
+
+
+def test_consensus_pulls_estimates_together() -> None:
+    params = with_(f_term=False, projection="off")
+    rng = np.random.default_rng(3)
+    n = 6
+    ring = [[(i - 1) % n, (i + 1) % n] for i in range(n)]
+    states = [
+        EstimatorState(rng.uniform(0.1, 5, M), np.zeros((M, M)), np.zeros(M)) for _ in range(n)
+    ]
+    mean0 = np.mean([s.a_hat for s in states], axis=0)
+
+    def disagreement(sts: list[EstimatorState]) -> float:
+        A = np.array([s.a_hat for s in sts])
+        return float(np.sum((A - A.mean(axis=0)) ** 2))
+
+    d_prev = disagreement(states)
+    for _ in range(60):
+        states = [
+            estimator_step(
+                params, s, BASIS.K((0.5, 0.5)), None, ZERO_G, (0, 0), [states[j].a_hat for j in nb]
+            )
+            for s, nb in zip(states, ring, strict=True)
+        ]
+        d = disagreement(states)
+        assert d < d_prev
+        d_prev = d
+    assert (
+        d_prev
+        < 1e-3 * disagreement([EstimatorState(mean0, states[0].Lambda, states[0].lam)]) + 1e-2
+    )
+    assert np.allclose(np.mean([s.a_hat for s in states], axis=0), mean0)  # the sum is conserved
+
+
+def test_sweep_learns_the_density_at_visited_points() -> None:
+    """Theorem 2: K(p(tau))^T (a_hat - a) -> 0 wherever the robot sensed."""
+    a = true_a()
+    path = []
+    for row, y in enumerate(np.linspace(0.05, 0.95, 7)):
+        xs = np.arange(0.05, 0.95, 0.03)
+        path += [(x, y) for x in (xs if row % 2 == 0 else xs[::-1])]
+    K = BASIS.K_many(np.array(path))
+    state = EstimatorState.initial(M, PAPER.beta)
+    worst = []
+    for _ in range(4):  # four passes over the lawnmower path
+        for q in path:
+            Kq = BASIS.K(q)
+            state = estimator_step(PAPER, state, Kq, float(Kq @ a), ZERO_G, (0, 0), [])
+        rel = np.abs(K @ (state.a_hat - a)) / (K @ a)
+        worst.append(float(np.max(rel)))
+    assert all(w1 < w0 for w0, w1 in zip(worst, worst[1:], strict=False))  # still shrinking
+    assert worst[-1] < 1.5e-2 and np.median(rel) < 1.5e-3
+    assert np.min(state.a_hat) >= PAPER.beta
+
+
+def qp_oracle(S: np.ndarray, c: np.ndarray, beta: float) -> np.ndarray:
+    """min 1/2 x^T S x - c^T x, x >= beta, as bounded least squares: |R x - R^-T c|^2 / 2."""
+    R = np.linalg.cholesky(S).T
+    d = np.linalg.solve(R.T, c)
+    return lsq_linear(R, d, bounds=(beta, np.inf), method="bvls", tol=1e-14).x
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 20))
+def test_active_set_is_the_kkt_point(seed: int, m: int) -> None:
+    rng = np.random.default_rng(seed)
+    Kmat = rng.uniform(0, 1, (rng.integers(1, m + 3), m))
+    S = np.diag(rng.uniform(0.5, 2.0, m)) + rng.uniform(1, 100) * Kmat.T @ Kmat
+    c = rng.normal(0, 3, m)
+    beta = 0.1
+    x = project_active_set(S, c, beta)
+    mu = S @ x - c
+    assert np.all(x >= beta - 1e-12)
+    free = x > beta + 1e-9
+    scale = 1 + np.max(np.abs(c))
+    assert np.all(np.abs(mu[free]) <= 1e-8 * scale)  # stationary in the free entries
+    assert np.all(mu[~free] >= -1e-8 * scale)  # clipped entries are pushed against beta
+    assert np.allclose(x, qp_oracle(S, c, beta), atol=1e-7 * scale)
+    warm = project_active_set(S, c, beta, start=rng.uniform(size=m) < 0.5)
+    assert np.allclose(warm, x, atol=1e-9 * scale)
+
+
+def test_estimator_step_active_set_solves_the_projected_step() -> None:
+    rng = np.random.default_rng(5)
+    state = EstimatorState.initial(M, PAPER.beta)
+    a = true_a()
+    for q in rng.uniform(0, 1, (30, 2)):
+        K = BASIS.K(q)
+        nb = [np.maximum(a + rng.normal(0, 0.5, M), 0.1)]
+        v = rng.normal(0, 0.2, 2)
+        g = rng.normal(0, 0.01, (M, 2))
+        new = estimator_step(PAPER, state, K, float(K @ a), g, v, nb)
+        # the same quadratic written out from (9): implicit in Lambda, explicit elsewhere
+        drift = g @ v + PAPER.zeta * (state.a_hat - nb[0])
+        b = state.a_hat + PAPER.dt * PAPER.Gamma * (PAPER.xi * new.lam - drift)
+        S = np.diag(1 / PAPER.Gamma) + PAPER.dt * PAPER.xi * new.Lambda
+        assert np.allclose(new.a_hat, qp_oracle(S, b / PAPER.Gamma, PAPER.beta), atol=1e-7)
+        state = new
+
+
+def test_f_term_switch() -> None:
+    s0 = EstimatorState(np.full(M, 2.0), np.zeros((M, M)), np.zeros(M))
+    g = np.random.default_rng(1).normal(0, 0.1, (M, 2))
+    v = np.array([0.3, -0.2])
+    on = estimator_step(with_(projection="off"), s0, BASIS.K((0, 0)), None, g, v, [])
+    off = estimator_step(with_(projection="off", f_term=False), s0, BASIS.K((0, 0)), None, g, v, [])
+    assert np.allclose(off.a_hat, 2.0)
+    assert np.allclose(on.a_hat, 2.0 - PAPER.dt * (g @ v))
+
+
+def test_consensus_gain_warning() -> None:
+    assert consensus_gain_warning(1.0, 0.1, 8) is None  # 1.6 < 2
+    msg = consensus_gain_warning(1.0, 0.1, 19)
+    assert msg is not None and "3.8" in msg
+    assert consensus_gain_warning(1.0, 0.1, 10) is not None  # exactly 2 can oscillate
+    assert consensus_gain_warning(0.0, 0.1, 100) is None
+
+
+def test_initial_state() -> None:
+    s = EstimatorState.initial(5, 0.3)
+    assert np.all(s.a_hat == 0.3) and s.Lambda.shape == (5, 5) and not s.Lambda.any()
+    assert not s.lam.any()
+
+
+def _kkt(S: np.ndarray, c: np.ndarray, x: np.ndarray, beta: float) -> None:
+    mu = S @ x - c
+    scale = 1 + np.max(np.abs(c))
+    free = x > beta + 1e-9
+    assert np.all(x >= beta - 1e-12)
+    assert np.all(np.abs(mu[free]) <= 1e-8 * scale)
+    assert np.all(mu[~free] >= -1e-8 * scale)
+
+
+def _counting_solves(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    from adacov.runtime.coverage import estimator
+
+    calls = [0]
+    solve = estimator._solve_spd
+
+    def counted(S: np.ndarray, c: np.ndarray) -> np.ndarray:
+        calls[0] += 1
+        return solve(S, c)
+
+    monkeypatch.setattr(estimator, "_solve_spd", counted)
+    return calls
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_weakly_active_entries_do_not_make_the_active_set_cycle(seed: int) -> None:
+    # x* has entries at beta whose multiplier is zero (weakly active) next to strictly active
+    # ones: the degenerate tie a settled, parked robot produces. Round-off decides which side
+    # such an entry falls on; the method must still stop at once, at a KKT point.
+    with pytest.MonkeyPatch.context() as mp:
+        calls = _counting_solves(mp)
+        rng = np.random.default_rng(seed)
+        m, beta = 24, 0.1
+        Kmat = rng.uniform(0, 1, (3, m))
+        S = np.eye(m) + 100 * Kmat.T @ Kmat
+        x_star = beta + rng.uniform(0, 3, m)
+        held = rng.uniform(size=m) < 0.4
+        x_star[held] = beta
+        mu = np.where(held, rng.uniform(0.5, 5, m), 0.0)
+        weak = np.flatnonzero(held)[:2]
+        mu[weak] = 0.0
+        c = S @ x_star - mu
+        for start in (None, held, x_star <= beta):
+            calls[0] = 0
+            x = project_active_set(S, c, beta, start=start)
+            _kkt(S, c, x, beta)
+            assert np.allclose(x, x_star, atol=1e-8 * (1 + np.max(np.abs(c))))
+            assert calls[0] <= 6  # the cycling version ran into its 50-iteration cap
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 20))
+def test_primal_active_set_is_the_kkt_point(seed: int, m: int) -> None:
+    from adacov.runtime.coverage.estimator import primal_active_set
+
+    rng = np.random.default_rng(seed)
+    Kmat = rng.uniform(0, 1, (rng.integers(1, m + 3), m))
+    S = np.diag(rng.uniform(0.5, 2.0, m)) + rng.uniform(1, 100) * Kmat.T @ Kmat
+    c = rng.normal(0, 3, m)
+    beta = 0.1
+    scale = 1 + np.max(np.abs(c))
+    ref = qp_oracle(S, c, beta)
+    for free in (None, rng.uniform(size=m) < 0.5, np.ones(m, dtype=bool)):
+        x = primal_active_set(S, c, beta, free=free)
+        _kkt(S, c, x, beta)
+        assert np.allclose(x, ref, atol=1e-7 * scale)
+
+
+def test_active_set_hands_over_to_the_primal_method(monkeypatch: pytest.MonkeyPatch) -> None:
+    # with no primal-dual sweep allowed, every constrained problem takes the fallback path
+    from adacov.runtime.coverage import estimator
+
+    monkeypatch.setattr(estimator, "MAX_ACTIVE_SET_ITER", 0)
+    rng = np.random.default_rng(11)
+    m = 12
+    Kmat = rng.uniform(0, 1, (4, m))
+    S = np.eye(m) + 50 * Kmat.T @ Kmat
+    c = rng.normal(0, 3, m)
+    x = project_active_set(S, c, 0.1, start=rng.uniform(size=m) < 0.5)
+    _kkt(S, c, x, 0.1)
+    assert np.allclose(x, qp_oracle(S, c, 0.1), atol=1e-7 * (1 + np.max(np.abs(c))))
+
+
+def test_tiny_multiplier_does_not_make_the_active_set_cycle(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # The unconstrained minimiser has one entry 1e-11 below beta (beyond the x tolerance) and
+    # holding it at beta leaves a multiplier of 1e-11 (inside the mu tolerance, which scales
+    # with |c|): with "stay while mu > tol" the entry flipped in and out until the 50-sweep cap,
+    # as it did every tick in a 20-robot fleet held still (paused daemons).
+    calls = _counting_solves(monkeypatch)
+    rng = np.random.default_rng(3)
+    m, beta = 16, 0.1
+    Kmat = rng.uniform(0, 1, (3, m))
+    S = np.eye(m) + 0.01 * Kmat.T @ Kmat
+    x_free = 10 + rng.uniform(0, 90, m)  # |c| ~ 100: tol_mu ~ 1e-10
+    x_free[5] = beta - 1e-11
+    c = S @ x_free
+    x = project_active_set(S, c, beta)
+    _kkt(S, c, x, beta)
+    assert x[5] == beta
+    assert calls[0] <= 3
+
+
+def test_step_from_a_free_estimate_that_would_cross_beta() -> None:
+    # every entry above beta (the in-place fast path) but a drift that pushes some below it:
+    # the step must still be the projected minimiser of the quadratic written out from (9)
+    rng = np.random.default_rng(11)
+    a0 = rng.uniform(0.15, 0.3, M)
+    state = EstimatorState(a0, np.zeros((M, M)), np.zeros(M))
+    g = rng.normal(0, 1.0, (M, 2))
+    v = np.array([0.4, 0.1])
+    K = BASIS.K((0.2, 0.7))
+    new = estimator_step(PAPER, state, K, float(K @ a0), g, v, [])
+    drift = g @ v
+    b = a0 + PAPER.dt * PAPER.Gamma * (PAPER.xi * new.lam - drift)
+    S = np.diag(1 / PAPER.Gamma) + PAPER.dt * PAPER.xi * new.Lambda
+    unconstrained = np.linalg.solve(S, b / PAPER.Gamma)
+    assert unconstrained.min() < PAPER.beta  # the case under test: infeasible without (31)
+    assert new.a_hat.min() >= PAPER.beta - 1e-12
+    assert np.allclose(new.a_hat, qp_oracle(S, b / PAPER.Gamma, PAPER.beta), atol=1e-7)
+    # the state handed in is not touched by the in-place factorisation
+    assert np.array_equal(state.a_hat, a0) and not state.Lambda.any()
+
+
+def test_scratch_solve_falls_back_to_lu_for_an_indefinite_system() -> None:
+    from adacov.runtime.coverage.estimator import _solve_scratch
+
+    S0 = np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 3.0]])  # eigenvalues -1, 3, 3
+    c = np.array([1.0, -2.0, 0.5])
+    built = []
+
+    def build() -> np.ndarray:
+        built.append(1)
+        return S0.copy()
+
+    x = _solve_scratch(build, c)
+    assert np.allclose(S0 @ x, c, atol=1e-12)  # the exact solution, not a Cholesky of garbage
+    assert len(built) == 2  # the first copy was factored in place, the LU got a fresh one
+    spd = np.array([[4.0, 1.0], [1.0, 3.0]])
+    y = _solve_scratch(spd.copy, np.array([1.0, 2.0]))
+    assert np.allclose(y, [1.0 / 11.0, 7.0 / 11.0], atol=1e-14)  # Cramer's rule

@@ -1,0 +1,308 @@
+"""Wire schema: round trips, and every validation reason of DESIGN.md §4 counted, never raised."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from adacov.runtime.bus import key_matches
+from adacov.runtime.commands import COMMANDS, CommandMsg, CommandValidator, encode_command
+from adacov.runtime.messages import (
+    SCHEMA_STATE,
+    StateMsg,
+    StateValidator,
+    alive_expr,
+    alive_key,
+    cmd_expr,
+    cmd_key,
+    encode_state,
+    state_expr,
+    state_key,
+)
+
+M = 4
+BOUNDS = (0.0, 0.0, 1.0, 1.0)
+
+
+def msg(robot: str = "r1", seq: int = 1, **kw: object) -> StateMsg:
+    base: dict = dict(
+        robot=robot,
+        seq=seq,
+        stamp=12.5,
+        pose=(0.5, 0.5, 0.1),
+        velocity=(0.1, -0.2),
+        a_hat=(0.1, 0.2, 0.3, 0.4),
+        centroid=(0.4, 0.6),
+        rho=0.1,
+        alpha=0.2,
+        theta=-0.3,
+        mode="running",
+        neighbours=("r2",),
+        fingerprint="abcd",
+        loop={"period_p50_ms": 100.0},
+        battery_v=13.0,
+        rejected={"json": 1},
+        phi_meas=1.5,
+        peers=2,
+    )
+    base.update(kw)
+    return StateMsg(**base)
+
+
+def validator(**kw: object) -> StateValidator:
+    return StateValidator("f", M, BOUNDS, margin_m=0.1, fingerprint="abcd", **kw)  # type: ignore
+
+
+def raw(data: dict) -> bytes:
+    return json.dumps(data).encode()
+
+
+def good() -> dict:
+    return json.loads(encode_state("f", msg()))
+
+
+def test_keys_and_expressions_match() -> None:
+    assert state_key("f", "r1") == "adacov/f/state/r1"
+    assert key_matches(state_expr("f"), state_key("f", "r1"))
+    assert key_matches(alive_expr("f"), alive_key("f", "r9"))
+    assert key_matches(cmd_expr("f"), cmd_key("f"))
+    assert key_matches(cmd_expr("f"), cmd_key("f", "r2"))
+    assert not key_matches(state_expr("f"), state_key("g", "r1"))
+
+
+def test_state_round_trip() -> None:
+    m = msg()
+    payload = encode_state("f", m)
+    data = json.loads(payload)
+    assert data["schema"] == SCHEMA_STATE and data["fleet"] == "f"
+    out = validator().validate(state_key("f", "r1"), payload)
+    assert out == m
+    assert out is not None and out.a_hat_array.tolist() == list(m.a_hat)
+    assert not out.a_hat_array.flags.writeable
+
+
+@pytest.mark.parametrize(
+    ("mutate", "reason"),
+    [
+        (lambda d: b"{not json", "json"),
+        (lambda d: b"\xff\xfe", "json"),
+        (lambda d: raw([1, 2]), "json"),
+        (lambda d: raw({**d, "schema": "adacov/state/0"}), "schema"),
+        (lambda d: raw({**d, "fleet": "other"}), "fleet"),
+        (lambda d: raw({**d, "robot": "r/2"}), "id"),
+        (lambda d: raw({**d, "seq": "3"}), "type"),
+        (lambda d: raw({k: v for k, v in d.items() if k != "pose"}), "type"),
+        (lambda d: raw({**d, "rho": True}), "type"),
+        (lambda d: json.dumps({**d, "rho": math.nan}).encode(), "nonfinite"),
+        (lambda d: json.dumps({**d, "a_hat": [0.1, math.inf, 0, 0]}).encode(), "nonfinite"),
+        (lambda d: raw({**d, "a_hat": [0.1, 0.2]}), "length"),
+        (lambda d: raw({**d, "a_hat": [10**400, 0, 0, 0]}), "nonfinite"),
+        (lambda d: raw({**d, "rho": 10**400}), "nonfinite"),
+        (lambda d: raw({**d, "a_hat": [0.1, "0.2", 0, 0]}), "type"),
+        (lambda d: raw({**d, "neighbours": "r2"}), "type"),
+        (lambda d: raw({**d, "pose": [0.5, 0.5]}), "length"),
+        (lambda d: raw({**d, "pose": [1.2, 0.5, 0.0]}), "bounds"),
+        (lambda d: raw({**d, "centroid": [0.5, -0.2]}), "bounds"),
+        (lambda d: raw({**d, "fingerprint": "ffff"}), "fingerprint"),
+    ],
+)
+def test_bad_state_is_counted_by_reason(mutate, reason: str) -> None:  # type: ignore[no-untyped-def]
+    v = validator()
+    assert v.validate(state_key("f", "r1"), mutate(good())) is None
+    assert v.rejected == {reason: 1}
+
+
+def test_key_must_match_robot_and_margin_allows_small_overshoot() -> None:
+    v = validator()
+    assert v.validate(state_key("f", "r2"), encode_state("f", msg())) is None
+    assert v.rejected["key"] == 1
+    inside_margin = encode_state("f", msg(pose=(1.05, -0.05, 0.0)))
+    assert v.validate(state_key("f", "r1"), inside_margin) is not None
+
+
+def test_foreign_fingerprint_is_reported() -> None:
+    v = validator()
+    v.validate(state_key("f", "r1"), encode_state("f", msg(fingerprint="ffff")))
+    assert v.foreign == {"r1": "ffff"}
+    v.validate(state_key("f", "r1"), encode_state("f", msg(seq=2)))
+    assert v.foreign == {}
+
+
+def test_seq_going_back_is_rejected_until_forgotten() -> None:
+    v = validator()
+    key = state_key("f", "r1")
+    assert v.validate(key, encode_state("f", msg(seq=5))) is not None
+    assert v.validate(key, encode_state("f", msg(seq=5))) is None
+    assert v.validate(key, encode_state("f", msg(seq=3))) is None
+    assert v.rejected["seq"] == 2
+    assert v.validate(state_key("f", "r2"), encode_state("f", msg("r2", seq=0))) is not None
+    v.forget("r1")  # r1's liveliness token went away: a restarted daemon counts from 0 again
+    assert v.validate(key, encode_state("f", msg(seq=0))) is not None
+    assert v.accepted == 3
+
+
+def test_without_fingerprint_any_is_accepted() -> None:
+    v = StateValidator("f", M, BOUNDS)
+    assert v.validate(state_key("f", "r1"), encode_state("f", msg(fingerprint="zz"))) is not None
+
+
+def test_non_bytes_payload_never_raises() -> None:
+    v = validator()
+    assert v.validate(state_key("f", "r1"), None) is None  # type: ignore[arg-type]
+    assert sum(v.rejected.values()) == 1
+
+
+def test_command_round_trip_and_reasons() -> None:
+    v = CommandValidator("f")
+    for c in COMMANDS:
+        cmd = CommandMsg(command=c, target=None, sender="op", seq=1, stamp=2.0)
+        assert v.validate(cmd_key("f"), encode_command("f", cmd)) == cmd
+    one = CommandMsg(command="estop", target="r3", sender="op", seq=2, stamp=3.0)
+    assert v.validate(cmd_key("f", "r3"), encode_command("f", one)) == one
+    assert v.validate(cmd_key("f"), encode_command("f", one)) is None  # key/target mismatch
+    assert v.validate(cmd_key("f"), encode_command("g", CommandMsg("stop"))) is None
+    assert v.validate(cmd_key("f"), encode_command("f", CommandMsg("dance"))) is None
+    assert v.validate(cmd_key("f"), b"[]") is None
+    bad_schema = raw({"schema": "x", "fleet": "f", "command": "stop"})
+    assert v.validate(cmd_key("f"), bad_schema) is None
+    assert v.rejected == {"key": 1, "fleet": 1, "command": 1, "json": 1, "schema": 1}
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=5),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=4), inner),
+    max_leaves=8,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(field=st.sampled_from(sorted(good())), value=json_values)
+def test_any_field_value_never_raises(field: str, value: object) -> None:
+    v = validator()
+    payload = json.dumps({**good(), field: value}).encode()
+    out = v.validate(state_key("f", "r1"), payload)
+    assert (out is None) == (sum(v.rejected.values()) == 1)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=200))
+def test_random_bytes_never_raise(data: bytes) -> None:
+    v = validator()
+    assert v.validate(state_key("f", "r1"), data) is None
+    assert sum(v.rejected.values()) == 1
+    c = CommandValidator("f")
+    assert c.validate(cmd_key("f"), data) is None
+
+
+def _parsed(payload: bytes) -> StateMsg | None:
+    """The message the JSON decoder makes of a payload, bypassing every cache."""
+    from adacov.runtime.messages import _decode_state
+
+    return _decode_state.__wrapped__(payload)[1]  # type: ignore[attr-defined]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.floats(allow_nan=False, allow_infinity=False, width=64), min_size=M, max_size=M),
+    st.floats(-10, 10),
+    st.one_of(st.none(), st.floats(0, 100)),
+    st.integers(0, 2**40),
+)
+def test_memoised_state_is_what_the_decoder_makes(
+    a_hat: list[float], rho: float, phi: float | None, seq: int
+) -> None:
+    from adacov.runtime import state_memo
+
+    m = msg(seq=seq, a_hat=tuple(a_hat), rho=rho, phi_meas=phi)
+    payload = encode_state("f", m)
+    parsed = _parsed(payload)
+    assert parsed is not None
+    assert state_memo.recall(payload) == ("f", parsed, "")  # the memo is what a decoder makes
+    # a_hat travels with 12 significant digits: within half a unit of the 12th digit
+    for sent, got_a in zip(m.a_hat, parsed.a_hat, strict=True):
+        assert abs(got_a - sent) <= 5e-12 * abs(sent)
+    assert parsed == dataclasses.replace(m, a_hat=parsed.a_hat)  # everything else exact
+    assert {k: type(v) for k, v in vars(parsed).items()} == {k: type(v) for k, v in vars(m).items()}
+    got = validator().validate(state_key("f", "r1"), payload)
+    assert got == parsed
+
+
+def test_states_that_do_not_round_trip_are_parsed() -> None:
+    from adacov.runtime import state_memo
+
+    v = validator()
+    cases = {
+        "nonfinite": msg(a_hat=(0.1, math.nan, 0.3, 0.4)),
+        "int loop stat": msg(loop={"overruns": 3}),  # decodes as 3.0
+        "int pose": msg(pose=(0, 0.5, 0.1)),
+        "bool seq": msg(seq=True),
+        # (the same bytes from a tuple would be memoised: decoding does not depend on who encoded)
+        "list a_hat": msg(a_hat=[0.1, 0.2, 0.3, 0.4375]),
+    }
+    for name, m in cases.items():
+        payload = encode_state("f", m)
+        assert state_memo.recall(payload) is None, name
+        got = v.validate(state_key("f", "r1"), payload)
+        if name == "nonfinite":
+            assert got is None and v.rejected["nonfinite"] == 1
+        elif name == "bool seq":
+            assert got is None and v.rejected["type"] == 1
+        else:
+            assert got == _parsed(payload) and got is not None, name
+        v.forget("r1")
+    assert state_memo.recall(bytearray(b"{}")) is None  # unhashable payloads are not ours
+
+
+def test_state_memo_is_bounded() -> None:
+    from adacov.runtime import state_memo
+
+    payloads = [encode_state("f", msg(seq=i)) for i in range(state_memo.MAX_ENTRIES + 10)]
+    assert state_memo.recall(payloads[0]) is None
+    assert state_memo.recall(payloads[-1]) is not None
+
+
+def test_all_finite_against_elementwise_check() -> None:
+    from adacov.runtime.state_memo import all_finite
+
+    big = 1.7e308  # two of them overflow a plain sum: the element-wise look must decide
+    cases = [
+        ((0.1, 0.2), [3.0]),
+        ((big, big), ()),
+        ((big, big, math.inf), ()),
+        ((1.0, -math.inf), ()),
+        ((math.nan,), (1.0,)),
+        ((), ()),
+        ((-big, big, 1e-300), ({"x": 2.0}.values())),
+    ]
+    for groups in cases:
+        expected = all(math.isfinite(v) for group in groups for v in group)
+        assert all_finite(*groups) is expected, groups
+
+
+def test_words_nan_and_infinity_in_strings_still_round_trip() -> None:
+    from adacov.runtime import state_memo
+
+    m = msg(mode="NaN-Infinity")  # a string: decodes as the same string
+    payload = encode_state("f", m)
+    assert b"NaN" in payload
+    assert state_memo.recall(payload) == ("f", m, "")
+    assert _parsed(payload) == m
+    huge = msg(a_hat=(1.7e308, 1.7e308, 0.5, 0.25))  # finite, though their sum overflows
+    payload = encode_state("f", huge)
+    assert state_memo.recall(payload) == ("f", huge, "") and _parsed(payload) == huge
+
+
+def test_a_hat_on_the_wire_has_12_digits_and_the_largest_floats_stay_finite() -> None:
+    m = msg(a_hat=(1 / 3, 2 / 3, 1e-300, 0.125))
+    body = json.loads(encode_state("f", m))
+    assert body["a_hat"] == [0.333333333333, 0.666666666667, 1e-300, 0.125]
+    assert list(body) == ["schema", "fleet", *(f.name for f in dataclasses.fields(StateMsg))]
+    # the largest float rounds down at 12 digits: still finite on the wire
+    top = msg(a_hat=(1.7976931348623157e308, 0.5, 0.25, 0.125))
+    parsed = _parsed(encode_state("f", top))
+    assert parsed is not None and parsed.a_hat[0] == 1.79769313486e308

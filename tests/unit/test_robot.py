@@ -1,0 +1,275 @@
+"""Robot: drivers + LocalBus + coverage tick on an injected clock (DESIGN §4, §6)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from adacov.drivers.loopback import LoopbackBase, LoopbackLight
+from adacov.runtime.bus import LocalBus, LocalHub
+from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.messages import StateValidator, state_key
+from adacov.runtime.robot import Robot, RobotFault
+
+REGION = [[0, 0], [1, 0], [1, 1], [0, 1]]
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def params(**steering: float) -> CoverageParams:
+    cfg = {
+        "region": REGION,
+        "basis": {"grid": [8, 8], "sigma2": 0.05},
+        "steering": {"gamma": 3.0, **steering},
+        "limits": {"v_m_s": 2.0, "omega_rad_s": 10.0},
+    }
+    return CoverageParams.from_config(cfg)
+
+
+def field(x: float, y: float, t: float) -> float:
+    return 1.0 + x + 2.0 * y
+
+
+def make(
+    hub: LocalHub,
+    clock: Clock,
+    rid: str,
+    pose: tuple[float, float, float],
+    p: CoverageParams | None = None,
+    lux_per_unit: float = 1.0,
+    **kw: object,
+) -> Robot:
+    base = LoopbackBase(clock=clock, start_pose=pose, v_max_m_s=2.0, omega_max_rad_s=10.0)
+    light = LoopbackLight(clock=clock, base=base, field=field, lux_per_unit=lux_per_unit)
+    robot = Robot(
+        robot_id=rid,
+        fleet="t",
+        params=p or params(),
+        base=base,
+        light=light,
+        bus=LocalBus(hub),
+        clock=clock,
+        lux_per_unit=lux_per_unit,
+        **kw,  # type: ignore[arg-type]
+    )
+    robot.open()
+    return robot
+
+
+@pytest.fixture
+def world() -> tuple[LocalHub, Clock]:
+    clock = Clock()
+    return LocalHub(clock=clock), clock
+
+
+def test_peers_are_fresh_by_local_time_and_dropped_when_stale(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    a = make(hub, clock, "a", (0.2, 0.2, 0.0), stale_after_s=0.5)
+    b = make(hub, clock, "b", (0.8, 0.8, 0.0), stale_after_s=0.5)
+    assert not b.peers_seen
+    a.tick()
+    assert set(b.fresh_peers()) == {"a"} and b.peers_seen
+    np.testing.assert_allclose(b.fresh_peers()["a"].position, [0.2, 0.2])
+    report = b.tick()
+    assert set(report.peers) == {"a"} and report.result.neighbours == ["a"]
+    clock.t = 0.6  # a said nothing for 0.6 s of *local* time: gone, whatever its stamps say
+    assert b.fresh_peers() == {}
+    assert b.peers_seen
+    a.close(), b.close()
+
+
+def test_cell_is_the_bisector_half(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    a = make(hub, clock, "a", (0.25, 0.5, 0.0))
+    b = make(hub, clock, "b", (0.75, 0.5, 0.0))
+    a.tick()
+    cell = b.tick().result.cell
+    xs = np.asarray(cell)[:, 0]
+    assert xs.min() == pytest.approx(0.5) and xs.max() == pytest.approx(1.0)
+    a.close(), b.close()
+
+
+def test_liveliness_loss_drops_peer_and_restart_is_accepted(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    a = make(hub, clock, "a", (0.2, 0.2, 0.0))
+    b = make(hub, clock, "b", (0.8, 0.8, 0.0))
+    for k in range(5):
+        clock.t = 0.1 * k
+        a.tick()
+    assert "a" in b.fresh_peers()
+    a.close()  # its token vanishes
+    assert b.fresh_peers() == {}
+    a2 = make(hub, clock, "a", (0.3, 0.3, 0.0))  # restarted daemon: seq starts again at 1
+    a2.tick()
+    assert a2.seq == 1 and "a" in b.fresh_peers()
+    assert b.validator.rejected["seq"] == 0
+    a2.close(), b.close()
+
+
+def test_foreign_fingerprint_is_ignored_and_counted(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    a = make(hub, clock, "a", (0.2, 0.2, 0.0), p=params(k=2.0))
+    b = make(hub, clock, "b", (0.8, 0.8, 0.0))
+    a.tick()
+    assert b.fresh_peers() == {}
+    assert b.validator.rejected["fingerprint"] == 1
+    assert b.validator.foreign == {"a": a.fingerprint}
+    a.close(), b.close()
+
+
+def test_garbage_on_the_bus_is_counted_never_raised(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    b = make(hub, clock, "b", (0.8, 0.8, 0.0))
+    rogue = LocalBus(hub)
+    rogue.open()
+    rogue.put(state_key("t", "x"), b"\x00garbage")
+    rogue.put(state_key("t", "x"), b'{"schema": "adacov/state/1", "fleet": "t"}')
+    report = b.tick()
+    assert report.peers == {}
+    assert b.validator.rejected == {"json": 1, "type": 1}
+    assert report.msg.rejected == {"json": 1, "type": 1}  # reported to the fleet
+    rogue.close(), b.close()
+
+
+def test_published_state_matches_the_tick(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    b = make(hub, clock, "b", (0.3, 0.6, 0.5), lux_per_unit=200.0)
+    got: list = []
+    listener = LocalBus(hub)
+    listener.open()
+    listener.subscribe("adacov/t/state/*", lambda k, p: got.append((k, p)))
+    report = b.tick(loop_stats={"period_p50_ms": 100.0})
+    validator = StateValidator("t", 64, (0, 0, 1, 1), 0.1, b.fingerprint)
+    msg = validator.validate(*got[0])
+    # the estimate travels with 12 significant digits, everything else exactly
+    assert msg is not None and dataclasses.replace(msg, a_hat=report.msg.a_hat) == report.msg
+    assert msg.pose == pytest.approx((0.3, 0.6, 0.5))
+    np.testing.assert_allclose(msg.a_hat, report.result.state.a_hat, rtol=5e-12, atol=0)
+    assert msg.phi_meas == pytest.approx(field(0.3, 0.6, 0.0))  # lux / lux_per_unit
+    assert msg.velocity == (report.result.steering.u, report.result.steering.omega)
+    assert msg.loop == {"period_p50_ms": 100.0} and msg.battery_v == 13.0
+    assert b.base.command == pytest.approx(msg.velocity)
+    listener.close(), b.close()
+
+
+def test_no_drive_stops_the_base(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    b = make(hub, clock, "b", (0.3, 0.6, 0.0))
+    b.tick()
+    assert b.base.command != (0.0, 0.0)
+    report = b.tick(drive=False, mode="paused")
+    assert b.base.command == (0.0, 0.0)
+    assert report.msg.velocity == (0.0, 0.0) and report.msg.mode == "paused"
+    b.close()
+
+
+def test_stale_odometry_faults_and_stops(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    b = make(hub, clock, "b", (0.3, 0.6, 0.0))
+    b.tick()
+    b.base.freeze()
+    clock.t = 0.6
+    with pytest.raises(RobotFault) as err:
+        b.tick()
+    assert err.value.reason == "odometry"
+    assert b.base.command == (0.0, 0.0)
+    b.close()
+
+
+def test_stale_light_faults_and_stops(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    b = make(hub, clock, "b", (0.3, 0.6, 0.0), stale_after_s=0.5)
+    b.tick()
+    b.light.freeze()
+    clock.t = 0.3
+    b.tick()  # 0.3 s old: still usable
+    clock.t = 0.7
+    with pytest.raises(RobotFault) as err:
+        b.tick()
+    assert err.value.reason == "light" and isinstance(err.value, RuntimeError)
+    assert b.base.command == (0.0, 0.0)
+    b.close()
+
+
+def test_reading_age_limit_is_separate_from_peer_freshness(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    a = make(hub, clock, "a", (0.7, 0.7, 0.0))
+    b = make(hub, clock, "b", (0.3, 0.6, 0.0), stale_after_s=1.0, reading_max_age_s=0.3)
+    a.tick()
+    b.tick()
+    b.light.freeze()
+    clock.t = 0.5  # a's state is 0.5 s old: a fresh peer; b's light reading too: too old
+    assert set(b.fresh_peers()) == {"a"}
+    with pytest.raises(RobotFault) as err:
+        b.tick()
+    assert err.value.reason == "light" and b.base.command == (0.0, 0.0)
+    a.close(), b.close()
+
+
+def test_exception_in_the_tick_stops_the_base(world, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    b = make(hub, clock, "b", (0.3, 0.6, 0.0))
+    b.tick()
+    assert b.base.command != (0.0, 0.0)
+
+    def broken(*args: object) -> None:
+        raise ZeroDivisionError("boom")
+
+    monkeypatch.setattr("adacov.runtime.robot.coverage_tick", broken)
+    with pytest.raises(ZeroDivisionError):
+        b.tick()
+    assert b.base.command == (0.0, 0.0)
+    b.close()
+
+
+def test_odometry_origin_is_composed(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    b = make(hub, clock, "b", (0.1, 0.0, 0.0), odom_origin=(0.5, 0.2, math.pi / 2))
+    report = b.tick()
+    assert report.pose == pytest.approx((0.5, 0.3, math.pi / 2))
+    b.close()
+
+
+def test_lone_robot_drives_to_its_centroid(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    b = make(hub, clock, "b", (0.1, 0.9, -2.0))
+    for k in range(300):
+        clock.t = 0.1 * k
+        report = b.tick()
+    steer = report.result.steering
+    assert steer.parked and steer.rho < 2 * b.params.rho_min
+    centroid = report.result.integrals.centroid
+    assert np.hypot(*(np.array(report.pose[:2]) - centroid)) < 2 * b.params.rho_min
+    b.close()
+    b.close()  # idempotent
+
+
+def test_deferred_peers_wait_for_receive_and_a_dead_peers_queued_state_stays_dead(
+    world,  # type: ignore[no-untyped-def]
+) -> None:
+    hub, clock = world
+    a = make(hub, clock, "a", (0.2, 0.2, 0.0))
+    b = make(hub, clock, "b", (0.8, 0.8, 0.0), deferred=True)
+    a.tick()
+    assert b.fresh_peers() == {}  # queued on the bus, not yet handled
+    assert b.receive() == 1 and set(b.fresh_peers()) == {"a"}
+    # a publishes once more, then its daemon dies (token gone) before b's next tick: the
+    # queued state is valid but must not bring a back (it would linger until stale)
+    a.tick()
+    a.close()
+    assert "a" not in b.fresh_peers()
+    assert b.receive() == 1 and b.fresh_peers() == {} and b.dropped_gone == 1
+    # a restarts (a new token, seq from 1 again): accepted again
+    a2 = make(hub, clock, "a", (0.2, 0.2, 0.0))
+    a2.tick()
+    assert b.receive() == 1 and set(b.fresh_peers()) == {"a"}
+    assert sum(b.validator.rejected.values()) == 0

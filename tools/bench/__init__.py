@@ -1,0 +1,1 @@
+"""``adacov bench``: measured numbers (tick cost, accuracy, ARCOS parser and client, fleet)."""

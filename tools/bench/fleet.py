@@ -1,0 +1,226 @@
+"""``adacov bench fleet``: N loopback daemons as real processes on 127.0.0.1, measured from outside.
+
+Per fleet size:
+- period error p99 over every tick of every daemon in the window (each state carries its tick's
+  own period), and each daemon's own p99 over its last 100 ticks (the worst daemon's is an
+  extreme of 20: one stall of the machine decides it);
+- state latency p99: arrival wall time minus the sender's stamp (one machine, one clock), with
+  arrivals stamped on zenoh's receiving thread, where a daemon's ring receives them, and also
+  by a Python callback thread (one more thread wake-up);
+- CPU and RSS per daemon (from /proc), estop latency (command put to the first state showing
+  estop with zero velocity) and the SIGTERM-to-exit time;
+- how long the machine itself stalls: a process that only sleeps 1 ms at a time (a virtual
+  machine's vCPUs pause now and then); no daemon can be on time while that process is late.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from adacov.runtime.loop import percentile
+
+SIZES = (4, 20)
+TICKS_PER_S = os.sysconf("SC_CLK_TCK")
+PAGE = os.sysconf("SC_PAGE_SIZE")
+
+
+def cpu_s(pid: int) -> float:
+    """utime + stime of a process, seconds (fields 14 and 15 of /proc/PID/stat)."""
+    text = Path(f"/proc/{pid}/stat").read_text()
+    fields = text.rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICKS_PER_S
+
+
+def rss_mb(pid: int) -> float:
+    pages = int(Path(f"/proc/{pid}/statm").read_text().split()[1])
+    return pages * PAGE / 1e6
+
+
+#: a process that only sleeps 1 ms at a time for argv[1] seconds and prints how late it woke
+_PROBE = """
+import json, sys, time
+step, end, late = 0.001, time.monotonic() + float(sys.argv[1]), []
+last = time.monotonic()
+while last < end:
+    time.sleep(step)
+    now = time.monotonic()
+    late.append(1000 * (now - last - step))
+    last = now
+print(json.dumps(late))
+"""
+
+
+class StallProbe:
+    """Runs ``_PROBE`` in its own process (no GIL shared with the observer) over the window."""
+
+    def __init__(self, window_s: float) -> None:
+        self.window_s = window_s
+        self.late_ms: list[float] = []
+        self._proc: subprocess.Popen[str] | None = None
+
+    def __enter__(self) -> StallProbe:
+        cmd = [sys.executable, "-c", _PROBE, repr(self.window_s)]
+        self._proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        assert self._proc is not None
+        out, _ = self._proc.communicate(timeout=self.window_s + 30)
+        self.late_ms = json.loads(out) if self._proc.returncode == 0 and out else []
+
+
+def pooled_loop_stats(states: list[Any], period_s: float) -> dict[str, float]:
+    """Period error and lateness p99 over every tick in ``states`` (one per (robot, seq))."""
+    ticks = {(m.robot, m.seq): m.loop for m in states if "period_ms" in m.loop}
+    errs = [abs(lp["period_ms"] - 1000 * period_s) for lp in ticks.values() if lp["period_ms"]]
+    late = [lp["late_ms"] for lp in ticks.values()]
+    return {
+        "period_err_p99_ms": percentile(errs, 99),
+        "period_err_max_ms": max(errs, default=float("nan")),
+        "late_p99_ms": percentile(late, 99),
+        "ticks_pooled": float(len(errs)),
+    }
+
+
+def measure(n: int, window_s: float, workdir: Path) -> dict[str, float]:
+    from adacov.runtime.commands import CommandMsg, encode_command
+    from adacov.runtime.messages import cmd_key, state_expr
+    from adacov.tools.demo.fleet import (
+        LAB_M,
+        Processes,
+        daemon_cmd,
+        free_ports,
+        observer_bus,
+        seeded_fleet,
+    )
+    from adacov.tools.ops.observer import Observer
+
+    seed = free_ports(1)[0]
+    config, ids = seeded_fleet(workdir / f"n{n}", seed, n, fleet=f"bench{n}", switch_at_s=None)
+    procs = Processes(workdir / f"n{n}" / "logs")
+    out: dict[str, float] = {}
+    with Observer(observer_bus(seed), f"bench{n}", LAB_M) as obs:
+        try:
+            for r in ids:
+                procs.start(r, daemon_cmd(config, r))
+            ready = obs.wait_for(
+                lambda s: len(s) == n and all(m.peers == n - 1 for m in s.values()), 30.0 + 3.0 * n
+            )
+            out["startup_ok"] = float(ready is not None)
+            # the loops' statistics cover their last 100 ticks: let start-up (20 interpreters
+            # importing numpy and zenoh on 2 cores) leave the window first
+            time.sleep(11.0)
+            pids = {r: procs.procs[r].pid for r in ids}
+            # arrival times stamped on zenoh's receiving thread: where a daemon's ring gets them
+            arrivals: list[tuple[float, bytes]] = []
+            arrival_sub = obs.bus.subscribe(
+                state_expr(f"bench{n}"),
+                lambda key, payload: arrivals.append((time.time(), payload)),
+                network_thread=True,
+            )
+            with StallProbe(window_s) as probe:
+                cpu0, t0 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
+                time.sleep(window_s)
+                cpu1, t1 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
+            out["machine_stall_p99_ms"] = percentile(probe.late_ms, 99)
+            out["machine_stall_max_ms"] = max(probe.late_ms, default=float("nan"))
+            out["cpu_pct_mean"] = 100 * sum(cpu1[r] - cpu0[r] for r in ids) / n / (t1 - t0)
+            out["cpu_pct_max"] = max(100 * (cpu1[r] - cpu0[r]) / (t1 - t0) for r in ids)
+            out["rss_mb_max"] = max(rss_mb(p) for p in pids.values())
+            arrival_sub.undeclare()
+            window = [(w, m) for t, w, m in obs.since(t0) if t <= t1]
+            w0, w1 = window[0][0] if window else 0.0, window[-1][0] if window else 0.0
+            latencies = [
+                1000 * (w - json.loads(p)["stamp"]) for w, p in list(arrivals) if w0 <= w <= w1
+            ]
+            out["latency_p50_ms"] = percentile(latencies, 50)
+            out["latency_p99_ms"] = percentile(latencies, 99)
+            # the same states as seen by a Python callback thread (one more thread wake-up)
+            at_thread = [1000 * (w - m.stamp) for w, m in window]
+            out["latency_callback_thread_p99_ms"] = percentile(at_thread, 99)
+            out.update(pooled_loop_stats([m for _, m in window], 0.1))
+            last = obs.fresh()
+            errs = [m.loop.get("period_err_p99_ms", float("nan")) for m in last.values()]
+            out["period_err_p99_ms_max"] = max(errs) if errs else float("nan")
+            out["period_err_p99_ms_median"] = percentile(errs, 50)
+            out["load_avg_1min"] = os.getloadavg()[0]  # other work on the machine skews timing
+            out["rate_hz_min"] = min(m.loop.get("rate_hz", 0.0) for m in last.values())
+            out["missed_total"] = sum(m.loop.get("missed", 0.0) for m in last.values())
+            out["states_per_s"] = len(window) / (t1 - t0)
+            t_cmd = time.monotonic()
+            cmd = CommandMsg("estop", None, sender="bench", stamp=time.time())
+            obs.bus.put(cmd_key(f"bench{n}"), encode_command(f"bench{n}", cmd), kind="cmd")
+            stopped = obs.wait_for(
+                lambda s: all(m.mode == "estop" and m.velocity == (0.0, 0.0) for m in s.values()),
+                5.0,
+                max_age_s=0.3,
+            )
+            first: dict[str, float] = {}
+            for t, _, m in obs.since(t_cmd):
+                if m.mode == "estop" and m.velocity == (0.0, 0.0):
+                    first.setdefault(m.robot, t - t_cmd)
+            out["estop_ms_max"] = 1000 * max(first.values()) if stopped and first else float("nan")
+        finally:
+            out["sigterm_exit_s_max"] = _stop_timed(procs, ids)
+    return out
+
+
+def _stop_timed(procs: Any, ids: list[str]) -> float:
+    """SIGTERM to one daemon at a time; the worst time from the signal to its exit."""
+    worst = 0.0
+    for r in ids:
+        t0 = time.monotonic()
+        procs.signal(r, signal.SIGTERM)
+        code = procs.wait(r, 10.0)
+        worst = max(worst, time.monotonic() - t0 if code == 0 else float("inf"))
+    procs.stop_all(timeout_s=1.0)
+    return worst
+
+
+#: the table: (label, key of measure()'s result, unit, target)
+ROWS = (
+    ("period error p99 (all ticks)", "period_err_p99_ms", "ms", "<= 10"),
+    ("period error max (all ticks)", "period_err_max_ms", "ms", ""),
+    ("lateness p99 (all ticks)", "late_p99_ms", "ms", ""),
+    ("period error p99 (worst daemon's 100 ticks)", "period_err_p99_ms_max", "ms", ""),
+    ("period error p99 (median daemon's 100 ticks)", "period_err_p99_ms_median", "ms", ""),
+    ("loop rate (slowest daemon)", "rate_hz_min", "Hz", "10"),
+    ("state latency p99 (arrival)", "latency_p99_ms", "ms", "<= 5"),
+    ("state latency p99 (Python callback thread)", "latency_callback_thread_p99_ms", "ms", ""),
+    ("CPU per daemon (mean)", "cpu_pct_mean", "% core", ""),
+    ("RSS per daemon (max)", "rss_mb_max", "MB", "<= 120"),
+    ("estop to stopped state (worst)", "estop_ms_max", "ms", "<= 200"),
+    ("SIGTERM to exit (worst)", "sigterm_exit_s_max", "s", "<= 1"),
+    ("machine load average during the run", "load_avg_1min", "", ""),
+    ("stall p99 of a 1 ms sleeper", "machine_stall_p99_ms", "ms", ""),
+    ("stall max of a 1 ms sleeper", "machine_stall_max_ms", "ms", ""),
+)
+
+
+def run(quick: bool) -> dict[str, Any]:
+    window_s = 3.0 if quick else 30.0
+    rows: list[tuple[str, float, str, str]] = []
+    results: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory(prefix="adacov-bench-fleet-") as tmp:
+        for n in SIZES:
+            r = measure(n, window_s, Path(tmp))
+            results[str(n)] = r
+            rows += [
+                (f"fleet {n}: {label}", r[key], unit, target) for label, key, unit, target in ROWS
+            ]
+    return {"rows": rows, "json": {"window_s": window_s, "fleets": results}}
+
+
+if __name__ == "__main__":
+    res = run(quick="--quick" in sys.argv)
+    for name, value, unit, target in res["rows"]:
+        print(f"{name:48s} {value:10.2f} {unit:7s} {target}")
+    print(json.dumps(res["json"], indent=2))

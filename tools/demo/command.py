@@ -1,0 +1,139 @@
+"""``adacov demo``: a router and N loopback daemons on 127.0.0.1, the lab scenario in one minute.
+
+The lab of section V compressed in time: the light moves from (1.2, 1.6) to (3.5, 5.0) at half the
+run (30 s of 60 s instead of 108 s of 200 s), and the speed limits are raised (0.8 m/s,
+2.5 rad/s instead of a P3-AT's 0.4 m/s, 1.5 rad/s) so the fleet settles before and after the
+switch. Shows a live table, then writes DIR/summary.json (the fields of ``adacov sim``), the
+trace and the plots. Ctrl-C stops every robot (SIGTERM to each daemon) and still writes them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+#: time compression of the lab scenario (documented in the module docstring and the README)
+DEMO_V_MAX_M_S = 0.8
+DEMO_OMEGA_MAX_RAD_S = 2.5
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robots", type=int, default=4, help="number of daemons (default 4)")
+    parser.add_argument("--duration", type=float, default=60.0, help="seconds (default 60)")
+    parser.add_argument(
+        "--switch-at", type=float, default=None, help="light switch time, s (default duration/2)"
+    )
+    parser.add_argument("--out", type=Path, default=None, help="default runs/demo-<timestamp>")
+    parser.add_argument("--no-tui", action="store_true", help="print a line every 5 s instead")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+
+
+def run(args: argparse.Namespace) -> int:
+    from adacov.tools.demo.fleet import Processes
+
+    if args.robots < 1 or not args.duration > 0:
+        print("config error: --robots must be >= 1 and --duration > 0")
+        return 2
+    switch_at = args.duration / 2 if args.switch_at is None else args.switch_at
+    out = args.out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    procs = Processes(out / "logs")
+    try:
+        return _run(args, out, switch_at, procs, stop)
+    finally:
+        codes = procs.stop_all(timeout_s=5.0)
+        bad = {n: c for n, c in codes.items() if c != 0}
+        if bad:
+            print(f"processes that did not exit 0: {bad} (logs in {out / 'logs'})")
+
+
+def _run(args: argparse.Namespace, out: Path, switch_at: float, procs: Any, stop: Any) -> int:
+    from adacov.runtime.daemon_config import load_daemon_config
+    from adacov.runtime.zenoh_bus import BusSettings, ZenohBus
+    from adacov.tools.demo import fleet as df
+    from adacov.tools.demo.view import DemoView
+    from adacov.tools.ops.observer import Observer
+
+    ports = df.free_ports(args.robots + 1)
+    router = df.endpoint(ports[0])
+    cfg = df.fleet_config(
+        n=args.robots,
+        ports=ports[1:],
+        seeds=[router],
+        fleet="demo",
+        switch_at_s=switch_at,
+        v_max_m_s=DEMO_V_MAX_M_S,
+        omega_max_rad_s=DEMO_OMEGA_MAX_RAD_S,
+    )
+    config = df.write_config(out / "fleet.yaml", cfg)
+    ids = list(cfg["robots"])
+    daemon_cfg = load_daemon_config(config, ids[0])  # validates the generated file once
+    procs.start("router", df.adacov_cmd("router", "--listen", router))
+    if not _wait_for_line(procs, "router", "listening on", 20.0, stop):
+        print(f"the router did not start: see {out / 'logs' / 'router.log'}")
+        return 3
+    epoch = time.time()  # the light's time zero, shared by every daemon
+    t_epoch = time.monotonic()
+    for r in ids:
+        procs.start(r, df.daemon_cmd(config, r, epoch=epoch))
+    bus = ZenohBus(BusSettings(mode="client", connect=(router,)))
+    with Observer(bus, "demo", daemon_cfg.params.basis.m) as obs:
+        view = DemoView(obs, ids, t_epoch, args.duration, switch_at, procs)
+        view.run(stop, tui=not args.no_tui)
+        states = obs.since(t_epoch)
+        nan = obs.validator.rejected["nonfinite"]  # NaN or inf published by a daemon
+    wall_s = time.monotonic() - t_epoch
+    codes = procs.stop_all(timeout_s=5.0, names=ids)
+    from adacov.tools.demo.summary import write_results
+
+    rejected = fleet_rejected(states)
+    summary = write_results(
+        out, daemon_cfg, states, t_epoch, wall_s, rejected, nan, plots=not args.no_plots
+    )
+    print_summary(out, summary, codes)
+    return 0
+
+
+def fleet_rejected(states: list[tuple[float, float, Any]]) -> dict[str, int]:
+    """Sum over robots of the rejected-message counts in each one's last state."""
+    last: dict[str, Any] = {}
+    for _, _, msg in states:
+        last[msg.robot] = msg
+    total: dict[str, int] = {}
+    for msg in last.values():
+        for reason, count in msg.rejected.items():
+            total[reason] = total.get(reason, 0) + count
+    return total
+
+
+def print_summary(out: Path, summary: dict[str, Any] | None, codes: dict[str, int]) -> None:
+    clean = all(c == 0 for c in codes.values())
+    print(f"daemons stopped {'cleanly' if clean else f'with exit codes {codes}'}")
+    if summary is None:
+        return
+    ratio = summary["H_ratio"]
+    settle = ", ".join("never" if s is None else f"{s:.1f} s" for s in summary["settle_times_s"])
+    print(
+        f"{summary['robots']} robots, {summary['duration_s']:.1f} s: rho_bar "
+        f"{summary['rho_bar_final']:.3f} m, H/H_lloyd {ratio:.3f}, c_a {summary['c_a_final']:.2e}, "
+        f"prediction error {summary['prediction_error_final']:.2e}, settled after each switch in "
+        f"{settle or 'n/a'}"
+    )
+    print(f"wrote {out}/summary.json, trace.npz, *.png, logs/")
+
+
+def _wait_for_line(procs: Any, name: str, text: str, timeout_s: float, stop: Any) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not stop.is_set():
+        if text in procs.log_text(name):
+            return True
+        if procs.procs[name].poll() is not None:
+            return False
+        time.sleep(0.05)
+    return False

@@ -1,0 +1,179 @@
+"""A loopback fleet on 127.0.0.1 for the demo, the fleet benchmark and the integration tests.
+
+Writes a fleet file (configs/robots/loopback.yaml with free ports and a time-compressed light),
+launches ``adacov router`` and ``adacov daemon`` as child processes (exec, never a bare fork: the
+parent holds a zenoh session) and stops them with SIGTERM.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from contextlib import ExitStack
+from pathlib import Path
+from typing import IO, Any
+
+import yaml
+
+from adacov.runtime.config import CONFIG_DIR, load_yaml
+
+TEMPLATE = CONFIG_DIR / "robots" / "loopback.yaml"
+#: the paper's lab start poses (section V), then more robots on the same 0.5 m grid
+#: parameters of the lab basis (8 x 8)
+LAB_M = 64
+LAB_POSES = [(0.5, 0.5, 0.0), (1.0, 0.5, 0.0), (0.5, 1.0, 0.0), (1.0, 1.0, 0.0)]
+
+
+def start_poses(n: int) -> list[tuple[float, float, float]]:
+    extra = [(0.5 + 0.5 * (i % 8), 1.5 + 0.5 * (i // 8), 0.0) for i in range(max(0, n - 4))]
+    return (LAB_POSES + extra)[:n]
+
+
+def free_ports(n: int) -> list[int]:
+    """n distinct free TCP ports on 127.0.0.1 (all held until every one is chosen)."""
+    with ExitStack() as stack:
+        ports = []
+        for _ in range(n):
+            s = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_STREAM))
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+        return ports
+
+
+def endpoint(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+def fleet_config(
+    *,
+    n: int,
+    ports: Sequence[int],
+    seeds: Sequence[str],
+    fleet: str = "demo",
+    switch_at_s: float | None = 30.0,
+    v_max_m_s: float | None = None,
+    omega_max_rad_s: float | None = None,
+    daemon: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The loopback fleet file for ``n`` robots ``loop-1..n`` listening on ``ports``.
+
+    ``seeds``: endpoints every robot connects to (a router, or the observer's session); gossip
+    meshes the rest. ``switch_at_s`` moves the light's second source earlier (time compression);
+    the speed limits, when given, replace both the coverage limits and the loopback base's.
+    """
+    cfg = load_yaml(TEMPLATE)
+    cfg["fleet"] = fleet
+    if switch_at_s is not None:
+        sources = cfg["truth"]["sources"]
+        sources[1]["at"] = float(switch_at_s)
+    limits = cfg["coverage"]["limits"]
+    if v_max_m_s is not None:
+        limits["v_m_s"] = cfg["base"]["v_max_m_s"] = float(v_max_m_s)
+    if omega_max_rad_s is not None:
+        limits["omega_rad_s"] = cfg["base"]["omega_max_rad_s"] = float(omega_max_rad_s)
+    cfg["bus"] = {"mode": "peer", "connect": list(seeds), "lease_ms": 3000}
+    cfg["daemon"] = {**cfg.get("daemon", {}), **(daemon or {})}
+    cfg["robots"] = {
+        f"loop-{i + 1}": {
+            "base": {"start_pose": list(pose), "seed": i},
+            "bus": {"listen": [endpoint(ports[i])]},
+        }
+        for i, pose in enumerate(start_poses(n))
+    }
+    return cfg
+
+
+def seeded_fleet(
+    directory: Path, seed_port: int, n: int, *, fleet: str = "itest", **kwargs: Any
+) -> tuple[Path, list[str]]:
+    """Write a fleet file of ``n`` robots that all connect to one seed session on ``seed_port``
+    (an observer's or a router's); returns the file and the robot ids."""
+    cfg = fleet_config(n=n, ports=free_ports(n), seeds=[endpoint(seed_port)], fleet=fleet, **kwargs)
+    return write_config(directory / f"{fleet}.yaml", cfg), list(cfg["robots"])
+
+
+def observer_bus(port: int) -> Any:
+    """A peer session listening on ``port``: the seed every daemon of a local fleet connects to."""
+    from adacov.runtime.zenoh_bus import BusSettings, ZenohBus
+
+    return ZenohBus(BusSettings(mode="peer", listen=(endpoint(port),), lease_ms=3000))
+
+
+def write_config(path: Path, cfg: dict[str, Any]) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return path
+
+
+def adacov_cmd(*args: str) -> list[str]:
+    """``adacov ARGS`` with this interpreter (works in any venv, no PATH lookup)."""
+    return [sys.executable, "-m", "adacov.tools.cli", *args]
+
+
+def daemon_cmd(config: Path, robot: str, epoch: float | None = None) -> list[str]:
+    cmd = adacov_cmd("daemon", "--config", str(config), "--robot", robot)
+    return cmd + (["--epoch", repr(epoch)] if epoch is not None else [])
+
+
+class Processes:
+    """Child processes with their output in log files; ``stop_all`` is SIGTERM, wait, SIGKILL."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self._logs: dict[str, IO[bytes]] = {}
+
+    def start(self, name: str, cmd: list[str], env: dict[str, str] | None = None) -> Any:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        # a restart under the same name appends to its log; a first start begins a new one
+        mode = "ab" if name in self.procs else "wb"
+        if name in self._logs:
+            self._logs.pop(name).close()
+        log = open(self.log_dir / f"{name}.log", mode)  # noqa: SIM115 - closed in stop_all
+        full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
+        # a new process group: a terminal's Ctrl-C reaches only the parent, which then stops
+        # the children in order (SIGTERM) instead of every process racing on its own SIGINT
+        proc = subprocess.Popen(
+            cmd, stdout=log, stderr=subprocess.STDOUT, env=full_env, start_new_session=True
+        )
+        self.procs[name], self._logs[name] = proc, log
+        return proc
+
+    def log_text(self, name: str) -> str:
+        path = self.log_dir / f"{name}.log"
+        return path.read_text(errors="replace") if path.exists() else ""
+
+    def signal(self, name: str, sig: int) -> None:
+        proc = self.procs[name]
+        if proc.poll() is None:
+            proc.send_signal(sig)
+
+    def wait(self, name: str, timeout_s: float) -> int | None:
+        try:
+            return self.procs[name].wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop_all(self, timeout_s: float = 5.0, names: Sequence[str] | None = None) -> dict:
+        """SIGTERM to each (routers last), wait up to ``timeout_s``; returns exit codes."""
+        chosen = list(names or self.procs)
+        order = sorted(chosen, key=lambda n: n.startswith("router"))
+        for name in order:
+            self.signal(name, signal.SIGTERM)
+        deadline = time.monotonic() + timeout_s
+        codes = {}
+        for name in order:
+            code = self.wait(name, max(0.0, deadline - time.monotonic()))
+            if code is None:
+                self.procs[name].kill()
+                code = self.procs[name].wait()
+            codes[name] = code
+            log = self._logs.pop(name, None)
+            if log is not None:
+                log.close()
+        return codes

@@ -1,0 +1,145 @@
+"""The demo's results: a RunTrace from the received states, the summary of ``adacov sim``, plots.
+
+The summary is computed by the simulator's own code (``sim.trace.Recorder.finish``) fed with
+the trace resampled from the states the demo received, so both commands report the same fields
+computed the same way. Time zero is the daemons' shared epoch (the light's time zero).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from adacov.tools.sim.trace import Recorder, RunTrace
+
+#: the coverage cost H (a full Voronoi partition) every this many samples of the trace
+H_EVERY = 10
+
+
+class TraceRecorder(Recorder):
+    """A Recorder whose tick-by-tick arrays come from a RunTrace instead of a simulation."""
+
+    def __init__(self, trace: RunTrace, scen: Any, rejected: dict[str, int]) -> None:
+        # Recorder sums the robots' validator counts: the fleet total rides on the first one
+        holders = [
+            SimpleNamespace(
+                robot_id=r, validator=SimpleNamespace(rejected=Counter(rejected if i == 0 else {}))
+            )
+            for i, r in enumerate(trace.robot_ids)
+        ]
+        super().__init__(scen, SimpleNamespace(robots=holders), len(trace.t))
+        self.t = trace.t
+        self.pos, self.head = trace.positions, trace.headings
+        if trace.centroids is not None:
+            self.cen = trace.centroids
+        self.rho, self.alpha, self.theta = trace.rho, trace.alpha, trace.theta
+        self.pred, self.a_hat = trace.pred_error, trace.a_hat
+        self.c_a, self.rho_bar, self.H = trace.c_a, trace.rho_bar, trace.H
+        self._last_a_hats = trace.a_hat[-1].astype(float)
+
+
+def build_trace(
+    cfg: Any, truth: Any, states: list[tuple[float, float, Any]], t_epoch: float
+) -> Any:
+    """Resample (receive time, wall time, StateMsg) onto the control period, t = 0 at the epoch."""
+    from adacov.runtime.coverage import metrics
+
+    recv = [(t - t_epoch, msg) for t, _, msg in states]
+    offset = min(t for t, _ in recv)
+    params = cfg.params
+    trace = RunTrace.from_states(
+        recv,
+        region=params.region.vertices,
+        means=params.basis.means,
+        sigma2=params.basis.sigma2,
+        switch_times=[ts - offset for ts in truth.switch_times],  # from_states starts at 0
+        true_a=truth.values,
+        period_s=params.dt,
+        meta={"scenario": "lab-demo", "fleet": cfg.fleet, "time_zero": "epoch"},
+    )
+    trace.t = trace.t + offset
+    trace.switch_times = list(truth.switch_times)
+    for i in range(0, len(trace.t), H_EVERY):
+        pos = trace.positions[i]
+        if np.isfinite(pos).all():
+            a = truth.a(float(trace.t[i]))
+            trace.H[i] = metrics.coverage_cost(params.region, pos, params.basis, a)
+    return trace
+
+
+def _complete_rows(trace: RunTrace) -> RunTrace:
+    """The trace from the first sample at which every robot had reported (no NaN rows)."""
+    ok = np.asarray(np.isfinite(trace.positions).all(axis=(1, 2)))
+    first = int(np.argmax(ok)) if ok.any() else ok.size - 1
+    keep = slice(first, None)
+    return RunTrace(
+        **{
+            k: getattr(trace, k)[keep]
+            for k in ("t", "positions", "headings", "rho", "alpha", "theta", "pred_error")
+        },
+        a_hat=trace.a_hat[keep],
+        c_a=trace.c_a[keep],
+        H=trace.H[keep],
+        rho_bar=trace.rho_bar[keep],
+        switch_times=trace.switch_times,
+        region=trace.region,
+        means=trace.means,
+        sigma2=trace.sigma2,
+        true_a=trace.true_a,
+        robot_ids=trace.robot_ids,
+        centroids=None if trace.centroids is None else trace.centroids[keep],
+        meta=trace.meta,
+    )
+
+
+def summarize(
+    cfg: Any, truth: Any, trace: RunTrace, wall_s: float, rejected: dict[str, int], nan: int
+) -> dict[str, Any]:
+    scen = SimpleNamespace(name="lab-demo", params=cfg.params, truth=truth, H_every=H_EVERY)
+    rec = TraceRecorder(_complete_rows(trace), scen, rejected)
+    _, summary = rec.finish(seed=0, wall_s=wall_s)
+    summary["robots"] = trace.n
+    summary["robot_ticks"] = summary["ticks"] * trace.n
+    summary["duration_s"] = float(trace.t[-1]) if len(trace.t) else 0.0
+    summary["realtime_factor"] = summary["duration_s"] / wall_s if wall_s > 0 else math.nan
+    summary["nan_count"] = nan
+    summary["robot_ids"] = trace.robot_ids
+    return summary
+
+
+def write_results(
+    out: Path,
+    cfg: Any,
+    states: list[tuple[float, float, Any]],
+    t_epoch: float,
+    wall_s: float,
+    rejected: dict[str, int],
+    nan: int,
+    *,
+    plots: bool = True,
+) -> dict[str, Any] | None:
+    """Write DIR/trace.npz, DIR/summary.json and the PNGs; returns the summary (None: no data)."""
+    from adacov.runtime.truth import TrueDensity
+
+    if not states:
+        print("no state message was received: nothing to summarise")
+        return None
+    truth = TrueDensity.from_config(cfg.truth, cfg.params.basis, "truth")
+    trace = build_trace(cfg, truth, states, t_epoch)
+    summary = summarize(cfg, truth, trace, wall_s, rejected, nan)
+    out.mkdir(parents=True, exist_ok=True)
+    trace.save(out)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if plots:
+        from adacov.tools.plots.figures import plot_cost, plot_fig3, plot_map
+
+        plot_fig3(trace, out / "fig3.png")
+        plot_cost(trace, out / "cost.png")
+        plot_map(trace, out / "map.png", truth_a=truth.a(float(trace.t[-1])))
+    return summary

@@ -1,0 +1,122 @@
+"""``adacov arcos-emulator``: a fake P3-AT speaking ARCOS on a pseudo-terminal or a TCP port.
+
+``--pty`` prints the slave path (one line on stdout, flushed) for the client's ``port:``;
+``--tcp 127.0.0.1:8101`` prints the pyserial URL. SIGTERM or Ctrl-C stops it cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from types import FrameType
+
+
+def _host_port(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}")
+    return host or "127.0.0.1", int(port)
+
+
+def _rate(text: str) -> float:
+    value = float(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a rate is between 0 and 1, got {text}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal")
+    where.add_argument(
+        "--tcp", type=_host_port, metavar="HOST:PORT", help="serve on TCP, e.g. 127.0.0.1:8101"
+    )
+    parser.add_argument(
+        "--link",
+        metavar="PATH",
+        help="with --pty: make PATH a symlink to the slave (a stable name)",
+    )
+    parser.add_argument("--name", default="adacov-emu", help="robot name in the SYNC2 reply")
+    parser.add_argument(
+        "--subclass", default="p3at-sh", choices=("p3at-sh", "p3at"), help="robot subclass"
+    )
+    parser.add_argument("--drop", type=_rate, default=0.0, metavar="R", help="drop rate (0-1)")
+    parser.add_argument(
+        "--corrupt", type=_rate, default=0.0, metavar="R", help="corrupt rate of outgoing packets"
+    )
+    parser.add_argument("--delay", type=float, default=0.0, metavar="S", help="added latency, s")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the fault injector")
+    parser.add_argument("--sonar", action="store_true", help="sonar on at OPEN (16 × 5000 mm)")
+    parser.add_argument("--battery", type=float, default=13.0, metavar="V", help="battery volts")
+    parser.add_argument(
+        "--stats", type=float, default=0.0, metavar="S", help="print counters to stderr every S s"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from adacov.drivers.arcos.emulator import PtyServer, TcpServer
+
+    if args.delay < 0:
+        print("arcos-emulator: --delay must be >= 0", file=sys.stderr)
+        return 2
+    kwargs = dict(
+        name=args.name,
+        subclass=args.subclass,
+        drop_rate=args.drop,
+        corrupt_rate=args.corrupt,
+        delay_s=args.delay,
+        seed=args.seed,
+        sonar=args.sonar,
+        battery_v=args.battery,
+    )
+    # handlers first: a client may signal us as soon as the path or URL is printed
+    done = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        done.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    server: PtyServer | TcpServer
+    try:
+        server = PtyServer(**kwargs) if args.pty else TcpServer(*args.tcp, **kwargs)
+        server.start()
+    except OSError as exc:
+        print(f"arcos-emulator: cannot serve: {exc}", file=sys.stderr)
+        return 1
+    if isinstance(server, PtyServer):
+        if args.link:
+            try:
+                _link(server.path, Path(args.link))
+            except OSError as exc:
+                server.stop()
+                print(f"arcos-emulator: cannot link {args.link}: {exc}", file=sys.stderr)
+                return 1
+        print(server.path, flush=True)
+    else:
+        print(server.url, flush=True)
+    try:
+        while not done.wait(args.stats or 1.0):
+            if args.stats:
+                with server.lock:
+                    stats = dict(server.emulator.stats, state=server.emulator.state)
+                print(json.dumps({"t": round(time.monotonic(), 3), **stats}), file=sys.stderr)
+    finally:
+        server.stop()
+        if args.pty and args.link and Path(args.link).is_symlink():
+            Path(args.link).unlink()
+    return 0
+
+
+def _link(target: str, link: Path) -> None:
+    """Point ``link`` at the pty; an old symlink is replaced, anything else is left alone."""
+    if link.is_symlink():
+        link.unlink()
+    elif link.exists():
+        raise OSError(f"{link} exists and is not a symlink")
+    link.symlink_to(target)

@@ -1,0 +1,145 @@
+"""``adacov sim SCENARIO``: N Robot objects over one LocalHub, lock-step on one simulated clock.
+
+Each step ticks every robot (the real per-robot code: loopback drivers, LocalBus, messages,
+coverage tick), records the fleet, then advances time by dt. Writes DIR/summary.json, a
+RunTrace (trace.npz) and PNG plots. SCENARIO is a name under configs/scenarios/ or a YAML path.
+The coverage cost H (a full Voronoi partition) is recorded every ``record.H_every_ticks`` ticks
+(default 10, i.e. 1 Hz) and on the last tick; the other trace series are recorded every tick.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from adacov.runtime.config import (
+    parse_or_exit,
+)
+from adacov.tools.sim.scenario import Scenario, build_fleet, load_scenario
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "scenario", help="name under configs/scenarios/ (paper, bimodal, lab) or path"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="initial poses and noise (default 0)")
+    parser.add_argument(
+        "--out", default=None, help="output folder (default runs/<scenario>-<seed>)"
+    )
+    parser.add_argument("--robots", type=int, default=None, help="override the number of robots")
+    parser.add_argument("--duration", type=float, default=None, help="override duration [s]")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        choices=(1, 2),
+        default=None,
+        help="processes to split the fleet over (default: 2 for 8+ robots on 2+ cores)",
+    )
+
+
+def default_workers(scen: Scenario, seed: int) -> int:
+    """2 (one process per core) for fleets of 8 or more on a machine with 2 or more cores."""
+    import os
+
+    n = len(scen.start_poses(seed))
+    return 2 if n >= 8 and (os.cpu_count() or 1) >= 2 else 1
+
+
+def simulate(
+    scen: Scenario,
+    seed: int,
+    *,
+    progress: Callable[[int, int], None] | None = None,
+    workers: int | None = None,
+) -> tuple[Any, dict[str, Any]]:
+    """Run the scenario; returns (RunTrace, summary dict).
+
+    Within a step robots tick in order; with zero bus latency robot i sees the states robots
+    0..i-1 published this step and the others' from the step before, as in an unsynchronised
+    fleet. With ``workers`` = 2 (default: ``default_workers``) the fleet is split over two
+    processes (``sim.split``): a robot then sees the states of the robots before it in its own
+    process this step and every other one from the step before. ``wall_s`` and ``cpu_s`` (of
+    every process) cover the stepping loop only (not Lloyd, not the plots).
+    """
+    from adacov.tools.sim.trace import Recorder
+
+    workers = default_workers(scen, seed) if workers is None else workers
+    if workers not in (1, 2):
+        raise ValueError(f"workers must be 1 or 2, got {workers}")
+    if len(scen.start_poses(seed)) < 2:
+        workers = 1  # one robot cannot be split
+    if workers == 2:
+        from adacov.tools.sim.split import simulate_split
+
+        def recorder_for(fleet: Any, ticks: int) -> Recorder:
+            return Recorder(scen, fleet, ticks)
+
+        rec, wall_s, cpu_s = simulate_split(scen, seed, recorder_for, progress)
+        trace, summary = rec.finish(seed, wall_s, cpu_s)
+        summary["workers"] = 2
+        return trace, summary
+    fleet = build_fleet(scen, seed)
+    dt = scen.params.dt
+    ticks = int(round(scen.duration_s / dt))
+    rec = Recorder(scen, fleet, ticks)
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    try:
+        for k in range(ticks):
+            fleet.clock.t = k * dt
+            fleet.hub.pump()
+            reports = [robot.tick() for robot in fleet.robots]
+            rec.record(k, reports)
+            if progress is not None and (k % 10 == 9 or k == ticks - 1):
+                progress(k + 1, ticks)
+    finally:
+        for robot in fleet.robots:
+            robot.close()
+    wall_s, cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0
+    trace, summary = rec.finish(seed, wall_s, cpu_s)
+    summary["workers"] = 1
+    return trace, summary
+
+
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    scen = parse_or_exit(
+        lambda: load_scenario(args.scenario, robots=args.robots, duration_s=args.duration)
+    )
+    out = Path(args.out or f"runs/{scen.name}-{args.seed}")
+    console = Console(stderr=True)
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[t]}"))
+    with Progress(*columns, TimeRemainingColumn(), console=console, transient=True) as bar:
+        task = bar.add_task(f"sim {scen.name}", total=1, t="")
+
+        def show(k: int, total: int) -> None:
+            t = k * scen.params.dt
+            bar.update(task, completed=k, total=total, t=f"t = {t:6.1f} / {scen.duration_s:g} s")
+
+        trace, summary = simulate(scen, args.seed, progress=show, workers=args.workers)
+    out.mkdir(parents=True, exist_ok=True)
+    trace.save(out)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if not args.no_plots:
+        from adacov.tools.plots.figures import plot_cost, plot_fig3, plot_map
+
+        plot_fig3(trace, out / "fig3.png")
+        plot_cost(trace, out / "cost.png")
+        plot_map(trace, out / "map.png")
+    ratio = summary["H_final"] / summary["H_lloyd"] if summary["H_lloyd"] else math.nan
+    console.print(
+        f"{scen.name} seed {args.seed}: {summary['robots']} robots, {summary['duration_s']:g} s "
+        f"in {summary['wall_s']:.2f} s wall ({summary['realtime_factor']:.1f}x real time, "
+        f"CPU {summary['cpu_s']:.2f} s); "
+        f"rho_bar {summary['rho_bar_final']:.2e} m, H/H_lloyd {ratio:.4f}, "
+        f"prediction error {summary['prediction_error_final']:.1e}, NaN {summary['nan_count']}"
+    )
+    console.print(f"wrote {out}/summary.json, trace.npz" + ("" if args.no_plots else ", *.png"))
+    return 0

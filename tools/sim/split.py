@@ -1,0 +1,219 @@
+"""A lock-step simulation split over two processes, one per core (``adacov sim --workers 2``).
+
+Robots 0, 2, 4, ... tick in this process and the others in a spawned worker (``shares``), each
+on its own LocalHub and clock, through the same per-robot code as ``sim.command.simulate``. After
+every step the two exchange the state payloads their robots published (the bytes, decoded again
+on the other side like any remote payload) and the worker's recorder rows. A ghost session per
+remote robot republishes its payloads on the local hub and holds its liveliness token, so a
+robot cannot tell a remote peer from a local one. Within a step a robot sees the states its own
+process's robots published before it this step and every other state from the step before (an
+unsynchronised fleet, as with one process); the run is deterministic for a seed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import pickle
+import time
+import traceback
+from collections import Counter
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from adacov.runtime.bus import Kind, LocalBus, LocalHub
+from adacov.runtime.messages import alive_key, robot_of
+from adacov.tools.sim.scenario import Scenario, SimClock, make_robot, robot_ids
+from adacov.tools.sim.trace import ROW_FIXED, Recorder, rejected_total, report_row
+
+#: processes the fleet is split over: this one (rank 0, which also records) and one worker
+WORKERS = 2
+#: robot ticks that recording one step costs this process (metrics, H at 1 Hz): its share of
+#: robots is smaller by as many, so neither process waits for the other
+RECORD_COST_TICKS = 2
+
+
+def shares(n: int) -> tuple[list[int], list[int]]:
+    """(this process's robots, the worker's): interleaved, this one holding RECORD_COST_TICKS
+    fewer in a large fleet (and at least one)."""
+    lead = max(1, min((n + 1) // 2, (n - RECORD_COST_TICKS) // 2))
+    mine = list(range(0, 2 * lead, 2))
+    return mine, [i for i in range(n) if i not in set(mine)]
+
+
+#: a message this small fits the socket pair's buffers whatever the other side is doing
+SAFE_SEND_BYTES = 48 * 1024
+#: seconds the worker may take to start (a new interpreter importing numpy, scipy, shapely)
+START_TIMEOUT_S = 120.0
+
+
+class _TeeBus(LocalBus):
+    """A LocalBus that also keeps every state payload it publishes, for the other process."""
+
+    def __init__(self, hub: LocalHub, outbox: list[tuple[str, bytes]]) -> None:
+        super().__init__(hub)
+        self.outbox = outbox
+
+    def put(self, key: str, payload: bytes, *, kind: Kind = "state") -> None:
+        super().put(key, payload, kind=kind)
+        if kind == "state":
+            self.outbox.append((key, payload))
+
+
+class _Part:
+    """This process's share of the fleet: its robots on tee buses, a ghost per remote robot."""
+
+    def __init__(self, scen: Scenario, seed: int, rank: int) -> None:
+        self.clock = SimClock()
+        self.hub = LocalHub(clock=self.clock, latency_s=scen.latency_s, loss=scen.loss, seed=seed)
+        self.ids = robot_ids(len(scen.start_poses(seed)))
+        self.own = shares(len(self.ids))[rank]
+        self.outbox: list[tuple[str, bytes]] = []
+        self.robots, self.bases = [], []
+        for i in self.own:
+            robot, base = make_robot(
+                scen, seed, i, self.ids[i], self.clock, _TeeBus(self.hub, self.outbox)
+            )
+            self.robots.append(robot)
+            self.bases.append(base)
+        self.ghosts: dict[str, LocalBus] = {}
+        for i, rid in enumerate(self.ids):
+            if i not in self.own:
+                ghost = LocalBus(self.hub)
+                ghost.open()
+                ghost.declare_token(alive_key(scen.fleet, rid))
+                self.ghosts[rid] = ghost
+        for robot in self.robots:
+            robot.open()
+
+    def step(self, k: int, dt: float) -> tuple[list[tuple[str, bytes]], np.ndarray]:
+        """Tick this process's robots at step k; (their state payloads, recorder rows)."""
+        self.clock.t = k * dt
+        self.hub.pump()
+        reports = [robot.tick() for robot in self.robots]
+        rows = np.array(
+            [report_row(r, b.true_pose) for r, b in zip(reports, self.bases, strict=True)]
+        )
+        sent = list(self.outbox)
+        self.outbox.clear()
+        return sent, rows
+
+    def deliver(self, payloads: list[tuple[str, bytes]]) -> None:
+        """The other process's states of this step, as their ghosts' puts on the local hub."""
+        for key, payload in payloads:
+            self.ghosts[robot_of(key)].put(key, payload)
+
+    def rejected(self) -> dict[str, int]:
+        return rejected_total(self.robots)
+
+    def close(self) -> None:
+        for robot in self.robots:
+            robot.close()
+        for ghost in self.ghosts.values():
+            ghost.close()
+
+
+def _worker(scen: Scenario, seed: int, ticks: int, conn: Any) -> None:
+    """The spawned process: build rank 1, then per step receive, tick, send; errors are sent."""
+    try:
+        part = _Part(scen, seed, rank=1)
+        conn.send(("ready", None))
+        dt = scen.params.dt
+        cpu0 = time.process_time()
+        for k in range(ticks):
+            theirs = conn.recv()  # the leader's states of step k - 1 (empty at k = 0)
+            if theirs is None:  # the leader stopped early
+                break
+            part.deliver(theirs)
+            conn.send(("step", part.step(k, dt)))
+        conn.send(("done", (part.rejected(), time.process_time() - cpu0)))
+        part.close()
+    except BaseException:
+        with contextlib.suppress(OSError):  # the leader may be gone already
+            conn.send(("error", traceback.format_exc()))
+    finally:
+        conn.close()
+
+
+def _expect(conn: Any, kind: str) -> Any:
+    tag, value = conn.recv()
+    if tag == "error":
+        raise RuntimeError(f"simulation worker failed:\n{value}")
+    if tag != kind:
+        raise RuntimeError(f"simulation worker sent {tag!r}, expected {kind!r}")
+    return value
+
+
+def simulate_split(
+    scen: Scenario,
+    seed: int,
+    recorder_for: Callable[[Any, int], Recorder],
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[Recorder, float, float]:
+    """Run the scenario over two processes; returns (filled recorder, wall s, CPU s).
+
+    ``recorder_for(fleet_info, ticks)`` makes the Recorder; ``fleet_info.robots`` carries every
+    robot's id and (at the end) the rejection counts of both processes. CPU time is both
+    processes' over the stepping loop.
+    """
+    from types import SimpleNamespace
+
+    dt = scen.params.dt
+    ticks = int(round(scen.duration_s / dt))
+    part = _Part(scen, seed, rank=0)  # first: a bad scenario fails before any process starts
+    n = len(part.ids)
+    ctx = multiprocessing.get_context("spawn")  # never fork a process that may hold threads
+    here, there = ctx.Pipe()
+    worker = ctx.Process(target=_worker, args=(scen, seed, ticks, there), daemon=True)
+    worker.start()
+    there.close()
+    holders = [
+        SimpleNamespace(robot_id=r, validator=SimpleNamespace(rejected={})) for r in part.ids
+    ]
+    rec = recorder_for(SimpleNamespace(robots=holders), ticks)
+    try:
+        if not here.poll(START_TIMEOUT_S):
+            raise RuntimeError("simulation worker did not start")
+        _expect(here, "ready")
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        rows = np.zeros((n, ROW_FIXED + scen.params.basis.m))
+        theirs_at = np.array(shares(n)[1], dtype=np.intp)
+        here.send([])  # step 0: nothing from this side yet
+        for k in range(ticks):
+            mine, my_rows = part.step(k, dt)  # the worker ticks step k meanwhile
+            # sent before waiting: the worker starts step k + 1 while this side records step k.
+            # A message beyond what the socket buffers surely hold waits for the worker's, so
+            # the two never block in send() at once
+            blob = pickle.dumps(mine, protocol=pickle.HIGHEST_PROTOCOL)
+            early = len(blob) <= SAFE_SEND_BYTES and k + 1 < ticks
+            if early:
+                here.send_bytes(blob)
+            theirs, their_rows = _expect(here, "step")
+            if not early and k + 1 < ticks:
+                here.send_bytes(blob)
+            part.deliver(theirs)
+            rows[part.own] = my_rows
+            rows[theirs_at] = their_rows
+            rec.record_rows(k, rows)
+            if progress is not None and (k % 10 == 9 or k == ticks - 1):
+                progress(k + 1, ticks)
+        rejected_there, cpu_there = _expect(here, "done")
+        wall_s, cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0 + cpu_there
+    except EOFError as exc:
+        raise RuntimeError(f"simulation worker exited (code {worker.exitcode})") from exc
+    except BaseException:
+        with contextlib.suppress(OSError):  # tell a live worker to stop; a dead one cannot hear
+            here.send(None)
+        raise
+    finally:
+        part_rejected = part.rejected()
+        part.close()
+        worker.join(timeout=10.0)
+        if worker.is_alive():
+            worker.terminate()
+        here.close()
+    total = dict(Counter(part_rejected) + Counter(rejected_there))
+    holders[0].validator.rejected = total  # Recorder.finish sums them: the total rides on one
+    return rec, wall_s, cpu_s
