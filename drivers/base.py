@@ -1,4 +1,4 @@
-"""Driver interfaces, typed errors and the value types every driver returns (DESIGN.md §5).
+"""Driver interfaces, typed errors and the value types drivers return (docs/architecture.md).
 
 Constructors take keyword-only settings and do no I/O; ``open()`` does the I/O; ``close()`` is
 idempotent (a base stops its motors first); every driver is a context manager.

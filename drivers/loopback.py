@@ -1,4 +1,4 @@
-"""Loopback drivers: a unicycle base and a light sensor living on an injected clock (DESIGN.md §5).
+"""Loopback drivers: a unicycle base and a light sensor on an injected clock (docs/architecture.md).
 
 The base has P3-AT-like speed and acceleration limits and optional velocity noise and odometry
 heading drift; the sensor samples a density field, handed in as a callable (x, y, t), at the base's

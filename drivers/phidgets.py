@@ -1,4 +1,4 @@
-"""Phidgets light sensors (1127, 1143, LUX1000) through PyPI ``phidget22`` (DESIGN.md §5).
+"""Phidgets light sensors (1127, 1143, LUX1000) through PyPI ``phidget22`` (docs/architecture.md).
 
 The library's callbacks run on its own thread: they only convert and store the newest reading
 under a lock; ``read()`` hands it out, or raises DriverTimeout when it is stale or detached.

@@ -1,6 +1,6 @@
 """The message bus a robot talks over: the ``Bus`` interface and ``LocalBus``, its in-process twin.
 
-``LocalBus`` has the semantics the zenoh bus has (DESIGN.md §4): key expressions with ``*`` (one
+``LocalBus`` has the semantics the zenoh bus has (docs/protocol.md): key expressions with ``*`` (one
 chunk) and ``**`` (any number of chunks), no delivery to the publishing session itself, liveliness
 tokens, and optionally latency and loss, all on an injected clock so a simulation stays lock-step.
 """

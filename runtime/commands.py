@@ -1,4 +1,4 @@
-"""Operator commands on the wire (DESIGN.md §4): start, pause, stop, estop, clear.
+"""Operator commands on the wire (docs/protocol.md): start, pause, stop, estop, clear.
 
 Payload: ``{"schema": "adacov/cmd/1", "fleet", "command" (one of COMMANDS), "target" (robot or
 null for the whole fleet), "sender", "seq", "stamp"}`` on ``adacov/<fleet>/cmd`` or

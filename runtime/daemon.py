@@ -1,7 +1,7 @@
 """``adacov daemon``: one robot's onboard process — config, drivers, zenoh, the 10 Hz loop.
 
 Start-up order: validate the whole config (exit 2 before any port is touched), open the drivers
-(exit 3), open zenoh (exit 3), then ``READY=1``. Safety rules of DESIGN.md §6 (modes and the motor
+(exit 3), open zenoh (exit 3), then ``READY=1``. Safety rules of docs/safety.md (modes and the motor
 interlock: runtime/modes.py). Exit codes: 0 clean stop (SIGTERM/SIGINT), 2 config error, 3
 hardware or network unavailable, 4 unrecoverable fault (ticks kept failing; systemd restarts us).
 

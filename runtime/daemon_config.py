@@ -45,7 +45,7 @@ DAEMON_KEYS = (
 
 @dataclass(frozen=True)
 class DaemonOptions:
-    """``daemon:`` — safety limits and start-up behaviour (DESIGN.md §6)."""
+    """``daemon:`` — safety limits and start-up behaviour (docs/safety.md)."""
 
     autostart: bool = False  # drive without waiting for the operator's ``start``
     stale_after_s: float = 1.0  # a peer whose last state is older is not used

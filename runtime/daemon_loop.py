@@ -69,7 +69,7 @@ def enter_fault(d: Any, reason: str) -> None:
 
 
 def should_drive(d: Any, peers: dict) -> bool:
-    """Running, interlock released, and not holding for lost peers (DESIGN.md §6)."""
+    """Running, interlock released, and not holding for lost peers (docs/safety.md)."""
     if not d.modes.drives or d.guard.inhibited:
         return False
     holding = d.cfg.options.peer_loss_hold and d.robot.peers_seen and not peers

@@ -1,4 +1,4 @@
-"""Wire schema of the fleet (DESIGN.md §4): key names, state and command messages, validation.
+"""Wire schema of the fleet (docs/protocol.md): key names, state and command messages, validation.
 
 Keys (``<fleet>`` and ``<robot>`` are ``[A-Za-z0-9_-]{1,64}``)::
 

@@ -1,6 +1,6 @@
 """The daemon's operating modes and the motor interlock every drive command passes through.
 
-Modes (DESIGN.md §6): ``paused`` (the start-up mode unless autostart), ``running``, ``stopped``,
+Modes (docs/safety.md): ``paused`` (the start-up mode unless autostart), ``running``, ``stopped``,
 ``estop`` (latched until ``clear``) and ``fault`` (latched until ``clear``). Only ``running``
 drives the base, and only while the interlock is released.
 """

@@ -1,4 +1,6 @@
-"""One robot: drivers + bus + the coverage tick (DESIGN.md §2, §4, §6), one call per period.
+"""One robot: drivers + bus + the coverage tick, one call per period.
+
+See docs/algorithm.md (the tick), docs/protocol.md (states) and docs/safety.md (stops).
 
 Each ``tick()`` reads pose and light, takes the fresh peers' states (judged by *local* receive
 time), runs ``coverage_tick``, drives the base (or stops it) and publishes its state. A driver
@@ -261,7 +263,7 @@ class Robot:
         except RobotFault:
             raise
         except Exception:
-            self._halt()  # DESIGN §6: any exception in a tick stops the motors
+            self._halt()  # docs/safety.md: any exception in a tick stops the motors
             raise
 
     def _tick(

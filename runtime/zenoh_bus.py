@@ -1,4 +1,4 @@
-"""``ZenohBus``: the Bus interface over an Eclipse Zenoh session (DESIGN.md §4).
+"""``ZenohBus``: the Bus interface over an Eclipse Zenoh session (docs/protocol.md).
 
 Peer mode, multicast scouting off and explicit ``tcp/`` endpoints by default; state puts never block
 (``CongestionControl.DROP``), commands are reliable (``BLOCK`` at ``INTERACTIVE_HIGH``).

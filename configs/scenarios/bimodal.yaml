@@ -1,5 +1,6 @@
-# A sharper density than the paper's (Schwager et al. 2009 style, DESIGN.md §3): a_j = 100 at the two
-# basis functions centred at (0.1875, 0.1875) and (0.8125, 0.8125), beta elsewhere; static; 120 s.
+# A sharper density than the paper's (Schwager et al. 2009 style, docs/algorithm.md, Scenarios):
+# a_j = 100 at the two basis functions centred at (0.1875, 0.1875) and (0.8125, 0.8125), beta
+# elsewhere; static; 120 s.
 scenario: bimodal
 fleet: bimodal
 duration_s: 120.0

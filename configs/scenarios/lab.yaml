@@ -1,5 +1,5 @@
 # The experiment of section V: four P3-AT robots in a 4.7 m x 6.6 m room, one light source that moves
-# at 108 s (DESIGN.md §3). Speed limits of a P3-AT indoors.
+# at 108 s (docs/algorithm.md, Scenarios). Speed limits of a P3-AT indoors.
 scenario: lab
 fleet: lab
 duration_s: 200.0

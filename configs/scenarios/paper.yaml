@@ -1,4 +1,5 @@
-# The simulation of section IV of Luna, Fierro, Abdallah, Wood (CDC 2010), as DESIGN.md §3 defines it:
+# The simulation of section IV of Luna, Fierro, Abdallah, Wood (CDC 2010), as
+# docs/algorithm.md (Scenarios) defines it:
 # 20 unicycles in the unit square learn an "expanding circle" density that switches at 0, 20, 40, 100 s.
 scenario: paper
 fleet: paper

@@ -38,7 +38,7 @@ _PULSE_BYTES = encode_command(Cmd.PULSE)
 
 
 class ArcosBase(ArcosState, BaseDriver):
-    """P3-AT base over ARCOS (arcos.md). ``port`` is a pyserial URL.
+    """P3-AT base over ARCOS (docs/arcos.md). ``port`` is a pyserial URL.
 
     Keep-alive and dead-man: ``drive`` sends VEL and RVEL on every call. The reader thread sends
     PULSE whenever nothing went out for 200 ms, so ARCOS's watchdog never fires on an idle but
@@ -170,7 +170,7 @@ class ArcosBase(ArcosState, BaseDriver):
         if link is None:
             return
         try:
-            # arcos.md §4.1 step 9: ENABLE 0, a cycle's pause, CLOSE 1
+            # docs/arcos.md §4.1 step 9: ENABLE 0, a cycle's pause, CLOSE 1
             link.write(_STOP_BYTES + encode_command(Cmd.ENABLE, 0))
             time.sleep(0.1)
             link.write(encode_command(Cmd.CLOSE, 1))

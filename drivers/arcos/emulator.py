@@ -1,4 +1,4 @@
-"""A fake Pioneer 3-AT speaking ARCOS, for bench tests without a robot (arcos.md §11).
+"""A fake Pioneer 3-AT speaking ARCOS, for bench tests without a robot (docs/arcos.md §11).
 
 ``ArcosEmulator`` is the pure state machine (emulator_core.py, commands in emulator_commands.py,
 kinematics in emulator_motion.py); ``PtyServer`` and ``TcpServer`` run it in real time

@@ -1,7 +1,7 @@
-"""What the emulated P3-AT does with each ARCOS command once open (arcos.md §5, §7, §11 item 6).
+"""What the emulated P3-AT does with each ARCOS command once open (docs/arcos.md §5, §7, §11.6).
 
 ARCOS acknowledges nothing: commands only change the robot's state; CONFIG and ENCODER requests
-produce packets. Integer arguments arrive already signed (0x1B = negative, arcos.md §2.4).
+produce packets. Integer arguments arrive already signed (0x1B = negative, docs/arcos.md §2.4).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ _IGNORED = frozenset(
      C.GYRO, C.BATTERYINFO, C.JOYDRIVE, C.REVCOUNT, C.DRIFTFACTOR, C.TICKSMM, C.SOUNDTOG,
      C.POWERONLIKE_RESET, 255)
 )  # fmt: skip
-_ESTOP_ALIAS = 57  # AMRISim also treats 57 as an emergency stop (arcos.md §5, ESTOP row)
+_ESTOP_ALIAS = 57  # AMRISim also treats 57 as an emergency stop (docs/arcos.md §5, ESTOP row)
 
 
 class CommandHandlers:
@@ -113,7 +113,7 @@ class CommandHandlers:
 
     def _motion(self, accepted: bool) -> None:
         if not accepted:
-            # motors disabled or an ESTOP still braking (arcos.md §5: ignored until stopped)
+            # motors disabled or an ESTOP still braking (docs/arcos.md §5: ignored until stopped)
             self.stats["motion_ignored"] += 1
 
     def _seto(self, arg: p.CommandArg) -> None:
@@ -125,7 +125,7 @@ class CommandHandlers:
             self.motion.reset_odometry()
 
     def config(self) -> p.ArcosConfig:
-        """The CONFIG reply: the current limits in ARCOS units (arcos.md §7).
+        """The CONFIG reply: the current limits in ARCOS units (docs/arcos.md §7).
 
         Autobaud (``reset_baud``) is 0: HOSTBAUD changes nothing on a pty or TCP, so ARIA must
         never try to switch speed; HostBaud 0 = 9600.

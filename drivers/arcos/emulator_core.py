@@ -1,6 +1,6 @@
 """The emulated P3-AT's ARCOS server as a pure state machine: bytes in, bytes out, clock injected.
 
-Follows the checklist of arcos.md §11 and the server table of §4.2. No I/O and no threads: a
+Follows the checklist of docs/arcos.md §11 and the server table of §4.2. No I/O and no threads: a
 transport feeds ``receive()`` and calls ``step()`` by ``next_deadline()`` (emulator_server.py).
 """
 
@@ -19,12 +19,12 @@ from adacov.drivers.arcos.emulator_motion import Motion, MotionLimits
 WAIT_SYNC, GOT_SYNC0, GOT_SYNC1, SYNCED, OPEN = (
     "wait_sync", "got_sync0", "got_sync1", "synced", "open"
 )  # fmt: skip
-#: handshake state -> the SYNC number it expects next (arcos.md §4.2)
+#: handshake state -> the SYNC number it expects next (docs/arcos.md §4.2)
 _EXPECTED_SYNC = {WAIT_SYNC: 0, GOT_SYNC0: 1, GOT_SYNC1: 2}
 _NEXT_STATE = {0: GOT_SYNC0, 1: GOT_SYNC1, 2: SYNCED}
-PARTIAL_TIMEOUT_S = 0.1  # ARIA's in-packet timeout (arcos.md §3.1)
+PARTIAL_TIMEOUT_S = 0.1  # ARIA's in-packet timeout (docs/arcos.md §3.1)
 SONAR_COUNT = 16
-NO_ECHO_MM = 5000  # what AMRISim reports for a sonar that sees nothing (arcos.md §6)
+NO_ECHO_MM = 5000  # what AMRISim reports for a sonar that sees nothing (docs/arcos.md §6)
 
 
 class ArcosEmulator(CommandHandlers):
@@ -163,7 +163,7 @@ class ArcosEmulator(CommandHandlers):
             if deadline > self._t:
                 self.motion.advance(deadline - self._t)
                 self._t = deadline
-            # arcos.md §4.3: zero the velocity set-points, keep the motors enabled
+            # docs/arcos.md §4.3: zero the velocity set-points, keep the motors enabled
             self.motion.stop()
             self._watchdog_tripped = True
             self.stats["watchdog_trips"] += 1
@@ -217,7 +217,7 @@ class ArcosEmulator(CommandHandlers):
         self.stats["sessions"] += 1
 
     def close_session(self, now: float) -> None:
-        """CLOSE: stop SIPs and the motors and wait for a new handshake (arcos.md §4.2)."""
+        """CLOSE: stop SIPs and the motors and wait for a new handshake (docs/arcos.md §4.2)."""
         self.motion.set_enabled(False)
         self.motion.v_m_s = self.motion.omega_rad_s = 0.0
         self.motion.estopped = False
@@ -239,7 +239,7 @@ class ArcosEmulator(CommandHandlers):
                 self.encoder_mode = 0
 
     def sip(self) -> p.Sip:
-        """The SIP for the current state, encoded as arcos.md §10.3 says."""
+        """The SIP for the current state, encoded as docs/arcos.md §10.3 says."""
         m, f = self.motion, self.conv
         v_mm_s = m.v_m_s * 1000.0
         wheel = m.omega_rad_s / f.diff  # mm/s each wheel adds or loses for the turn

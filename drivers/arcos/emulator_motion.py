@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-#: effective track width of a skid-steer P3-AT, 2 / DiffConvFactor (arcos.md §9: 588 mm)
+#: effective track width of a skid-steer P3-AT, 2 / DiffConvFactor (docs/arcos.md §9: 588 mm)
 TRACK_M = 2.0 / 3.4
 SUBSTEP_S = 0.005
 MOVE_DONE_M = 0.001  # MOVE counts as reached within 1 mm
@@ -25,7 +25,7 @@ class MotionLimits:
 
     Defaults are P3-AT figures: 0.7 m/s and 140 deg/s top speeds (Pioneer 3-AT datasheet), and the
     accelerations of AMRISim's p3at-sh model (0.3 m/s² up, 0.6 m/s² down, 100 deg/s² ≈ 1.74
-    rad/s², arcos.md §9). The accel tops (1 m/s², 300 deg/s²) are the emulator's choice; ESTOP
+    rad/s², docs/arcos.md §9). The accel tops (1 m/s², 300 deg/s²) are the emulator's choice; ESTOP
     brakes at them.
     """
 
@@ -113,7 +113,7 @@ class Motion:
         return True
 
     def set_wheels(self, left_m_s: float, right_m_s: float) -> bool:
-        """VEL2: wheel speeds -> v = (l + r)/2, omega = (r - l)/track (arcos.md §9)."""
+        """VEL2: wheel speeds -> v = (l + r)/2, omega = (r - l)/track (docs/arcos.md §9)."""
         ok_v = self.set_velocity((left_m_s + right_m_s) / 2.0)
         ok_w = self.set_rotation((right_m_s - left_m_s) / TRACK_M)
         return ok_v and ok_w

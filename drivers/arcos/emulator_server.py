@@ -140,7 +140,7 @@ class PtyServer(_Transport):
 
     def _open(self) -> None:
         master, slave = os.openpty()
-        tty.setraw(slave)  # no echo, no line editing, no CR/LF mapping: arcos.md §1
+        tty.setraw(slave)  # no echo, no line editing, no CR/LF mapping: docs/arcos.md §1
         self.path = os.ttyname(slave)
         os.close(slave)  # the client opens it; the settings stay with the pty
         os.set_blocking(master, False)

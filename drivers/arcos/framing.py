@@ -1,4 +1,4 @@
-"""ARCOS packet framing: checksum, packet building and a resynchronising parser (arcos.md §2–§3).
+"""ARCOS packet framing: checksum, packet building, a resynchronising parser (docs/arcos.md §2–§3).
 
 Pure bytes, no I/O. A packet is ``FA FB count type payload ck_hi ck_lo``; the count covers the type,
 the payload and the checksum.
@@ -10,7 +10,7 @@ import struct
 from typing import NamedTuple
 
 HEADER = b"\xfa\xfb"
-#: the largest packet we emit (arcos.md §2.5: "the spec limits a packet to 200 bytes")
+#: the largest packet we emit (docs/arcos.md §2.5: "the spec limits a packet to 200 bytes")
 MAX_PACKET_BYTES = 200
 #: the smallest legal count byte: a type byte and the two checksum bytes
 MIN_COUNT = 3
@@ -30,7 +30,7 @@ def _checksum_at(buf: bytes | bytearray, start: int, length: int) -> int:
     """The checksum of ``buf[start:start+length]`` without copying it."""
     c = sum(_words(length >> 1).unpack_from(buf, start)) & 0xFFFF
     if length & 1:
-        # arcos.md §2.2 step 3: the odd trailing byte is XORed, not added
+        # docs/arcos.md §2.2 step 3: the odd trailing byte is XORed, not added
         c ^= buf[start + length - 1]
     return c
 
@@ -41,7 +41,7 @@ def checksum(body: bytes | bytearray) -> int:
 
 
 def encode_packet(cmd_or_type: int, payload: bytes = b"") -> bytes:
-    """A whole wire packet; raises ValueError if it would exceed 200 bytes (arcos.md §2.5)."""
+    """A whole wire packet; raises ValueError if it would exceed 200 bytes (docs/arcos.md §2.5)."""
     if not 0 <= cmd_or_type <= 0xFF:
         raise ValueError(f"command/type {cmd_or_type} does not fit one byte")
     body = bytes((cmd_or_type,)) + bytes(payload)
@@ -63,7 +63,7 @@ class Packet(NamedTuple):
 
 
 class PacketParser:
-    """Turns a byte stream into packets, resynchronising on garbage (arcos.md §3.3).
+    """Turns a byte stream into packets, resynchronising on garbage (docs/arcos.md §3.3).
 
     Bytes are dropped until ``FA FB`` is at the front. On a bad checksum or a count byte under 3
     only the leading ``FA`` is dropped and the rest rescanned, which recovers ``FA FA FB`` and

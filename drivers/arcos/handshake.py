@@ -1,4 +1,4 @@
-"""The ARCOS connection sequence as ARIA does it (arcos.md §4.1): SYNC0–2, OPEN, CONFIG, HOSTBAUD.
+"""The ARCOS connection sequence as ARIA does it (docs/arcos.md §4.1): SYNC0–2, OPEN, CONFIG, baud.
 
 Runs on an open ``Link`` before the reader thread starts (or on the reader thread when it
 reconnects). Raises DriverUnavailable with a message that says what did (not) answer.

@@ -19,7 +19,7 @@ import serial
 from adacov.drivers.arcos.protocol import Packet, PacketParser
 from adacov.drivers.base import DriverLinkLost, DriverUnavailable
 
-#: arcos.md §3.1/§3.3: give up a half-received packet after ~100 ms of silence (ARIA's value)
+#: docs/arcos.md §3.1/§3.3: give up a half-received packet after ~100 ms of silence (ARIA's value)
 PARTIAL_TIMEOUT_S = 0.1
 
 
@@ -125,7 +125,7 @@ class Link:
             raise DriverLinkLost(f"ARCOS link {self.url!r} lost while reading: {exc}") from exc
 
     def drain(self, duration_s: float) -> int:
-        """Read and discard packets for ``duration_s`` (arcos.md §4.1 step 1); returns how many."""
+        """Read and discard packets for ``duration_s`` (docs/arcos.md §4.1 step 1); count them."""
         end = time.monotonic() + duration_s
         n = 0
         while (left := end - time.monotonic()) > 0:

@@ -1,4 +1,4 @@
-"""Wrap-safe ARCOS odometry: raw SIP counters in, metres and radians out (arcos.md §10.2).
+"""Wrap-safe ARCOS odometry: raw SIP counters in, metres and radians out (docs/arcos.md §10.2).
 
 XPOS/YPOS are 15-bit counters (32.768 m at DistConv 1.0) and THPOS is 4096 per turn; the pose
 integrated here from their wrapped differences is unbounded in x and y.

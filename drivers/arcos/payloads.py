@@ -1,4 +1,4 @@
-"""Server payloads in raw ARCOS units: SIP (arcos.md §6), CONFIG (§7), ENCODER/IO (§8), SYNC2.
+"""Server payloads in raw ARCOS units: SIP (docs/arcos.md §6), CONFIG (§7), ENCODER/IO (§8), SYNC2.
 
 ``decode_*`` take the payload after the type byte and raise ValueError when it is too short;
 ``encode_*`` return a whole wire packet (for the emulator).
@@ -20,7 +20,7 @@ SYNC2_TYPE = 0x02
 
 _SIP_HEAD = struct.Struct("<HHhhhBHhHBB")  # fields 1–11
 _SIP_MID = struct.Struct("<HBBB")  # fields 13–16
-#: optional tail of the SIP (fields 17–25), read only while bytes remain (arcos.md §6)
+#: optional tail of the SIP (fields 17–25), read only while bytes remain (docs/arcos.md §6)
 _SIP_TAIL = (
     ("battery_x10", "<H"),
     ("charge_state", "<B"),
@@ -49,7 +49,7 @@ class Sip:
     flags: int = 0
     compass: int = 0
     sonar: tuple[tuple[int, int], ...] = ()  # (transducer number, range) new this cycle
-    grip_anport: int = 0  # raw uint16; byte order disputed (arcos.md §6), see the properties
+    grip_anport: int = 0  # raw uint16; byte order disputed (docs/arcos.md §6), see the properties
     analog: int = 0
     digin: int = 0xFF
     digout: int = 0xFF
@@ -319,7 +319,7 @@ def encode_io(io: IoState) -> bytes:
 
 
 def encode_sync2_reply(name: str, cls: str, subclass: str) -> bytes:
-    """The SYNC2 reply: three NUL-terminated strings (arcos.md §4.2)."""
+    """The SYNC2 reply: three NUL-terminated strings (docs/arcos.md §4.2)."""
     body = b"".join(s.encode("latin-1") + b"\x00" for s in (name, cls, subclass))
     return encode_packet(SYNC2_TYPE, body)
 

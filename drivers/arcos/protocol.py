@@ -1,4 +1,4 @@
-"""The ARCOS protocol of the Pioneer 3-AT as pure bytes (arcos.md): commands, arguments, factors.
+"""The ARCOS protocol of the Pioneer 3-AT as bytes (docs/arcos.md): commands, arguments, factors.
 
 Framing and the parser live in ``framing``, server payloads in ``payloads``; both are re-exported
 here, so ``drivers.arcos.protocol`` is the one import for clients and the emulator. No I/O.
@@ -47,7 +47,7 @@ ARG_STR = 0x2B  # string: a length byte, then the bytes, no NUL
 
 
 class Cmd(IntEnum):
-    """Client command numbers (arcos.md §5). Before OPEN, 0/1/2 are SYNC0/SYNC1/SYNC2."""
+    """Client command numbers (docs/arcos.md §5). Before OPEN, 0/1/2 are SYNC0/SYNC1/SYNC2."""
 
     PULSE = 0
     SYNC0 = 0
@@ -108,7 +108,7 @@ class Cmd(IntEnum):
 
 
 class PacketType(IntEnum):
-    """Server packet types (arcos.md §6, §7, §8)."""
+    """Server packet types (docs/arcos.md §6, §7, §8)."""
 
     SYNC0 = 0x00
     SYNC1 = 0x01
@@ -127,7 +127,7 @@ class PacketType(IntEnum):
 
 
 SIP_TYPES = frozenset((SIP_STOPPED, SIP_MOVING))
-#: HOSTBAUD argument -> baud rate (arcos.md §5, command 50)
+#: HOSTBAUD argument -> baud rate (docs/arcos.md §5, command 50)
 BAUD_CODES = {0: 9600, 1: 19200, 2: 38400, 3: 57600, 4: 115200}
 
 CommandArg = int | bytes | str | None
@@ -174,7 +174,7 @@ def decode_command(packet: Packet | bytes) -> tuple[int, CommandArg]:
 
 
 def vel2_arg(left: int, right: int) -> int:
-    """VEL2's argument from wheel speeds in Vel2Divisor units, ARIA's encoding (arcos.md §5).
+    """VEL2's argument from wheel speeds in Vel2Divisor units, ARIA's encoding (docs/arcos.md §5).
 
     Each byte is clamped to ±127 (+128 does not fit a signed byte); the left byte is high.
     """
@@ -194,7 +194,7 @@ def decode_vel2(arg: int) -> tuple[int, int]:
 
 @dataclass(frozen=True, slots=True)
 class ConvFactors:
-    """Raw-unit conversion factors of one robot subclass (arcos.md §9, ARIA's params files)."""
+    """Raw-unit conversion factors of one robot subclass (docs/arcos.md §9, ARIA's params files)."""
 
     subclass: str
     dist_mm: float  # DistConvFactor: XPOS/YPOS unit -> mm

@@ -17,7 +17,7 @@ Definition 1          ``geometry.voronoi_cell`` (half-plane clipping), ``voronoi
 (26), (27)            ``metrics.rho_bar``, ``metrics.consensus_error``
 (28)-(31)             ``estimator.estimator_step``; as printed: ``estimator.explicit_euler_step``
 Theorem 2             ``metrics.prediction_error`` (K(p_i)^T (a_hat_i - a) at the robots)
-DESIGN §2 steps 1-4   ``tick.coverage_tick``
+one robot's step      ``tick.coverage_tick`` (docs/algorithm.md)
 ====================  =====================================================================
 """
 

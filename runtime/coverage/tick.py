@@ -1,4 +1,4 @@
-"""One robot's coverage step as a pure function: cell, centroid, law (16), estimator (DESIGN §2).
+"""One robot's coverage step, pure: cell, centroid, law (16), estimator (docs/algorithm.md).
 
 No I/O, no clock: the caller hands in the pose, the light reading and the fresh peers' states, and
 gets back the command and the next estimator state.

@@ -15,7 +15,7 @@ class Clock:
 
 
 def arcos_checksum(body: bytes) -> int:
-    """arcos.md §2.2 written out again, independently of the protocol module."""
+    """docs/arcos.md §2.2 written out again, independently of the protocol module."""
     c = 0
     for i in range(0, len(body) - 1, 2):
         c = (c + (body[i] << 8 | body[i + 1])) & 0xFFFF

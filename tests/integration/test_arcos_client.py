@@ -26,7 +26,7 @@ from adacov.drivers.base import DriverLinkLost, DriverTimeout, DriverUnavailable
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[1]
-# arcos.md §9: AMRISim's p3at-sh model (and so the emulator) accelerates at 0.3 m/s², 100 deg/s²
+# docs/arcos.md §9: AMRISim's p3at-sh model (so the emulator) accelerates at 0.3 m/s², 100 deg/s²
 ACCEL_M_S2 = 0.3
 ALPHA_RAD_S2 = math.radians(100.0)
 

@@ -1,5 +1,5 @@
 """A fleet of loopback daemons under faults: peer-loss hold, a rogue publisher, kill -9 and
-restart, per-robot and fleet-wide commands with the estop latency (DESIGN.md §4, §6)."""
+restart, per-robot and fleet-wide commands with the estop latency (docs/protocol.md, safety.md)."""
 
 from __future__ import annotations
 

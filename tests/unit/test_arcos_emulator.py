@@ -1,6 +1,6 @@
 """The ARCOS emulator's core on an injected clock: handshake, SIP cadence and content, faults.
 
-Oracles: the captured bytes of arcos.md §2.6/§4.2 and an independent checksum. Motion is tested
+Oracles: the captured bytes of docs/arcos.md §2.6/§4.2 and an independent checksum. Motion is tested
 in test_arcos_emulator_motion.py, the real transports in test_arcos_emulator_io.py.
 """
 
@@ -20,7 +20,7 @@ from adacov.drivers.arcos.emulator import OPEN, WAIT_SYNC, ArcosEmulator
 H = bytes.fromhex
 
 
-# -- handshake (arcos.md §4.2) -------------------------------------------------------------------
+# -- handshake (docs/arcos.md §4.2) ----------------------------------------------------------------
 
 
 def test_handshake_is_byte_exact() -> None:
@@ -46,7 +46,7 @@ def test_garbage_before_header_and_fa_fa_fb() -> None:
     emu = ArcosEmulator(clock=Clock())
     assert emu.receive(b"WMS2\r" + H("001234") + H("FAFB03000000")) == [H("FAFB03000000")]
     assert emu.skipped_bytes == 8
-    # ARIA's and AMRISim's receivers lose this packet (arcos.md §3.1); ours recovers it
+    # ARIA's and AMRISim's receivers lose this packet (docs/arcos.md §3.1); ours recovers it
     assert emu.receive(H("FAFAFB03010001")) == [H("FAFB03010001")]
 
 
@@ -111,7 +111,7 @@ def test_pulse_once_open_keeps_sips_coming() -> None:
     assert len(sips(run_until(emu, clock, clock.t + 1.0))) == 10
 
 
-# -- SIP cadence and content (arcos.md §6, §10.3, §11 item 4) -------------------------------------
+# -- SIP cadence and content (docs/arcos.md §6, §10.3, §11 item 4) ---------------------------------
 
 
 def test_sip_cadence_is_absolute_even_when_step_runs_late() -> None:
@@ -204,7 +204,7 @@ def test_never_aborts_on_reset_or_unknown_commands() -> None:
 
 def test_config_reply_decodes() -> None:
     emu = opened(Clock(), name="bench1")
-    (pk,) = packets(emu.receive(H("FAFB06123B0100133B")))  # CONFIG request (arcos.md §2.6)
+    (pk,) = packets(emu.receive(H("FAFB06123B0100133B")))  # CONFIG request (docs/arcos.md §2.6)
     assert pk.type == 0x20
     cfg = p.decode_config(pk.payload)
     assert (cfg.robot_class, cfg.subclass, cfg.name) == ("Pioneer", "p3at-sh", "bench1")
@@ -264,7 +264,7 @@ def test_partial_packet_times_out() -> None:
 
 
 def test_a_session_left_open_recovers_the_aria_way() -> None:
-    """arcos.md §4.1: SYNC0 to an open robot gets SIPs, so ARIA sends CLOSE 1 and resyncs."""
+    """docs/arcos.md §4.1: SYNC0 to an open robot gets SIPs, so ARIA sends CLOSE 1 and resyncs."""
     clock = Clock()
     emu = opened(clock)
     assert send(emu, 0) == []  # PULSE, not SYNC0: no echo

@@ -1,7 +1,7 @@
 """The emulated P3-AT's motion on an injected clock: ramps, VEL2, goals, watchdog and ESTOP.
 
 Oracle: the analytic kinematics of constant-acceleration ramps (½at², v²/2a) and the VEL2 wire
-examples of arcos.md §2.6.
+examples of docs/arcos.md §2.6.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ def test_vel_ramps_at_the_configured_accel() -> None:
     emu = opened(clock)
     send(emu, p.Cmd.ENABLE, 1)
     t0 = clock.t
-    assert emu.receive(H("FAFB060B3B2C01373C")) == []  # VEL 300 (arcos.md §2.6)
+    assert emu.receive(H("FAFB060B3B2C01373C")) == []  # VEL 300 (docs/arcos.md §2.6)
     a = 0.3  # default SETA, m/s²
     for t in (0.2, 0.6, 0.8):
         drive(emu, clock, t0 + t)
@@ -74,7 +74,7 @@ def test_rvel_turns_at_the_rot_accel() -> None:
     assert sip.th == round(25.5 / 360.0 * 4096)
     wheel = math.radians(30.0) / 0.0034  # §10.3: L/R = v ∓ ω/DiffConv
     assert (sip.lvel, sip.rvel) == (round(-wheel), round(wheel))
-    assert emu.receive(H("FAFB06151B0A001F1B")) == []  # RVEL -10 (arcos.md §2.6)
+    assert emu.receive(H("FAFB06151B0A001F1B")) == []  # RVEL -10 (docs/arcos.md §2.6)
     drive(emu, clock, t0 + 2.0)
     assert emu.sip().rotvel == -100
 

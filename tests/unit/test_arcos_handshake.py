@@ -1,4 +1,4 @@
-"""The ARCOS handshake rules of arcos.md §4.1 against a scripted fake link (no real time)."""
+"""The ARCOS handshake rules of docs/arcos.md §4.1 against a scripted fake link (no real time)."""
 
 from __future__ import annotations
 
@@ -192,7 +192,7 @@ def test_missing_config_is_rerequested_then_defaults() -> None:
     assert session.config is None
     assert sum(1 for c, _ in commands(link) if c == Cmd.CONFIG) >= 2
     limits = limits_from_config(None)
-    # ARIA without CONFIG: MaxVelocity 1200 mm/s, MaxRVelocity 300 deg/s (arcos.md §7)
+    # ARIA without CONFIG: MaxVelocity 1200 mm/s, MaxRVelocity 300 deg/s (docs/arcos.md §7)
     assert limits["v_max_m_s"] == 1.2 and limits["omega_max_rad_s"] == pytest.approx(
         math.radians(300)
     )
@@ -222,6 +222,6 @@ def test_is_pty(tmp_path: object) -> None:
 
 
 def test_wire_of_commands_the_handshake_sends() -> None:
-    # the packets ARIA sends, as arcos.md §2.6 lists them
+    # the packets ARIA sends, as docs/arcos.md §2.6 lists them
     assert encode_command(Cmd.CLOSE, 1).hex(" ") == "fa fb 06 02 3b 01 00 03 3b"
     assert encode_command(Cmd.HOSTBAUD, 2).hex(" ") == "fa fb 06 32 3b 02 00 34 3b"

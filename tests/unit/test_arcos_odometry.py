@@ -1,4 +1,4 @@
-"""Wrap-safe odometry (arcos.md §10.2) across the 15-bit XPOS wrap: more than 33 m driven.
+"""Wrap-safe odometry (docs/arcos.md §10.2) across the 15-bit XPOS wrap: more than 33 m driven.
 
 No real time: synthetic SIPs with large steps, and the emulator core on an injected clock.
 """
@@ -80,7 +80,7 @@ def test_first_sip_is_signed_and_velocities_convert() -> None:
     pose = odo.update(Sip(x=0x7FF0, y=16, th=1024, lvel=-294, rvel=294))
     assert (pose.x_m, pose.y_m) == (-0.016, 0.016)  # just behind the origin, not at +32.75 m
     assert pose.heading_rad == pytest.approx(math.pi / 2)
-    # no ROTVEL in the SIP: omega from the wheels, (vR - vL) / 2 * DiffConv (arcos.md §9)
+    # no ROTVEL in the SIP: omega from the wheels, (vR - vL) / 2 * DiffConv (docs/arcos.md §9)
     assert pose.v_m_s == 0.0 and pose.omega_rad_s == pytest.approx(294 * 0.0034)
     pose = odo.update(Sip(x=0x7FF0, y=16, th=1024, lvel=290, rvel=310, rotvel=430))
     assert pose.v_m_s == pytest.approx(0.3) and pose.omega_rad_s == pytest.approx(math.radians(43))

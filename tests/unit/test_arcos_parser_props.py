@@ -1,4 +1,4 @@
-"""Property tests of the resynchronising ARCOS parser (arcos.md §3.3): garbage, splits, damage."""
+"""Property tests of the ARCOS parser (docs/arcos.md §3.3): garbage, splits, damage."""
 
 from __future__ import annotations
 

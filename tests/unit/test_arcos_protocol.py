@@ -1,4 +1,4 @@
-"""ARCOS protocol module against the wire examples and captured packets of arcos.md §2.6, §6, §7."""
+"""ARCOS protocol module against the wire examples and captured packets of docs/arcos.md §2.6-§7."""
 
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ def wire(text: str) -> bytes:
     return bytes.fromhex(text)
 
 
-# arcos.md §2.6, every row: (command, argument, bytes on the wire)
+# docs/arcos.md §2.6, every row: (command, argument, bytes on the wire)
 VECTORS = [
     (Cmd.PULSE, None, "FA FB 03 00 00 00"),
     (Cmd.SYNC1, None, "FA FB 03 01 00 01"),
@@ -107,7 +107,7 @@ def test_packet_limits() -> None:
         encode_command(Cmd.VEL, 70000)
 
 
-# The SYNC2 reply captured from AMRISim (arcos.md §4.2); checksum by hand, word by word:
+# The SYNC2 reply captured from AMRISim (docs/arcos.md §4.2); checksum by hand, word by word:
 #   0241 + 4D52 + 4953 + 696D + 0050 + 696F + 6E65 + 6572 + 0070 + 3361 + 742D + 7368
 #   0241+4D52=4F93; +4953=98E6; +696D=1_0253->0253; +0050=02A3; +696F=6C12; +6E65=DA77;
 #   +6572=1_3FE9->3FE9; +0070=4059; +3361=73BA; +742D=E7E7; +7368=1_5B4F->5B4F;
@@ -127,7 +127,7 @@ def test_sync2_reply_capture() -> None:
 
 
 def captured_sip() -> Sip:
-    """The captured AMRISim SIP of arcos.md §6: stopped, motors and sonar on, 16 x 5000 mm."""
+    """The captured AMRISim SIP of docs/arcos.md §6: stopped, motors and sonar on, 16 x 5000 mm."""
     return Sip(
         battery=0x82,
         flags=0x1F,
@@ -178,7 +178,7 @@ def test_grip_anport_bytes() -> None:
 
 
 def amrisim_config() -> ArcosConfig:
-    """The AMRISim CONFIG values of arcos.md §7."""
+    """The AMRISim CONFIG values of docs/arcos.md §7."""
     return ArcosConfig(
         robot_class="Pioneer", subclass="p3at-sh", serial_number="SIM", rot_vel_top=9999,
         trans_vel_top=9999, rot_accel_top=9999, trans_accel_top=9999, pwm_max=400,

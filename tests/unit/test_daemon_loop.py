@@ -1,5 +1,5 @@
 """The daemon's loop logic on a fake clock with a scripted robot: faults, overruns, the peer-loss
-hold, commands and the estop fast path (DESIGN.md §6). No process, no network, no sleeping."""
+hold, commands and the estop fast path (docs/safety.md). No process, no network, no sleeping."""
 
 from __future__ import annotations
 

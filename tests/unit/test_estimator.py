@@ -63,7 +63,7 @@ def test_explicit_euler_diverges_without_projection() -> None:
 def test_explicit_euler_with_clip_flips_every_tick() -> None:
     hist = run_fixed_point(explicit_euler_step, with_(projection="clip"), n=40)
     at_beta = np.array([np.allclose(a, PAPER.beta) for a in hist])
-    # DESIGN §2: it does not crash, it alternates between beta everywhere and huge values
+    # docs/algorithm.md: it does not crash, it alternates between beta everywhere and huge values
     assert np.all(at_beta[1:] != at_beta[:-1])
     assert min(np.max(a) for a, b in zip(hist, at_beta, strict=True) if not b) > 100
     K = BASIS.K((0.4, 0.55))

@@ -1,4 +1,4 @@
-"""Wire schema: round trips, and every validation reason of DESIGN.md §4 counted, never raised."""
+"""Wire schema: round trips, every validation reason of docs/protocol.md counted, never raised."""
 
 from __future__ import annotations
 

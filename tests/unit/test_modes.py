@@ -1,4 +1,4 @@
-"""Operating modes and the motor interlock (DESIGN.md §6), with a recording fake base."""
+"""Operating modes and the motor interlock (docs/safety.md), with a recording fake base."""
 
 from __future__ import annotations
 

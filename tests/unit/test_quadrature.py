@@ -27,7 +27,7 @@ PAPER_BASIS = GaussianBasis.grid(SQUARE, 8, 8, 0.05)
 
 
 def paper_a(t_s: float = 40.0) -> np.ndarray:
-    """The paper's expanding-circle parameters (DESIGN §3) at a switching time."""
+    """The paper's expanding-circle parameters (docs/algorithm.md, Scenarios) at a switch time."""
     r = 0.4 - 0.3 * math.exp(-0.05 * t_s)
     ang = np.arange(16) * 2 * math.pi / 16
     b = np.column_stack([0.5 + r * np.cos(ang), 0.5 + r * np.sin(ang)])

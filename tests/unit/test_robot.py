@@ -1,4 +1,4 @@
-"""Robot: drivers + LocalBus + coverage tick on an injected clock (DESIGN §4, §6)."""
+"""Robot: drivers + LocalBus + coverage tick on an injected clock (docs/protocol.md, safety.md)."""
 
 from __future__ import annotations
 

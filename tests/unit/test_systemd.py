@@ -1,6 +1,6 @@
 """The systemd template unit: ``systemd-analyze verify`` prints nothing, the hardening scores well.
 
-Only offline analysis: systemd is never booted or contacted (DESIGN.md §7).
+Only offline analysis: systemd is never booted or contacted (docs/operations.md, systemd).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ UNIT = CONFIG_DIR / "systemd" / "adacov@.service"
 ANALYZE = shutil.which("systemd-analyze")
 needs_analyze = pytest.mark.skipif(ANALYZE is None, reason="systemd-analyze is not installed")
 
-#: DESIGN.md §7, to the letter
+#: docs/operations.md (systemd), to the letter
 HARDENING = {
     "DynamicUser": ["yes"],
     "SupplementaryGroups": ["dialout"],

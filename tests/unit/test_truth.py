@@ -1,4 +1,4 @@
-"""True densities of the scenarios against DESIGN.md §3, computed independently here."""
+"""True densities of the scenarios against docs/algorithm.md (Scenarios), computed independently."""
 
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ def test_expanding_circle_is_piecewise_constant(unit_basis: GaussianBasis) -> No
         for k in range(16)
     )
     assert truth.a(120.0)[0] == pytest.approx(0.1 + 10 / 16 * s)
-    assert truth.a(150).min() > 1.2 and truth.a(150).max() < 2.7  # DESIGN: ~1.2 - 2.6
+    assert truth.a(150).min() > 1.2 and truth.a(150).max() < 2.7  # docs/algorithm.md: about 1.2-2.6
     q = (0.3, 0.7)
     assert truth.phi(*q, 150.0) == pytest.approx(float(unit_basis.K(np.array(q)) @ truth.a(150)))
 

@@ -2,7 +2,7 @@
 
 No bus, no wall clock: ``FleetView`` takes (receive time, key, payload) and (key, alive) events and
 an injected clock, and ``snapshot()`` turns them into rows for the monitor's table or its JSON.
-Ages and rates use the local receive time only (DESIGN.md §4), never the sender's stamp.
+Ages and rates use the local receive time only (docs/protocol.md), never the sender's stamp.
 """
 
 from __future__ import annotations
