@@ -16,7 +16,9 @@ State payload, UTF-8 JSON (encoding ``application/json``)::
      "centroid": [x_m, y_m], "rho": m, "alpha": rad, "theta": rad,
      "mode": "running", "neighbours": ["r2", ...], "fingerprint": "16 hex chars",
      "loop": {"period_p50_ms":, "period_p99_ms":, "overruns":, "missed":, "compute_ms":},
-     "battery_v": 13.1 | null, "rejected": {"reason": count}, "phi_meas": 1.7 | null, "peers": 3}
+     "battery_v": 13.1 | null, "rejected": {"reason": count}, "phi_meas": 1.7 | null, "peers": 3,
+     "holds": {"reason": count}, "hold": "odometry" | null,   # supervision (runtime.supervisor)
+     "link": "up" | "down", "shortfall": [v_m_s, omega_rad_s] | null, "quorum": 2}
 
 Command payload: ``{"schema": "adacov/cmd/1", "fleet", "command" (one of COMMANDS),
 "target" (robot or null), "sender", "seq", "stamp"}``.
@@ -108,6 +110,11 @@ class StateMsg:
     rejected: dict[str, int] = field(default_factory=dict)
     phi_meas: float | None = None
     peers: int = 0
+    holds: dict[str, int] = field(default_factory=dict)  # hold episodes so far, by reason
+    hold: str | None = None  # why the motors are held right now (None: not held)
+    link: str = "up"  # the base's link: "up" or "down" (reconnecting)
+    shortfall: tuple[float, float] | None = None  # achieved (v, omega) limits, once detected
+    quorum: int = 0  # peers needed before the first motion (0: none)
 
     @functools.cached_property
     def a_hat_array(self) -> npt.NDArray[np.float64]:
@@ -200,11 +207,27 @@ def _state_from(data: dict[str, Any]) -> StateMsg:
             rejected={text(k): integer(v) for k, v in rejected.items()},
             phi_meas=opt_real(data.get("phi_meas")),
             peers=integer(data.get("peers", 0)),
+            **_supervision_from(data),
         )
     except KeyError as exc:
         raise Invalid("type") from exc
     except OverflowError as exc:  # an integer too large for a float
         raise Invalid("nonfinite") from exc
+
+
+def _supervision_from(data: dict[str, Any]) -> dict[str, Any]:
+    """The supervision fields (all optional: older senders omit them)."""
+    holds = data.get("holds", {})
+    hold, shortfall = data.get("hold"), data.get("shortfall")
+    if not isinstance(holds, dict):
+        raise Invalid("type")
+    return {
+        "holds": {text(k): integer(v) for k, v in holds.items()},
+        "hold": None if hold is None else text(hold),
+        "link": text(data.get("link", "up")),
+        "shortfall": None if shortfall is None else reals(shortfall, 2),
+        "quorum": integer(data.get("quorum", 0)),
+    }
 
 
 # In-process receivers of a payload not in state_memo share one decode; over zenoh, a miss.

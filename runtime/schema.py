@@ -67,6 +67,17 @@ STATE_SCHEMA: dict[str, Any] = {
         "rejected": {"type": "object", "additionalProperties": {"type": "integer"}},
         "phi_meas": _OPT_NUM,
         "peers": {"type": "integer", "minimum": 0},
+        "holds": {
+            "type": "object",
+            "additionalProperties": {"type": "integer", "minimum": 0},
+            "description": "hold episodes so far by reason (odometry, light, link, overrun, ...)",
+        },
+        "hold": {"type": ["string", "null"], "description": "current hold reason, or null"},
+        "link": {"enum": ["up", "down"], "description": "the base's link"},
+        "shortfall": {
+            "anyOf": [_vec(2, "achieved [v_m_s, omega_rad_s] limits"), {"type": "null"}],
+        },
+        "quorum": {"type": "integer", "minimum": 0, "description": "peers needed to drive"},
     },
 }
 

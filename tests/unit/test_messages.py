@@ -306,3 +306,47 @@ def test_a_hat_on_the_wire_has_12_digits_and_the_largest_floats_stay_finite() ->
     top = msg(a_hat=(1.7976931348623157e308, 0.5, 0.25, 0.125))
     parsed = _parsed(encode_state("f", top))
     assert parsed is not None and parsed.a_hat[0] == 1.79769313486e308
+
+
+def _raw_state(**extra: object) -> bytes:
+    """A hand-written payload (not from encode_state) with the required fields only."""
+    body = {
+        "schema": SCHEMA_STATE, "fleet": "f", "robot": "r1", "seq": 1, "stamp": 1.0,
+        "pose": [0.5, 0.5, 0.0], "velocity": [0.0, 0.0], "a_hat": [0.1] * M,
+        "centroid": [0.5, 0.5], "rho": 0.0, "alpha": 0.0, "theta": 0.0, "mode": "running",
+        "fingerprint": "abcd", **extra,
+    }  # fmt: skip
+    return json.dumps(body).encode()
+
+
+def test_supervision_fields_default_when_absent_and_parse_when_present() -> None:
+    old = validator().validate(state_key("f", "r1"), _raw_state())
+    assert old is not None
+    assert (old.holds, old.hold, old.link, old.shortfall, old.quorum) == ({}, None, "up", None, 0)
+    payload = _raw_state(
+        holds={"odometry": 2, "link": 1}, hold="link", link="down", shortfall=[0.3, 0.75],
+        quorum=2,
+    )  # fmt: skip
+    new = validator().validate(state_key("f", "r1"), payload)
+    assert new is not None
+    assert new.holds == {"odometry": 2, "link": 1} and new.hold == "link" and new.link == "down"
+    assert new.shortfall == (0.3, 0.75) and new.quorum == 2
+    again = validator().validate(state_key("f", "r1"), encode_state("f", new))
+    assert again is not None and again.shortfall == (0.3, 0.75) and again.holds == new.holds
+
+
+@pytest.mark.parametrize(
+    "extra, reason",
+    [
+        ({"holds": [1]}, "type"),
+        ({"holds": {"odometry": 1.5}}, "type"),
+        ({"hold": 3}, "type"),
+        ({"shortfall": [0.3]}, "length"),
+        ({"shortfall": [0.3, math.inf]}, "nonfinite"),
+        ({"quorum": "2"}, "type"),
+    ],
+)
+def test_bad_supervision_fields_are_rejected_by_reason(extra: dict, reason: str) -> None:
+    v = validator()
+    assert v.validate(state_key("f", "r1"), _raw_state(**extra)) is None
+    assert v.rejected == {reason: 1}
