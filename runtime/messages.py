@@ -18,7 +18,9 @@ State payload, UTF-8 JSON (encoding ``application/json``)::
      "loop": {"period_p50_ms":, "period_p99_ms":, "overruns":, "missed":, "compute_ms":},
      "battery_v": 13.1 | null, "rejected": {"reason": count}, "phi_meas": 1.7 | null, "peers": 3,
      "holds": {"reason": count}, "hold": "odometry" | null,   # supervision (runtime.supervisor)
-     "link": "up" | "down", "shortfall": [v_m_s, omega_rad_s] | null, "quorum": 2}
+     "link": "up" | "down", "shortfall": [v_m_s, omega_rad_s] | null, "quorum": 2,
+     "stall": false, "bumpers": 0, "intervention": "sonar" | null,   # the safety layer
+     "safety": {"kind": count}}
 
 Command payload: ``{"schema": "adacov/cmd/1", "fleet", "command" (one of COMMANDS),
 "target" (robot or null), "sender", "seq", "stamp"}``.
@@ -115,6 +117,13 @@ class StateMsg:
     link: str = "up"  # the base's link: "up" or "down" (reconnecting)
     shortfall: tuple[float, float] | None = None  # achieved (v, omega) limits, once detected
     quorum: int = 0  # peers needed before the first motion (0: none)
+    # the safety layer (runtime/safety.py): the base's stall flag and bump-switch bits, the
+    # intervention acting this tick (None: the coverage command went through unchanged) and how
+    # many times each kind began
+    stall: bool = False
+    bumpers: int = 0
+    intervention: str | None = None
+    safety: dict[str, int] = field(default_factory=dict)
 
     @functools.cached_property
     def a_hat_array(self) -> npt.NDArray[np.float64]:
@@ -208,6 +217,7 @@ def _state_from(data: dict[str, Any]) -> StateMsg:
             phi_meas=opt_real(data.get("phi_meas")),
             peers=integer(data.get("peers", 0)),
             **_supervision_from(data),
+            **_safety_from(data),
         )
     except KeyError as exc:
         raise Invalid("type") from exc
@@ -227,6 +237,20 @@ def _supervision_from(data: dict[str, Any]) -> dict[str, Any]:
         "link": text(data.get("link", "up")),
         "shortfall": None if shortfall is None else reals(shortfall, 2),
         "quorum": integer(data.get("quorum", 0)),
+    }
+
+
+def _safety_from(data: dict[str, Any]) -> dict[str, Any]:
+    """The safety layer's fields (all optional: older senders omit them)."""
+    safety, stall = data.get("safety", {}), data.get("stall", False)
+    intervention = data.get("intervention")
+    if not isinstance(safety, dict) or not isinstance(stall, bool):
+        raise Invalid("type")
+    return {
+        "stall": stall,
+        "bumpers": integer(data.get("bumpers", 0)),
+        "intervention": None if intervention is None else text(intervention),
+        "safety": {text(k): integer(v) for k, v in safety.items()},
     }
 
 

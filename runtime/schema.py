@@ -78,6 +78,18 @@ STATE_SCHEMA: dict[str, Any] = {
             "anyOf": [_vec(2, "achieved [v_m_s, omega_rad_s] limits"), {"type": "null"}],
         },
         "quorum": {"type": "integer", "minimum": 0, "description": "peers needed to drive"},
+        "stall": {"type": "boolean", "description": "the base reports a wheel stall"},
+        "bumpers": {"type": "integer", "minimum": 0, "description": "bump-switch bits"},
+        "intervention": {
+            "type": ["string", "null"],
+            "description": "safety layer acting this tick (stall, bumper, geofence, sonar, "
+            "separation) or null",
+        },
+        "safety": {
+            "type": "object",
+            "additionalProperties": {"type": "integer"},
+            "description": "interventions begun, by kind",
+        },
     },
 }
 

@@ -109,12 +109,25 @@ def test_state_round_trip() -> None:
         (lambda d: raw({**d, "pose": [1.2, 0.5, 0.0]}), "bounds"),
         (lambda d: raw({**d, "centroid": [0.5, -0.2]}), "bounds"),
         (lambda d: raw({**d, "fingerprint": "ffff"}), "fingerprint"),
+        (lambda d: raw({**d, "stall": 1}), "type"),
+        (lambda d: raw({**d, "bumpers": 1.5}), "type"),
+        (lambda d: raw({**d, "intervention": 3}), "type"),
+        (lambda d: raw({**d, "safety": {"sonar": "2"}}), "type"),
+        (lambda d: raw({**d, "safety": [1]}), "type"),
     ],
 )
 def test_bad_state_is_counted_by_reason(mutate, reason: str) -> None:  # type: ignore[no-untyped-def]
     v = validator()
     assert v.validate(state_key("f", "r1"), mutate(good())) is None
     assert v.rejected == {reason: 1}
+
+
+def test_safety_fields_round_trip_and_default_when_absent() -> None:
+    m = msg(stall=True, bumpers=0x0200, intervention="stall", safety={"stall": 2, "sonar": 1})
+    assert validator().validate(state_key("f", "r1"), encode_state("f", m)) == m
+    older = {k: v for k, v in good().items() if k not in ("stall", "bumpers", "safety")}
+    out = validator().validate(state_key("f", "r1"), raw(older))
+    assert out is not None and (out.stall, out.bumpers, out.safety) == (False, 0, {})
 
 
 def test_key_must_match_robot_and_margin_allows_small_overshoot() -> None:

@@ -225,8 +225,11 @@ def conforms(value: Any, schema: dict[str, Any]) -> bool:
             "integer": int,
             "number": (int, float),
             "null": type(None),
+            "boolean": bool,
         }
-        if not any(isinstance(value, py[t]) and not isinstance(value, bool) for t in names):
+        if not any(
+            isinstance(value, py[t]) and (t == "boolean") == isinstance(value, bool) for t in names
+        ):
             return False
     if isinstance(value, dict):
         if any(k not in value for k in schema.get("required", [])):
