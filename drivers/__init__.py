@@ -30,6 +30,7 @@ BACKENDS: dict[str, dict[str, str]] = {
     },
     "light": {
         "loopback": "adacov.drivers.loopback:LoopbackLight",
+        "field": "adacov.drivers.field:FieldLight",
         "phidgets": "adacov.drivers.phidgets:PhidgetsLight",
     },
 }

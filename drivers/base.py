@@ -46,6 +46,19 @@ class Odometry:
     extra: dict[str, object] = field(default_factory=dict, compare=False)
 
 
+def world_pose(origin: tuple[float, float, float], odo: Odometry) -> tuple[float, float, float]:
+    """The odometry pose composed with ``origin``, the world pose of the odometry frame's origin
+    (a robot's ``odom_origin``); heading wrapped to (-pi, pi]."""
+    ox, oy, opsi = origin
+    c, s = math.cos(opsi), math.sin(opsi)
+    psi = opsi + odo.heading_rad
+    return (
+        ox + c * odo.x_m - s * odo.y_m,
+        oy + s * odo.x_m + c * odo.y_m,
+        math.atan2(math.sin(psi), math.cos(psi)),
+    )
+
+
 @dataclass(frozen=True, slots=True)
 class LightReading:
     """One light measurement."""

@@ -220,6 +220,11 @@ class LoopbackLight(LightSensor):
     ) -> None:
         if noise_std < 0 or not lux_per_unit > 0:
             raise ValueError("noise_std must be >= 0 and lux_per_unit > 0")
+        if not isinstance(base, LoopbackBase):
+            raise TypeError(
+                "the loopback light reads the loopback base's true pose, and the base is a "
+                f"{type(base).__name__}: over any other base use light: {{driver: field}}"
+            )
         self.clock = clock
         self.base = base
         self.field = field

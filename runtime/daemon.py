@@ -125,20 +125,9 @@ class Daemon:
 
     def build_drivers(self) -> tuple[Any, Any]:
         """Construct (no I/O) the base and light with the runtime-injected arguments."""
-        cfg = self.cfg
-        base = cfg.base_cls(**cfg.base_kwargs, **self._injected(cfg.base_cls, None))
-        light = cfg.light_cls(**cfg.light_kwargs, **self._injected(cfg.light_cls, base))
-        return base, light
+        from adacov.runtime.assembly import build_drivers
 
-    def _injected(self, cls: type, base: Any) -> dict[str, Any]:
-        available: dict[str, Any] = {"clock": self.clock, "base": base}
-        if self.cfg.truth is not None:
-            from adacov.runtime.truth import TrueDensity
-
-            truth = TrueDensity.from_config(self.cfg.truth, self.cfg.params.basis, "truth")
-            epoch = self.epoch
-            available["field"] = lambda x, y, t: truth.phi(x, y, t - epoch)
-        return {n: available[n] for n in getattr(cls, "INJECTED", ()) if n in available}
+        return build_drivers(self.cfg, clock=self.clock, epoch=self.epoch)
 
     def main(self) -> int:
         """Run the daemon; an unexpected error (a bug) still stops the base and exits 4."""

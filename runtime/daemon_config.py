@@ -7,14 +7,14 @@ rest, one chosen with ``--robot``. Every error is a ConfigError naming its key p
 from __future__ import annotations
 
 import copy
-import inspect
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from adacov.drivers.base import BaseDriver, Driver, LightSensor
+from adacov.drivers.base import BaseDriver, LightSensor
+from adacov.runtime.assembly import check_pairing
 from adacov.runtime.config import (
     ConfigError,
     boolean,
@@ -158,24 +158,6 @@ def _pose(value: Any, path: str) -> tuple[float, float, float]:
     return (float(value[0]), float(value[1]), float(value[2]))
 
 
-def check_constructible(cls: type[Driver], kwargs: Mapping[str, Any], path: str) -> None:
-    """Build the driver once (constructors do no I/O) so bad values fail here, with the key path.
-
-    Runtime-injected arguments without a default (the loopback light's base and field) are passed
-    as None: constructors only store them.
-    """
-    params = inspect.signature(cls).parameters
-    placeholders = {
-        n: None
-        for n in getattr(cls, "INJECTED", ())
-        if n in params and params[n].default is inspect.Parameter.empty
-    }
-    try:
-        cls(**kwargs, **placeholders)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(path, str(exc)) from exc
-
-
 def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConfig:
     """Read and validate a robot or fleet file. Opens no port, builds no session."""
     raw = load_yaml(path)
@@ -194,8 +176,6 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
     params = CoverageParams.from_config(section(data, "coverage", "", required=True), "coverage")
     base_cls, base_kwargs = driver_spec("base", data.get("base"), "base")
     light_cls, light_kwargs = driver_spec("light", data.get("light"), "light")
-    check_constructible(base_cls, base_kwargs, "base")
-    check_constructible(light_cls, light_kwargs, "light")
     bus = BusSettings.from_config(section(data, "bus", ""), "bus", Path(path).parent)
     options = DaemonOptions.from_config(
         section(data, "daemon", ""),
@@ -204,7 +184,7 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
         default_phase_ms=fleet_slot_ms(raw, robot, 1000.0 * params.dt),
     )
     truth = _truth(data, light_cls, params)
-    return DaemonConfig(
+    cfg = DaemonConfig(
         source=Path(path),
         fleet=fleet,
         robot_id=robot_id,
@@ -219,6 +199,8 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
         lux_per_unit=lux_per_unit,
         truth=truth,
     )
+    check_pairing(cfg)  # the drivers as the daemon builds them (constructors do no I/O)
+    return cfg
 
 
 def fleet_slot_ms(raw: Mapping[str, Any], robot: str | None, period_ms: float) -> float | None:
@@ -235,9 +217,9 @@ def _truth(data: Mapping[str, Any], light_cls: type, params: CoverageParams) -> 
     needs = "field" in getattr(light_cls, "INJECTED", ())
     truth = section(data, "truth", "")
     if needs and not truth:
-        raise ConfigError("truth", "missing (the loopback light sensor reads this density)")
+        raise ConfigError("truth", "missing (the simulated light sensor reads this density)")
     if not needs and truth:
-        raise ConfigError("truth", "only a simulated light sensor (loopback) reads a truth")
+        raise ConfigError("truth", "only a simulated light sensor (loopback, field) reads a truth")
     if not truth:
         return None
     from adacov.runtime.truth import TrueDensity

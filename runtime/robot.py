@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from adacov.drivers.base import BaseDriver, DriverError, LightSensor, Odometry
+from adacov.drivers.base import BaseDriver, DriverError, LightSensor, Odometry, world_pose
 from adacov.runtime.bus import Bus, Subscription
 from adacov.runtime.coverage.estimator import EstimatorState
 from adacov.runtime.coverage.params import CoverageParams
@@ -99,7 +99,7 @@ class Robot:
         self.lux_per_unit = float(lux_per_unit)
         self.stale_after_s = float(stale_after_s)
         self.reading_max_age_s = float(reading_max_age_s)
-        self.odom_origin = tuple(float(c) for c in odom_origin)
+        self.odom_origin = (float(odom_origin[0]), float(odom_origin[1]), float(odom_origin[2]))
         self.fingerprint = params.fingerprint()
         xmin, ymin, xmax, ymax = params.region.bounds
         margin = BOUNDS_MARGIN_REL * max(xmax - xmin, ymax - ymin)
@@ -240,10 +240,7 @@ class Robot:
 
     def pose(self, odo: Odometry) -> tuple[float, float, float]:
         """Odometry composed with ``odom_origin``: the pose in the region frame."""
-        ox, oy, opsi = self.odom_origin
-        c, s = math.cos(opsi), math.sin(opsi)
-        heading = math.atan2(math.sin(opsi + odo.heading_rad), math.cos(opsi + odo.heading_rad))
-        return ox + c * odo.x_m - s * odo.y_m, oy + s * odo.x_m + c * odo.y_m, heading
+        return world_pose(self.odom_origin, odo)
 
     def tick(
         self,

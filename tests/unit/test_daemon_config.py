@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
 
+from adacov.runtime.assembly import build_drivers
 from adacov.runtime.config import CONFIG_DIR, ConfigError, load_yaml
 from adacov.runtime.daemon_config import DaemonOptions, deep_merge, load_daemon_config
 from adacov.runtime.zenoh_bus import BusSettings
@@ -104,6 +107,36 @@ def test_truth_required_for_loopback_light_and_refused_for_a_real_one(tmp_path: 
     with pytest.raises(ConfigError) as err:
         load_daemon_config(write(tmp_path, lab))
     assert err.value.path == "truth"
+
+
+def test_a_simulated_light_over_an_arcos_base(tmp_path: Path) -> None:
+    """The pairing the daemon will build is built at validation: loopback light over arcos is
+    refused naming the key and the fix; the field light over arcos validates and samples."""
+    arcos = {"driver": "arcos", "port": "socket://127.0.0.1:1"}
+    data = loopback_one(base=None)
+    data["base"] = arcos
+    with pytest.raises(ConfigError) as err:
+        load_daemon_config(write(tmp_path, data))
+    assert err.value.path == "light" and "driver: field" in str(err.value)
+    data["light"] = {"driver": "field", "noise_std_rel": 0.02}
+    data["robot"]["odom_origin"] = [0.6, 0.6, 0.0]
+    cfg = load_daemon_config(write(tmp_path, data))
+    base, light = build_drivers(cfg, epoch=0.0)
+    assert type(base).__name__ == "ArcosBase" and type(light).__name__ == "FieldLight"
+    assert light.odom_origin == (0.6, 0.6, 0.0)  # type: ignore[attr-defined]
+    data["light"] = {"driver": "field", "noise_std_lux": -1.0}
+    with pytest.raises(ConfigError) as err:
+        load_daemon_config(write(tmp_path, data))
+    assert err.value.path == "light" and "noise_std_lux" in str(err.value)
+
+
+def test_daemon_check_refuses_a_pairing_that_cannot_run(tmp_path: Path) -> None:
+    data = loopback_one()
+    data["base"] = {"driver": "arcos", "port": "socket://127.0.0.1:1"}
+    cmd = [sys.executable, "-m", "adacov.tools.cli", "daemon", "--check", "--config"]
+    out = subprocess.run([*cmd, str(write(tmp_path, data))], capture_output=True, text=True)
+    assert out.returncode == 2
+    assert out.stderr.startswith("config error: light: the loopback light reads")
 
 
 def test_robot_override_and_defaults(tmp_path: Path) -> None:
