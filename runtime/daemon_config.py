@@ -28,10 +28,11 @@ from adacov.runtime.config import (
 )
 from adacov.runtime.coverage.params import CoverageParams
 from adacov.runtime.messages import valid_id
+from adacov.runtime.spacing import P3AT_RADIUS_M, check_spacing, fleet_starts
 from adacov.runtime.zenoh_bus import BusSettings
 
 TOP_KEYS = ("fleet", "robot", "coverage", "truth", "base", "light", "bus", "daemon", "robots")
-ROBOT_KEYS = ("id", "odom_origin", "lux_per_unit")
+ROBOT_KEYS = ("id", "odom_origin", "lux_per_unit", "radius_m")
 DAEMON_KEYS = (
     "autostart",
     "stale_after_s",
@@ -105,6 +106,7 @@ class DaemonConfig:
     options: DaemonOptions
     odom_origin: tuple[float, float, float]
     lux_per_unit: float
+    radius_m: float  # a circle around the robot's footprint (spacing, the safety layer)
     truth: dict[str, Any] | None  # the loopback light's true density (runtime.truth)
 
     @property
@@ -173,6 +175,10 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
         raise ConfigError("robot.id", f"must match [A-Za-z0-9_-]{{1,64}}, got {robot_id!r}")
     odom_origin = _pose(rob.get("odom_origin", [0.0, 0.0, 0.0]), "robot.odom_origin")
     lux_per_unit = number(rob, "lux_per_unit", "robot", 1.0, lo=0.0, strict_lo=True)
+    radius_m = number(rob, "radius_m", "robot", P3AT_RADIUS_M, lo=0.0, strict_lo=True, hi=5.0)
+    if isinstance(raw.get("robots"), Mapping):
+        starts = fleet_starts(raw["robots"], lambda rid: select_robot(raw, rid))
+        check_spacing(starts, radius_m, "robot.radius_m")
     params = CoverageParams.from_config(section(data, "coverage", "", required=True), "coverage")
     base_cls, base_kwargs = driver_spec("base", data.get("base"), "base")
     light_cls, light_kwargs = driver_spec("light", data.get("light"), "light")
@@ -197,6 +203,7 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
         options=options,
         odom_origin=odom_origin,
         lux_per_unit=lux_per_unit,
+        radius_m=radius_m,
         truth=truth,
     )
     check_pairing(cfg)  # the drivers as the daemon builds them (constructors do no I/O)

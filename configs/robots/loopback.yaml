@@ -36,14 +36,14 @@ daemon:
   stale_after_s: 1.0
 robots:
   loop-1:
-    base: {start_pose: [0.5, 0.5, 0.0]}
+    base: {start_pose: [0.6, 0.6, 0.0]}
     bus: {listen: ["tcp/127.0.0.1:7451"], connect: ["tcp/127.0.0.1:7447"]}
   loop-2:
-    base: {start_pose: [1.0, 0.5, 0.0]}
+    base: {start_pose: [1.6, 0.6, 0.0]}
     bus: {listen: ["tcp/127.0.0.1:7452"]}
   loop-3:
-    base: {start_pose: [0.5, 1.0, 0.0]}
+    base: {start_pose: [0.6, 1.6, 0.0]}
     bus: {listen: ["tcp/127.0.0.1:7453"]}
   loop-4:
-    base: {start_pose: [1.0, 1.0, 0.0]}
+    base: {start_pose: [1.6, 1.6, 0.0]}
     bus: {listen: ["tcp/127.0.0.1:7454"]}

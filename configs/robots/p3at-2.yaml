@@ -5,7 +5,7 @@ robot:
   id: p3at-2
   # where the robot stands (world frame, metres, rad) when the base powers up: ARCOS odometry
   # starts at (0, 0, 0) there
-  odom_origin: [1.0, 0.5, 0.0]
+  odom_origin: [1.6, 0.6, 0.0]
   # the 1127 reads 0-1000 lux: 100 lux per density unit puts the lab's peak (~10) near full scale
   lux_per_unit: 100.0
 coverage:

@@ -26,8 +26,10 @@ truth:
     - {at: 0.0, source: [1.2, 1.6]}
     - {at: 108.0, source: [3.5, 5.0]}
 
+# 1 m apart: a P3-AT is 0.63 x 0.51 m (half-diagonal 0.41 m), so the bodies are 0.18 m clear
 robots:
-  poses: [[0.5, 0.5, 0.0], [1.0, 0.5, 0.0], [0.5, 1.0, 0.0], [1.0, 1.0, 0.0]]
+  poses: [[0.6, 0.6, 0.0], [1.6, 0.6, 0.0], [0.6, 1.6, 0.0], [1.6, 1.6, 0.0]]
+  radius_m: 0.41
 sensor: {noise_std: 0.0}
 # P3-AT-like base (ARCOS defaults: 0.3 m/s^2 up, 0.6 m/s^2 down, ~100 deg/s^2 turning)
 base: {v_max_m_s: 0.4, omega_max_rad_s: 1.5, accel_m_s2: 0.3, decel_m_s2: 0.6, alpha_rad_s2: 1.74}

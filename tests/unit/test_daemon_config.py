@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -16,7 +17,7 @@ from adacov.runtime.daemon_config import DaemonOptions, deep_merge, load_daemon_
 from adacov.runtime.zenoh_bus import BusSettings
 
 ROBOTS = CONFIG_DIR / "robots"
-LAB_POSES = [(0.5, 0.5, 0.0), (1.0, 0.5, 0.0), (0.5, 1.0, 0.0), (1.0, 1.0, 0.0)]
+LAB_POSES = [(0.6, 0.6, 0.0), (1.6, 0.6, 0.0), (0.6, 1.6, 0.0), (1.6, 1.6, 0.0)]
 
 
 def write(tmp_path: Path, data: dict[str, Any]) -> Path:
@@ -178,3 +179,30 @@ def test_fleet_file_slots_spread_the_robots_over_the_period(tmp_path: Path) -> N
     fleet = tmp_path / "fleet.yaml"
     fleet.write_text(yaml.safe_dump(raw))
     assert load_daemon_config(fleet, "loop-3").options.phase_ms is None
+
+
+def test_fleet_start_poses_closer_than_two_radii_are_refused(tmp_path: Path) -> None:
+    raw = load_yaml(ROBOTS / "loopback.yaml")
+    raw["robots"]["loop-3"]["base"]["start_pose"] = [2.2, 1.0, 0.0]  # 0.72 m from loop-2
+    path = tmp_path / "fleet.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError) as err:
+        load_daemon_config(path, "loop-1")
+    assert err.value.path == "robots.loop-3.base.start_pose"
+    assert "0.72 m from robots.loop-2.base.start_pose" in str(err.value)
+    raw["robot"] = {"radius_m": 0.3}  # smaller robots fit: 0.72 >= 0.6
+    path.write_text(yaml.safe_dump(raw))
+    assert load_daemon_config(path, "loop-1").radius_m == 0.3
+
+
+def test_spacing_composes_odom_origin_with_the_start_pose(tmp_path: Path) -> None:
+    raw = load_yaml(ROBOTS / "loopback.yaml")
+    # loop-2's odometry frame turned by 90 deg at (0.6, 0.6): start_pose (1, 0) lands on (0.6, 1.6),
+    # where loop-3 starts
+    raw["robots"]["loop-2"]["robot"] = {"odom_origin": [0.6, 0.6, math.pi / 2]}
+    raw["robots"]["loop-2"]["base"]["start_pose"] = [1.0, 0.0, 0.0]
+    path = tmp_path / "fleet.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError) as err:
+        load_daemon_config(path, "loop-1")
+    assert err.value.path == "robots.loop-3.base.start_pose" and "0.00 m from" in str(err.value)

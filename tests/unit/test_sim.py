@@ -141,10 +141,10 @@ def test_seed_sets_the_start(tmp_path: Path) -> None:
     assert xy.min() >= 0.05 and xy.max() <= 0.95
     lab = load_scenario("lab")
     assert lab.start_poses(5) == [
-        (0.5, 0.5, 0.0),
-        (1.0, 0.5, 0.0),
-        (0.5, 1.0, 0.0),
-        (1.0, 1.0, 0.0),
+        (0.6, 0.6, 0.0),
+        (1.6, 0.6, 0.0),
+        (0.6, 1.6, 0.0),
+        (1.6, 1.6, 0.0),
     ]
     assert len(load_scenario("bimodal", robots=7).start_poses(0)) == 7
 
@@ -169,6 +169,11 @@ def _edited(tmp_path: Path, edit) -> Path:  # type: ignore[no-untyped-def]
         (lambda d: d["base"].update(seed=1), "base.seed"),
         (lambda d: d["bus"].update(loss=2.0), "bus.loss"),
         (lambda d: d.update(duration_s=-1), "duration_s"),
+        (
+            lambda d: d.update(robots={"poses": [[1, 1, 0], [1.7, 1, 0]], "radius_m": 0.41}),
+            "robots.poses[1]: starts 0.70 m from robots.poses[0]",
+        ),
+        (lambda d: d.update(robots={"poses": [[1, 1, 0]], "radius_m": -1}), "robots.radius_m"),
     ],
 )
 def test_bad_scenario_exits_2_naming_the_key(tmp_path: Path, capsys, edit, key: str) -> None:  # type: ignore[no-untyped-def]

@@ -23,14 +23,15 @@ import yaml
 from adacov.runtime.config import CONFIG_DIR, load_yaml
 
 TEMPLATE = CONFIG_DIR / "robots" / "loopback.yaml"
-#: the paper's lab start poses (section V), then more robots on the same 0.5 m grid
 #: parameters of the lab basis (8 x 8)
 LAB_M = 64
-LAB_POSES = [(0.5, 0.5, 0.0), (1.0, 0.5, 0.0), (0.5, 1.0, 0.0), (1.0, 1.0, 0.0)]
+#: the lab's start poses (section V's corner, 1 m apart: a P3-AT is 0.63 x 0.51 m), then more
+#: robots on the same 1 m grid (4 per row, 20 fit the 4.7 x 6.6 m lab)
+LAB_POSES = [(0.6, 0.6, 0.0), (1.6, 0.6, 0.0), (0.6, 1.6, 0.0), (1.6, 1.6, 0.0)]
 
 
 def start_poses(n: int) -> list[tuple[float, float, float]]:
-    extra = [(0.5 + 0.5 * (i % 8), 1.5 + 0.5 * (i // 8), 0.0) for i in range(max(0, n - 4))]
+    extra = [(0.6 + 1.0 * (i % 4), 2.6 + 1.0 * (i // 4), 0.0) for i in range(max(0, n - 4))]
     return (LAB_POSES + extra)[:n]
 
 

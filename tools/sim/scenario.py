@@ -22,6 +22,7 @@ from adacov.runtime.config import (
     section,
     string,
 )
+from adacov.runtime.spacing import check_spacing
 
 SCENARIO_DIR = CONFIG_DIR / "scenarios"
 TOP_KEYS = ("scenario", "fleet", "coverage", "truth", "robots", "duration_s", "sensor", "base")
@@ -69,7 +70,7 @@ def scenario_path(name: str) -> Path:
 
 def _robots(spec: dict[str, Any], override: int | None, path: str) -> dict[str, Any]:
     if "poses" in spec:
-        check_keys(spec, ("poses",), path)
+        check_keys(spec, ("poses", "radius_m"), path)
         raw = spec["poses"]
         if not isinstance(raw, list) or not raw:
             raise ConfigError(join(path, "poses"), "must be a list of [x, y, heading]")
@@ -80,6 +81,10 @@ def _robots(spec: dict[str, Any], override: int | None, path: str) -> dict[str, 
             xy = points([item[:2]], join(join(path, "poses"), i))[0]
             head = number({"h": item[2]}, "h", join(join(path, "poses"), i))
             poses.append((xy[0], xy[1], head))
+        radius = number(spec, "radius_m", path, 0.0, lo=0.0)
+        where = join(path, "poses")
+        starts = [(join(where, i), x, y) for i, (x, y, _) in enumerate(poses)]
+        check_spacing(starts, radius, join(path, "radius_m"))
         if override is not None:
             if not 1 <= override <= len(poses):
                 raise ConfigError(join(path, "poses"), f"--robots {override}: {len(poses)} listed")
