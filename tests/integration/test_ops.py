@@ -23,8 +23,7 @@ from adacov.tools.demo.fleet import (
     free_ports,
     write_config,
 )
-from adacov.tools.ops.monitor import attach
-from adacov.tools.ops.observer import Observer, poll
+from adacov.tools.ops.observer import Observer, attach, poll
 from adacov.tools.ops.view import FleetView
 from adacov.tools.record.mcap_io import CONFIG_METADATA, read_mcap, recorded_states
 

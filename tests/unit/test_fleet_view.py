@@ -14,7 +14,8 @@ from adacov.runtime.commands import CommandValidator
 from adacov.runtime.coverage.params import CoverageParams
 from adacov.runtime.messages import StateMsg, alive_key, cmd_expr, encode_state, state_key
 from adacov.tools.ops.fleet import CommandWaiter, send
-from adacov.tools.ops.monitor import attach, render
+from adacov.tools.ops.observer import attach
+from adacov.tools.ops.table import lines, render
 from adacov.tools.ops.view import FleetView
 
 FLEET = "lab"
@@ -173,6 +174,38 @@ def test_render_marks_lost_robots_in_red() -> None:
     console.print(render(view.snapshot()))
     assert "\x1b[1;31mlost" in console.export_text(styles=True, clear=False)
     assert "H = n/a" in console.export_text()
+
+
+def test_plain_lines_carry_the_table_content() -> None:
+    clock = FakeClock()
+    view = FleetView(FLEET, clock=clock)
+    view.expect(["r0"])
+    feed(view, clock, state("r1", 1, pose=(0.25, 0.75, 0.1), rho=0.125))
+    text = lines(view.snapshot(), "demo heading").splitlines()
+    assert text[0] == "demo heading"
+    assert text[1] == "  r0: missing, no state yet"
+    assert "r1: ok" in text[2] and "(0.25, 0.75)" in text[2] and "ρ 0.125" in text[2]
+    assert text[3].startswith("  ρ̄ = 0.1250 m")
+
+
+def test_kept_history_and_freshness_follow_the_injected_clocks() -> None:
+    clock, wall = FakeClock(), FakeClock()
+    wall.t = 1.7e9
+    view = FleetView(FLEET, clock=clock, m=4, keep=True, wall_clock=wall)
+    feed(view, clock, state("r1", 1))
+    clock.t += 0.6
+    feed(view, clock, state("r2", 1))
+    view.on_state(state_key(FLEET, "r3"), b"{not json", recv_time=clock.t)
+    assert [(t, w, m.robot) for t, w, m in view.history] == [
+        (100.0, 1.7e9, "r1"),
+        (100.6, 1.7e9, "r2"),
+    ]
+    assert [m.robot for _, _, m in view.since(100.3)] == ["r2"]
+    clock.t += 0.5  # r1 is 1.1 s old, r2 0.5 s
+    assert sorted(view.fresh(1.0)) == ["r2"] and sorted(view.fresh(2.0)) == ["r1", "r2"]
+    assert view.snapshot().rejected == {"json": 1}
+    view.on_liveliness(alive_key(FLEET, "r1"), False)
+    assert view.tokens() == {"r1": False} and view.alive_changes == [(clock.t, "r1", False)]
 
 
 def test_waiter_needs_the_new_mode_in_a_state_received_after_the_command() -> None:

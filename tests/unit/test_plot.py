@@ -156,8 +156,6 @@ def test_lowpass_on_short_series_does_not_fail(n: int) -> None:
 
 
 def test_samples_before_the_whole_fleet_reported_are_trimmed() -> None:
-    from adacov.tools.plots.command import trim_to_full_fleet
-
     params = CoverageParams.from_config(COVERAGE)
     kw = dict(region=params.region.vertices, means=params.basis.means, sigma2=params.basis.sigma2)
     states = synthetic_states(params.basis.m, 3.0)
@@ -165,9 +163,10 @@ def test_samples_before_the_whole_fleet_reported_are_trimmed() -> None:
     trace = RunTrace.from_states(late, **kw)
     assert np.isnan(trace.positions[0, 3]).all()
     T = len(trace.t)
-    trimmed = trim_to_full_fleet(trace)
+    trimmed = trace.sliced(trace.first_full_sample(within_s=2.0))
     assert np.isfinite(trimmed.positions).all() and len(trimmed.t) == T - 3
     assert trimmed.a_hat.shape[0] == trimmed.rho_bar.shape[0] == T - 3
+    assert trace.first_full_sample(within_s=0.1) == 0  # r4 came too late: nothing is cut
 
 
 def test_truth_switches_move_onto_the_recording_clock() -> None:

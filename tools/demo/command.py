@@ -59,6 +59,7 @@ def _run(args: argparse.Namespace, out: Path, switch_at: float, procs: Any, stop
     from adacov.tools.demo import fleet as df
     from adacov.tools.demo.view import DemoView
     from adacov.tools.ops.observer import Observer
+    from adacov.tools.ops.view import FleetView
 
     ports = df.free_ports(args.robots + 1)
     router = df.endpoint(ports[0])
@@ -83,11 +84,15 @@ def _run(args: argparse.Namespace, out: Path, switch_at: float, procs: Any, stop
     for r in ids:
         procs.start(r, df.daemon_cmd(config, r, epoch=epoch))
     bus = ZenohBus(BusSettings(mode="client", connect=(router,)))
-    with Observer(bus, "demo", daemon_cfg.params.basis.m) as obs:
+    params = daemon_cfg.params
+    fleet_view = FleetView(
+        "demo", clock=time.monotonic, params=params, fingerprint=params.fingerprint(), keep=True
+    )
+    with Observer(bus, "demo", view=fleet_view) as obs:
         view = DemoView(obs, ids, t_epoch, args.duration, switch_at, procs)
         view.run(stop, tui=not args.no_tui)
         states = obs.since(t_epoch)
-        nan = obs.validator.rejected["nonfinite"]  # NaN or inf published by a daemon
+        nan = obs.rejected().get("nonfinite", 0)  # NaN or inf published by a daemon
     wall_s = time.monotonic() - t_epoch
     codes = procs.stop_all(timeout_s=5.0, names=ids)
     from adacov.tools.demo.summary import write_results

@@ -1,6 +1,6 @@
 """The demo's results: a RunTrace from the received states, the summary of ``adacov sim``, plots.
 
-The summary is computed by the simulator's own code (``sim.trace.Recorder.finish``) fed with
+The summary is computed by the simulator's own code (``sim.recorder.Recorder.finish``) fed with
 the trace resampled from the states the demo received, so both commands report the same fields
 computed the same way. Time zero is the daemons' shared epoch (the light's time zero).
 """
@@ -14,9 +14,8 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
-import numpy as np
-
-from adacov.tools.sim.trace import Recorder, RunTrace
+from adacov.tools.sim.recorder import Recorder
+from adacov.tools.sim.trace import PER_SAMPLE, RunTrace
 
 #: the coverage cost H (a full Voronoi partition) every this many samples of the trace
 H_EVERY = 10
@@ -34,13 +33,9 @@ class TraceRecorder(Recorder):
             for i, r in enumerate(trace.robot_ids)
         ]
         super().__init__(scen, SimpleNamespace(robots=holders), len(trace.t))
-        self.t = trace.t
-        self.pos, self.head = trace.positions, trace.headings
-        if trace.centroids is not None:
-            self.cen = trace.centroids
-        self.rho, self.alpha, self.theta = trace.rho, trace.alpha, trace.theta
-        self.pred, self.a_hat = trace.pred_error, trace.a_hat
-        self.c_a, self.rho_bar, self.H = trace.c_a, trace.rho_bar, trace.H
+        for name in PER_SAMPLE:
+            if getattr(trace, name) is not None:
+                setattr(self, name, getattr(trace, name))
         self._last_a_hats = trace.a_hat[-1].astype(float)
 
 
@@ -48,8 +43,6 @@ def build_trace(
     cfg: Any, truth: Any, states: list[tuple[float, float, Any]], t_epoch: float
 ) -> Any:
     """Resample (receive time, wall time, StateMsg) onto the control period, t = 0 at the epoch."""
-    from adacov.runtime.coverage import metrics
-
     recv = [(t - t_epoch, msg) for t, _, msg in states]
     offset = min(t for t, _ in recv)
     params = cfg.params
@@ -65,44 +58,15 @@ def build_trace(
     )
     trace.t = trace.t + offset
     trace.switch_times = list(truth.switch_times)
-    for i in range(0, len(trace.t), H_EVERY):
-        pos = trace.positions[i]
-        if np.isfinite(pos).all():
-            a = truth.a(float(trace.t[i]))
-            trace.H[i] = metrics.coverage_cost(params.region, pos, params.basis, a)
+    trace.fill_cost(params.region, params.basis, H_EVERY, lambda i: truth.a(float(trace.t[i])))
     return trace
-
-
-def _complete_rows(trace: RunTrace) -> RunTrace:
-    """The trace from the first sample at which every robot had reported (no NaN rows)."""
-    ok = np.asarray(np.isfinite(trace.positions).all(axis=(1, 2)))
-    first = int(np.argmax(ok)) if ok.any() else ok.size - 1
-    keep = slice(first, None)
-    return RunTrace(
-        **{
-            k: getattr(trace, k)[keep]
-            for k in ("t", "positions", "headings", "rho", "alpha", "theta", "pred_error")
-        },
-        a_hat=trace.a_hat[keep],
-        c_a=trace.c_a[keep],
-        H=trace.H[keep],
-        rho_bar=trace.rho_bar[keep],
-        switch_times=trace.switch_times,
-        region=trace.region,
-        means=trace.means,
-        sigma2=trace.sigma2,
-        true_a=trace.true_a,
-        robot_ids=trace.robot_ids,
-        centroids=None if trace.centroids is None else trace.centroids[keep],
-        meta=trace.meta,
-    )
 
 
 def summarize(
     cfg: Any, truth: Any, trace: RunTrace, wall_s: float, rejected: dict[str, int], nan: int
 ) -> dict[str, Any]:
     scen = SimpleNamespace(name="lab-demo", params=cfg.params, truth=truth, H_every=H_EVERY)
-    rec = TraceRecorder(_complete_rows(trace), scen, rejected)
+    rec = TraceRecorder(trace.sliced(trace.first_full_sample()), scen, rejected)
     _, summary = rec.finish(seed=0, wall_s=wall_s)
     summary["robots"] = trace.n
     summary["robot_ticks"] = summary["ticks"] * trace.n

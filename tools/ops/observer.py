@@ -1,19 +1,18 @@
-"""An observer of a fleet: one zenoh session recording every state message with its receive time.
+"""A fleet observer: one bus session feeding one ``FleetView`` with every state and liveness event.
 
-Used by ``adacov demo`` (live table, trace), ``adacov bench fleet`` (latency) and the integration
-tests (polling with deadlines). Callbacks only validate and append under a lock.
+The one observer of the tools: ``adacov monitor`` and ``adacov fleet`` (table, command replies),
+``adacov demo`` (live table, trace), ``adacov bench fleet`` (latency) and the integration tests
+(waiting on events with deadlines). Callbacks only validate and record under the view's lock.
 """
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable
 from typing import Any
 
-from adacov.runtime.messages import StateMsg, StateValidator, alive_expr, robot_of, state_expr
-
-_UNBOUNDED = (-1e9, -1e9, 1e9, 1e9)
+from adacov.runtime.messages import StateMsg, alive_expr, state_expr
+from adacov.tools.ops.view import FleetView
 
 
 def poll(condition: Callable[[], object], timeout_s: float, step_s: float = 0.02) -> bool:
@@ -27,27 +26,38 @@ def poll(condition: Callable[[], object], timeout_s: float, step_s: float = 0.02
         time.sleep(step_s)
 
 
-class Observer:
-    """Records ``(recv monotonic time, recv wall time, StateMsg)`` for every valid state."""
+def attach(view: FleetView, bus: Any, fleet: str) -> list[Any]:
+    """Subscribe ``view`` to the fleet's states and liveliness on ``bus``; returns the handles."""
+    return [
+        bus.subscribe(state_expr(fleet), lambda k, p: view.on_state(k, p)),
+        bus.watch_liveliness(alive_expr(fleet), view.on_liveliness),
+    ]
 
-    def __init__(self, bus: Any, fleet: str, m: int, *, keep: bool = True) -> None:
+
+class Observer:
+    """Owns ``bus`` (opened and closed here) and a ``FleetView`` on the monotonic clock.
+
+    ``m`` fixes the parameter count when no ``view`` is given; ``keep`` records every valid
+    state as (receive monotonic time, receive wall time, StateMsg) for ``since``.
+    """
+
+    def __init__(
+        self,
+        bus: Any,
+        fleet: str,
+        m: int | None = None,
+        *,
+        keep: bool = True,
+        view: FleetView | None = None,
+    ) -> None:
         self.bus = bus
         self.fleet = fleet
-        self.keep = keep
-        self.validator = StateValidator(fleet, m, _UNBOUNDED, 0.0, fingerprint=None)
-        self.states: list[tuple[float, float, StateMsg]] = []
-        self.latest: dict[str, tuple[float, StateMsg]] = {}
-        self.alive: dict[str, bool] = {}
-        self.alive_changes: list[tuple[float, str, bool]] = []
-        self._lock = threading.Lock()
+        self.view = view or FleetView(fleet, clock=time.monotonic, m=m, keep=keep)
         self._handles: list[Any] = []
 
     def open(self) -> Observer:
         self.bus.open()
-        self._handles = [
-            self.bus.subscribe(state_expr(self.fleet), self._on_state),
-            self.bus.watch_liveliness(alive_expr(self.fleet), self._on_alive),
-        ]
+        self._handles = attach(self.view, self.bus, self.fleet)
         return self
 
     def close(self) -> None:
@@ -62,35 +72,20 @@ class Observer:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _on_state(self, key: str, payload: bytes) -> None:
-        now, wall = time.monotonic(), time.time()
-        with self._lock:
-            msg = self.validator.validate(key, payload)
-            if msg is None:
-                return
-            if self.keep:
-                self.states.append((now, wall, msg))
-            self.latest[msg.robot] = (now, msg)
+    @property
+    def alive(self) -> dict[str, bool]:
+        """Robot -> liveliness token present (robots with a liveliness event so far)."""
+        return self.view.tokens()
 
-    def _on_alive(self, key: str, alive: bool) -> None:
-        robot = robot_of(key)
-        with self._lock:
-            self.validator.forget(robot)  # a restarted daemon counts its seq from 1 again
-            self.alive[robot] = alive
-            self.alive_changes.append((time.monotonic(), robot, alive))
-
-    def snapshot(self) -> dict[str, tuple[float, StateMsg]]:
-        with self._lock:
-            return dict(self.latest)
+    def rejected(self) -> dict[str, int]:
+        """States this observer dropped, by reason."""
+        return self.view.snapshot().rejected
 
     def fresh(self, max_age_s: float = 1.0) -> dict[str, StateMsg]:
-        """The newest state of every robot heard from within ``max_age_s``."""
-        now = time.monotonic()
-        return {r: m for r, (t, m) in self.snapshot().items() if now - t <= max_age_s}
+        return self.view.fresh(max_age_s)
 
     def since(self, t0: float) -> list[tuple[float, float, StateMsg]]:
-        with self._lock:
-            return [s for s in self.states if s[0] >= t0]
+        return self.view.since(t0)
 
     def wait_for(
         self,
@@ -101,11 +96,13 @@ class Observer:
         poll_s: float = 0.02,
     ) -> dict[str, StateMsg] | None:
         """Poll ``predicate(fresh states)`` until true (returns them) or the deadline (None)."""
-        deadline = time.monotonic() + timeout_s
-        while True:
+        found: list[dict[str, StateMsg]] = []
+
+        def check() -> bool:
             fresh = self.fresh(max_age_s)
             if predicate(fresh):
-                return fresh
-            if time.monotonic() >= deadline:
-                return None
-            time.sleep(poll_s)
+                found.append(fresh)
+                return True
+            return False
+
+        return found[0] if poll(check, timeout_s, poll_s) else None

@@ -1,8 +1,10 @@
 """The fleet as an operator sees it: a pure model fed received states and liveliness events.
 
-No bus, no wall clock: ``FleetView`` takes (receive time, key, payload) and (key, alive) events and
-an injected clock, and ``snapshot()`` turns them into rows for the monitor's table or its JSON.
-Ages and rates use the local receive time only (docs/protocol.md), never the sender's stamp.
+No bus, injected clocks: ``FleetView`` takes (receive time, key, payload) and (key, alive) events,
+and ``snapshot()`` turns them into rows for the table (``tools/ops/table.py``) or JSON. The one
+model behind ``adacov monitor``, ``adacov fleet``, the demo's view and trace and ``bench fleet``
+(``tools/ops/observer.py`` attaches it to a bus). Ages and rates use the local receive time only
+(docs/protocol.md), never the sender's stamp.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import threading
+import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
@@ -82,9 +85,10 @@ class _Track:
 class FleetView:
     """Thread-safe: the bus's callbacks feed it, the display thread reads ``snapshot()``.
 
-    ``m``/``bounds``/``fingerprint`` tighten validation when the coverage config is known; without
-    it the first well-formed state fixes m and positions are not bounds-checked. ``params`` (a
-    CoverageParams) enables the coverage cost H; without it H is None.
+    ``params`` (a CoverageParams) tightens validation (m, region bounds, with ``fingerprint``) and
+    enables the coverage cost H; without it H is None and ``m`` (else the first well-formed state)
+    fixes the parameter count. ``keep`` records every valid state as (receive time, receive wall
+    time from ``wall_clock``, StateMsg) in ``history``, for a run's trace or latencies.
     """
 
     def __init__(
@@ -96,9 +100,15 @@ class FleetView:
         rate_window_s: float = 2.0,
         params: Any = None,
         fingerprint: str | None = None,
+        m: int | None = None,
+        keep: bool = False,
+        wall_clock: Callable[[], float] = time.time,
     ) -> None:
         self.fleet = fleet
-        self.clock = clock
+        self.clock, self.wall_clock = clock, wall_clock
+        self.keep = keep
+        self.history: list[tuple[float, float, StateMsg]] = []
+        self.alive_changes: list[tuple[float, str, bool]] = []
         self.stale_after_s = stale_after_s
         self.rate_window_s = rate_window_s
         self.params = params
@@ -109,6 +119,8 @@ class FleetView:
             self._validator = StateValidator(
                 fleet, params.basis.m, params.region.bounds, fingerprint=fingerprint
             )
+        elif m is not None:
+            self._validator = StateValidator(fleet, m, _UNBOUNDED, fingerprint=None)
         self._tracks: dict[str, _Track] = {}
         self._lock = threading.Lock()
 
@@ -140,12 +152,15 @@ class FleetView:
             track = self._tracks.setdefault(msg.robot, _Track())
             track.msg, track.recv_time = msg, t
             track.recv_times.append(t)
+            if self.keep:
+                self.history.append((t, self.wall_clock(), msg))
 
     def on_liveliness(self, key: str, alive: bool) -> None:
         """A liveliness token of ``adacov/<fleet>/alive/<robot>`` appeared or vanished."""
         robot = robot_of(key)
         with self._lock:
             self._tracks.setdefault(robot, _Track()).token = alive
+            self.alive_changes.append((self.clock(), robot, alive))
             if not alive and self._validator is not None:
                 self._validator.forget(robot)  # a restarted daemon counts seq from 0 again
 
@@ -171,6 +186,26 @@ class FleetView:
             if track is None:
                 return None, None, None
             return track.msg, track.recv_time, track.token
+
+    def tokens(self) -> dict[str, bool]:
+        """Robot -> liveliness token present, for robots with a liveliness event."""
+        with self._lock:
+            return {r: t.token for r, t in self._tracks.items() if t.token is not None}
+
+    def fresh(self, max_age_s: float = 1.0) -> dict[str, StateMsg]:
+        """The newest state of every robot heard from within ``max_age_s``."""
+        now = self.clock()
+        with self._lock:
+            return {
+                r: t.msg
+                for r, t in self._tracks.items()
+                if t.msg is not None and t.recv_time is not None and now - t.recv_time <= max_age_s
+            }
+
+    def since(self, t0: float) -> list[tuple[float, float, StateMsg]]:
+        """The kept states received at or after ``t0`` (needs ``keep``)."""
+        with self._lock:
+            return [s for s in self.history if s[0] >= t0]
 
     def _status(self, track: _Track, now: float) -> str:
         if track.token is False:

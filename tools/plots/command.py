@@ -92,23 +92,7 @@ def trace_from_mcap(path: Path, args: argparse.Namespace) -> Any:
         meta={"scenario": path.stem, "source": str(path), "truncated": contents.truncated},
     )
     fill_cost(trace, params, args.h_every)
-    return trim_to_full_fleet(trace)
-
-
-def trim_to_full_fleet(trace: Any, within_s: float = 2.0) -> Any:
-    """Drop the first samples before every robot has reported (a recorder hears them one by
-    one, so the first sample holds one robot), unless that takes longer than ``within_s``."""
-    import numpy as np
-
-    from adacov.tools.sim.trace import PER_SAMPLE
-
-    full = np.nonzero(np.all(np.isfinite(trace.positions), axis=(1, 2)))[0]
-    if len(full) and full[0] > 0 and trace.t[full[0]] - trace.t[0] <= within_s:
-        for name in PER_SAMPLE:
-            value = getattr(trace, name)
-            if value is not None:
-                setattr(trace, name, value[full[0] :])
-    return trace
+    return trace.sliced(trace.first_full_sample(within_s=2.0))
 
 
 def shifted_switches(truth: Any, shift_s: float) -> tuple[list[float], list[Any]]:
@@ -124,19 +108,9 @@ def fill_cost(trace: Any, params: Any, every_s: float) -> str:
     """H(t) (1) every ``every_s``: with the true density when known, else the fleet's mean â."""
     import numpy as np
 
-    from adacov.runtime.coverage.metrics import coverage_cost
-
     against = "true" if trace.true_a else "estimated"
-    step = max(1, int(round(every_s / max(float(np.median(np.diff(trace.t))), 1e-9))))
-    for i in range(0, len(trace.t), step):
-        pos = trace.positions[i]
-        ok = np.all(np.isfinite(pos), axis=1)
-        if ok.sum() == 0:
-            continue
-        a = trace.true_a_at(float(trace.t[i]))
-        if a is None:
-            a = np.nanmean(trace.a_hat[i, ok].astype(float), axis=0)
-        trace.H[i] = coverage_cost(params.region, pos[ok], params.basis, np.asarray(a))
+    step = int(round(every_s / max(float(np.median(np.diff(trace.t))), 1e-9)))
+    trace.fill_cost(params.region, params.basis, step, lambda i: trace.true_a_at(float(trace.t[i])))
     trace.meta["H_against"] = against
     return against
 

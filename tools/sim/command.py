@@ -67,7 +67,7 @@ def simulate(
     process this step and every other one from the step before. ``wall_s`` and ``cpu_s`` (of
     every process) cover the stepping loop only (not Lloyd, not the plots).
     """
-    from adacov.tools.sim.trace import Recorder
+    from adacov.tools.sim.recorder import Recorder
 
     workers = default_workers(scen, seed) if workers is None else workers
     if workers not in (1, 2):

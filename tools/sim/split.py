@@ -25,8 +25,8 @@ import numpy as np
 
 from adacov.runtime.bus import Kind, LocalBus, LocalHub
 from adacov.runtime.messages import alive_key, robot_of
+from adacov.tools.sim.recorder import ROW_FIXED, Recorder, rejected_total, report_row
 from adacov.tools.sim.scenario import Scenario, SimClock, make_robot, robot_ids
-from adacov.tools.sim.trace import ROW_FIXED, Recorder, rejected_total, report_row
 
 #: processes the fleet is split over: this one (rank 0, which also records) and one worker
 WORKERS = 2
