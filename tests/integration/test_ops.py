@@ -4,6 +4,7 @@ round trips, and the recorder killed with SIGKILL mid-run."""
 from __future__ import annotations
 
 import json
+import math
 import signal
 import subprocess
 import time
@@ -119,7 +120,7 @@ def test_recorder_killed_mid_run_keeps_all_but_the_last_second(fleet: Fleet) -> 
     try:
         assert poll(lambda: out.exists() and len(read_mcap(out).messages) >= 30 * len(ROBOTS), 30.0)
         time.sleep(1.0)  # a run in progress, not a wait for a clock: the kill lands mid-stream
-        seen = {r: m.seq for r, (_, m) in fleet.observer.snapshot().items()}
+        seen = {r: m.seq for r, m in fleet.observer.fresh(math.inf).items()}
         rec.send_signal(signal.SIGKILL)
         rec.wait(5.0)
     finally:
