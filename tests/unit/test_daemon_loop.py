@@ -229,4 +229,4 @@ def test_loopback_light_reads_the_truth_relative_to_the_shared_epoch() -> None:
         base, light = d.build_drivers()
         base.open()
         light.open()
-        assert light.read().lux == pytest.approx(phi((0.5, 0.5), source), rel=1e-9)
+        assert light.read().lux == pytest.approx(phi((0.6, 0.6), source), rel=1e-9)
