@@ -14,10 +14,13 @@ from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
-import yaml
-
 from adacov import drivers
 from adacov.drivers.base import Driver
+from adacov.runtime.config_errors import ConfigError, join
+from adacov.runtime.driver_ranges import check_driver_options
+from adacov.runtime.yaml_strict import load_yaml_file
+
+__all__ = ["ConfigError", "join", "load_yaml"]
 
 T = TypeVar("T")
 
@@ -59,36 +62,13 @@ def shipped_config(name: str) -> Path:
     )
 
 
-class ConfigError(ValueError):
-    """A config value is missing, unknown or out of range; the message names the key path."""
-
-    def __init__(self, path: str, message: str) -> None:
-        self.path = path
-        super().__init__(f"{path}: {message}" if path else message)
-
-
-def join(path: str, key: str | int) -> str:
-    """Dotted key path: ``join('base', 'port') == 'base.port'``; list items as ``[i]``."""
-    if isinstance(key, int):
-        return f"{path}[{key}]"
-    return f"{path}.{key}" if path else key
-
-
 def load_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML mapping; a missing file or a YAML syntax error is a ConfigError."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(str(p), f"cannot read: {exc.strerror or exc}") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(p), f"invalid YAML: {exc}") from exc
+    """Read a YAML mapping strictly (runtime/yaml_strict.py); any failure is a ConfigError."""
+    data = load_yaml_file(path)
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(str(p), "the top level must be a mapping")
+        raise ConfigError(str(path), "the top level must be a mapping")
     return data
 
 
@@ -126,25 +106,44 @@ def number(
 ) -> float:
     """A finite real number, optionally bounded; ``lo`` is exclusive when ``strict_lo``."""
     value = mapping.get(key, default)
-    where = join(path, key)
+    return real(value, join(path, key), lo=lo, hi=hi, strict_lo=strict_lo)
+
+
+def real(
+    value: Any,
+    where: str,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    strict_lo: bool = False,
+) -> float:
+    """``value`` (at key path ``where``) as a finite float in the given bounds."""
     if value is None:
         raise ConfigError(where, "missing")
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(where, f"must be a number, got {value!r}")
+    if isinstance(value, int) and abs(value) > 1e300:  # float() of a 400-digit int overflows
+        raise ConfigError(where, "must be finite, got a number too large for a float")
     value = float(value)
     if not math.isfinite(value):
         raise ConfigError(where, f"must be finite, got {value!r}")
     if lo is not None and (value <= lo if strict_lo else value < lo):
-        raise ConfigError(where, f"must be {'>' if strict_lo else '>='} {lo}, got {value}")
+        raise ConfigError(where, f"must be {'>' if strict_lo else '>='} {lo:g}, got {value:g}")
     if hi is not None and value > hi:
-        raise ConfigError(where, f"must be <= {hi}, got {value}")
+        raise ConfigError(where, f"must be <= {hi:g}, got {value:g}")
     return value
 
 
 def integer(
-    mapping: Mapping[str, Any], key: str, path: str, default: int | None = None, *, lo: int = 0
+    mapping: Mapping[str, Any],
+    key: str,
+    path: str,
+    default: int | None = None,
+    *,
+    lo: int = 0,
+    hi: int | None = None,
 ) -> int:
-    """An integer >= ``lo``."""
+    """An integer in [``lo``, ``hi``]."""
     value = mapping.get(key, default)
     where = join(path, key)
     if value is None:
@@ -153,6 +152,8 @@ def integer(
         raise ConfigError(where, f"must be an integer, got {value!r}")
     if value < lo:
         raise ConfigError(where, f"must be >= {lo}, got {value}")
+    if hi is not None and value > hi:
+        raise ConfigError(where, f"must be <= {hi}, got {value}")
     return value
 
 
@@ -186,19 +187,31 @@ def string(
     return value
 
 
-def points(value: Any, path: str, *, min_count: int = 1) -> list[tuple[float, float]]:
-    """A list of [x, y] pairs of finite numbers."""
-    if not isinstance(value, list | tuple) or len(value) < min_count:
-        raise ConfigError(path, f"must be a list of at least {min_count} [x, y] points")
+#: no coordinate of a region, mean, pose or box lies farther than this from the origin (metres)
+MAX_COORD_M = 1e4
+#: no config lists more points than this (a region's vertices, basis means, start poses)
+MAX_POINTS = 4096
+
+
+def points(
+    value: Any, path: str, *, min_count: int = 1, max_count: int = MAX_POINTS
+) -> list[tuple[float, float]]:
+    """A list of [x, y] pairs of numbers, each within +-MAX_COORD_M metres."""
+    if not isinstance(value, list | tuple) or not min_count <= len(value) <= max_count:
+        raise ConfigError(
+            path, f"must be a list of at least {min_count} (at most {max_count}) [x_m, y_m] points"
+        )
     out = []
     for i, item in enumerate(value):
         if (
             not isinstance(item, list | tuple)
             or len(item) != 2
             or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in item)
-            or not all(math.isfinite(float(c)) for c in item)
+            or not all(abs(c) <= MAX_COORD_M for c in item)  # NaN fails, a huge int too
         ):
-            raise ConfigError(join(path, i), f"must be [x, y] with finite numbers, got {item!r}")
+            raise ConfigError(
+                join(path, i), f"must be [x_m, y_m] within +-{MAX_COORD_M:g} m, got {item!r}"
+            )
         out.append((float(item[0]), float(item[1])))
     return out
 
@@ -229,6 +242,7 @@ def driver_spec(kind: str, spec: Any, path: str) -> tuple[type[Driver], dict[str
     for n, p in options.items():
         if p.default is inspect.Parameter.empty and n not in kwargs and n not in injected:
             raise ConfigError(join(path, n), f"missing (required by driver {name!r})")
+    check_driver_options(name, cls, kwargs, path)
     return cls, kwargs
 
 

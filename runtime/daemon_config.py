@@ -23,6 +23,8 @@ from adacov.runtime.config import (
     join,
     load_yaml,
     number,
+    points,
+    real,
     section,
     string,
 )
@@ -42,6 +44,19 @@ DAEMON_KEYS = (
     "fault_exit_s",
     "phase_ms",
 )
+
+
+#: a safety time limit (staleness, odometry age, overrun) longer than this is no limit at all
+MAX_LIMIT_S = 60.0
+MAX_FAULT_EXIT_S = 3600.0
+MAX_LUX_PER_UNIT = 1e6  # the 1127 reads 0-1000 lux; a density unit of 1e6 lux is a typo
+MAX_HEADING_RAD = 4 * math.pi
+
+
+def _seconds(
+    mapping: Mapping[str, Any], key: str, path: str, default: float, hi: float = MAX_LIMIT_S
+) -> float:
+    return number(mapping, key, path, default, lo=0.0, hi=hi, strict_lo=True)
 
 
 @dataclass(frozen=True)
@@ -82,11 +97,11 @@ class DaemonOptions:
         return cls(
             phase_ms=phase,
             autostart=boolean(mapping, "autostart", path, False),
-            stale_after_s=number(mapping, "stale_after_s", path, 1.0, lo=0.0, strict_lo=True),
-            odom_max_age_s=number(mapping, "odom_max_age_s", path, 0.5, lo=0.0, strict_lo=True),
-            overrun_limit_s=number(mapping, "overrun_limit_s", path, 0.5, lo=0.0, strict_lo=True),
+            stale_after_s=_seconds(mapping, "stale_after_s", path, 1.0),
+            odom_max_age_s=_seconds(mapping, "odom_max_age_s", path, 0.5),
+            overrun_limit_s=_seconds(mapping, "overrun_limit_s", path, 0.5),
             peer_loss_hold=boolean(mapping, "peer_loss_hold", path, True),
-            fault_exit_s=number(mapping, "fault_exit_s", path, 5.0, lo=0.0, strict_lo=True),
+            fault_exit_s=_seconds(mapping, "fault_exit_s", path, 5.0, hi=MAX_FAULT_EXIT_S),
         )
 
 
@@ -153,11 +168,12 @@ def _ids(robots: Mapping[str, Any]) -> str:
 
 
 def _pose(value: Any, path: str) -> tuple[float, float, float]:
-    ok = isinstance(value, list | tuple) and len(value) == 3
-    ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-    if not ok or not all(math.isfinite(float(v)) for v in value):
+    """[x_m, y_m, heading_rad]: a point in range (config.points) and a heading within 2 turns."""
+    if not isinstance(value, list | tuple) or len(value) != 3:
         raise ConfigError(path, f"must be [x_m, y_m, heading_rad], got {value!r}")
-    return (float(value[0]), float(value[1]), float(value[2]))
+    ((x, y),) = points([value[:2]], path)
+    heading = real(value[2], join(path, 2), lo=-MAX_HEADING_RAD, hi=MAX_HEADING_RAD)
+    return (x, y, heading)
 
 
 def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConfig:
@@ -174,7 +190,9 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
     if not valid_id(robot_id):
         raise ConfigError("robot.id", f"must match [A-Za-z0-9_-]{{1,64}}, got {robot_id!r}")
     odom_origin = _pose(rob.get("odom_origin", [0.0, 0.0, 0.0]), "robot.odom_origin")
-    lux_per_unit = number(rob, "lux_per_unit", "robot", 1.0, lo=0.0, strict_lo=True)
+    lux_per_unit = number(
+        rob, "lux_per_unit", "robot", 1.0, lo=0.0, hi=MAX_LUX_PER_UNIT, strict_lo=True
+    )
     radius_m = number(rob, "radius_m", "robot", P3AT_RADIUS_M, lo=0.0, strict_lo=True, hi=5.0)
     if isinstance(raw.get("robots"), Mapping):
         starts = fleet_starts(raw["robots"], lambda rid: select_robot(raw, rid))

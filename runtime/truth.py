@@ -15,11 +15,29 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from adacov.runtime.config import ConfigError, check_keys, integer, join, number, points, string
+from adacov.runtime.config import (
+    MAX_COORD_M,
+    ConfigError,
+    check_keys,
+    integer,
+    join,
+    number,
+    points,
+    real,
+    string,
+)
 from adacov.runtime.coverage.basis import GaussianBasis
+from adacov.runtime.coverage.params import MAX_BASIS
 
 Array = npt.NDArray[np.float64]
 KINDS = ("expanding_circle", "peaks", "light_sources")
+#: physical ranges: densities in sensor units per basis weight, times in seconds of a run
+MAX_DENSITY = 1e6
+MAX_SIGMA2 = 1e6  # m^2
+MAX_RATE = 100.0  # c4 (1/s) and c5 (m/s) of r' = -c4 r + c5
+MAX_RING_POINTS = 1000
+MAX_SWITCHES = 1000
+MAX_TIME_S = 1e6
 
 
 class TrueDensity:
@@ -74,7 +92,9 @@ def _times(mapping: Mapping[str, Any], path: str) -> list[float]:
     where = join(path, "switch_times")
     if not isinstance(raw, list) or not raw:
         raise ConfigError(where, "must be a non-empty list of seconds")
-    times = [number({"t": t}, "t", join(where, i), lo=0.0) for i, t in enumerate(raw)]
+    if len(raw) > MAX_SWITCHES:
+        raise ConfigError(where, f"at most {MAX_SWITCHES} switching times")
+    times = [real(t, join(where, i), lo=0.0, hi=MAX_TIME_S) for i, t in enumerate(raw)]
     if times != sorted(set(times)):
         raise ConfigError(where, "must be strictly increasing")
     return times
@@ -91,13 +111,13 @@ def _expanding_circle(
     allowed = ("kind", "centre", "r0", "c4", "c5", "points", "sigma2", "height", "beta")
     check_keys(mapping, (*allowed, "switch_times"), path)
     centre = np.array(points([mapping.get("centre", [0.5, 0.5])], join(path, "centre"))[0])
-    r0 = number(mapping, "r0", path, 0.1, lo=0.0, strict_lo=True)
-    c4 = number(mapping, "c4", path, 0.05, lo=0.0, strict_lo=True)
-    c5 = number(mapping, "c5", path, 0.02, lo=0.0)
-    n = integer(mapping, "points", path, 16, lo=1)
-    sigma2 = number(mapping, "sigma2", path, 0.05, lo=0.0, strict_lo=True)
-    height = number(mapping, "height", path, 10.0, lo=0.0)
-    beta = number(mapping, "beta", path, 0.1, lo=0.0)
+    r0 = number(mapping, "r0", path, 0.1, lo=0.0, hi=MAX_COORD_M, strict_lo=True)
+    c4 = number(mapping, "c4", path, 0.05, lo=0.0, hi=MAX_RATE, strict_lo=True)
+    c5 = number(mapping, "c5", path, 0.02, lo=0.0, hi=MAX_RATE)
+    n = integer(mapping, "points", path, 16, lo=1, hi=MAX_RING_POINTS)
+    sigma2 = number(mapping, "sigma2", path, 0.05, lo=0.0, hi=MAX_SIGMA2, strict_lo=True)
+    height = number(mapping, "height", path, 10.0, lo=0.0, hi=MAX_DENSITY)
+    beta = number(mapping, "beta", path, 0.1, lo=0.0, hi=MAX_DENSITY)
     times = _times(mapping, path)
     angles = 2.0 * math.pi * np.arange(n) / n
     values = []
@@ -113,10 +133,10 @@ def _peaks(
 ) -> tuple[list[float], list[Array]]:
     """a_j = value for the basis functions whose means are listed, beta elsewhere (static)."""
     check_keys(mapping, ("kind", "beta", "peaks", "tol_m"), path)
-    beta = number(mapping, "beta", path, 0.1, lo=0.0)
-    tol = number(mapping, "tol_m", path, 1e-6, lo=0.0, strict_lo=True)
+    beta = number(mapping, "beta", path, 0.1, lo=0.0, hi=MAX_DENSITY)
+    tol = number(mapping, "tol_m", path, 1e-6, lo=0.0, hi=MAX_COORD_M, strict_lo=True)
     raw = mapping.get("peaks")
-    if not isinstance(raw, list) or not raw:
+    if not isinstance(raw, list) or not 1 <= len(raw) <= MAX_BASIS:
         raise ConfigError(join(path, "peaks"), "must be a non-empty list of {at: [x, y], value}")
     a = np.full(basis.m, beta)
     for i, item in enumerate(raw):
@@ -129,7 +149,7 @@ def _peaks(
         j = int(np.argmin(dist))
         if dist[j] > tol:
             raise ConfigError(join(where, "at"), f"no basis mean within {tol} m of {at.tolist()}")
-        a[j] = number(item, "value", where, lo=0.0)
+        a[j] = number(item, "value", where, lo=0.0, hi=MAX_DENSITY)
     return [0.0], [a]
 
 
@@ -138,12 +158,14 @@ def _light_sources(
 ) -> tuple[list[float], list[Array]]:
     """a_j = beta + height exp(-|mu_j - s|^2 / (2 sigma2)); the source s moves at given times."""
     check_keys(mapping, ("kind", "beta", "height", "sigma2", "sources"), path)
-    beta = number(mapping, "beta", path, 0.1, lo=0.0)
-    height = number(mapping, "height", path, 10.0, lo=0.0)
-    sigma2 = number(mapping, "sigma2", path, 0.7, lo=0.0, strict_lo=True)
+    beta = number(mapping, "beta", path, 0.1, lo=0.0, hi=MAX_DENSITY)
+    height = number(mapping, "height", path, 10.0, lo=0.0, hi=MAX_DENSITY)
+    sigma2 = number(mapping, "sigma2", path, 0.7, lo=0.0, hi=MAX_SIGMA2, strict_lo=True)
     raw = mapping.get("sources")
-    if not isinstance(raw, list) or not raw:
-        raise ConfigError(join(path, "sources"), "must be a non-empty list of {at: t, source}")
+    if not isinstance(raw, list) or not 1 <= len(raw) <= MAX_SWITCHES:
+        raise ConfigError(
+            join(path, "sources"), f"must be a list of 1 to {MAX_SWITCHES} {{at: t, source}}"
+        )
     times: list[float] = []
     values: list[Array] = []
     for i, item in enumerate(raw):
@@ -151,7 +173,7 @@ def _light_sources(
         if not isinstance(item, Mapping):
             raise ConfigError(where, "must be a mapping {at: seconds, source: [x, y]}")
         check_keys(item, ("at", "source"), where)
-        t = number(item, "at", where, lo=0.0)
+        t = number(item, "at", where, lo=0.0, hi=MAX_TIME_S)
         if times and t <= times[-1]:
             raise ConfigError(join(where, "at"), "switching times must be strictly increasing")
         src = np.array([points([item.get("source")], join(where, "source"))[0]])

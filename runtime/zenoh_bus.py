@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import re
 import threading
 from collections import Counter
 from collections.abc import Callable, Mapping
@@ -26,6 +27,10 @@ from adacov.runtime.bus import (
 from adacov.runtime.config import CONFIG_DIR, ConfigError, check_keys, integer, join, string
 
 BUS_KEYS = ("mode", "listen", "connect", "zenoh_config", "lease_ms", "multicast_scouting")
+#: a lease longer than 10 minutes would keep a dead robot's token alive that long
+MAX_LEASE_MS = 600_000
+MAX_ZENOH_CONFIG_BYTES = 1 << 20
+_RUST_WHERE = re.compile(r"\s+at \S+\.rs:\d+\.?\s*$")
 ENDPOINT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
 
 
@@ -63,11 +68,13 @@ class BusSettings:
             zpath = next((c for c in candidates if c.is_file()), candidates[0])
             if not zpath.is_file():
                 raise ConfigError(join(path, "zenoh_config"), f"no such file: {zpath}")
-        lease_ms = integer(mapping, "lease_ms", path, 3000, lo=100)
+        lease_ms = integer(mapping, "lease_ms", path, 3000, lo=100, hi=MAX_LEASE_MS)
         scouting = mapping.get("multicast_scouting", False)
         if not isinstance(scouting, bool):
             raise ConfigError(join(path, "multicast_scouting"), "must be true or false")
-        return cls(mode, listen, connect, zpath, lease_ms, scouting)
+        settings = cls(mode, listen, connect, zpath, lease_ms, scouting)
+        check_zenoh_config(settings, join(path, "zenoh_config") if zpath else path)
+        return settings
 
     def zenoh_config_json(self) -> dict[str, str]:
         """The json5 values this section inserts into the zenoh config (they override the file)."""
@@ -83,6 +90,34 @@ class BusSettings:
         return out
 
 
+def zenoh_error_text(exc: BaseException) -> str:
+    """A zenoh error on one line, without the Rust source location it ends with."""
+    return " ".join(_RUST_WHERE.sub("", str(exc)).split())
+
+
+def check_zenoh_config(settings: BusSettings, where: str) -> None:
+    """Build the zenoh config now (json5 file and this section on top), so a file that is not a
+    zenoh json5 config (``/etc/passwd``, a broken one) is a config error at check time."""
+    import zenoh
+
+    zc = settings.zenoh_config
+    if zc is not None and zc.stat().st_size > MAX_ZENOH_CONFIG_BYTES:
+        raise ConfigError(where, f"{zc}: larger than {MAX_ZENOH_CONFIG_BYTES} bytes")
+    try:
+        make_config(settings)
+    except zenoh.ZError as exc:
+        raise ConfigError(where, f"not a valid zenoh config: {zenoh_error_text(exc)}") from exc
+
+
+def _endpoint_port(ep: str) -> int | None:
+    """The port of ``proto/host:port`` (None when the address has none, e.g. a unix socket)."""
+    addr = ep.partition("/")[2].partition("#")[0].partition("?")[0]
+    host, sep, port = addr.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return None
+    return int(port)
+
+
 def _endpoints(value: Any, path: str) -> tuple[str, ...]:
     if value is None:
         return ()
@@ -94,6 +129,9 @@ def _endpoints(value: Any, path: str) -> tuple[str, ...]:
         proto, _, addr = str(ep).partition("/")
         if not isinstance(ep, str) or proto not in ENDPOINT_PROTOCOLS or not addr:
             raise ConfigError(join(path, i), f"not an endpoint (e.g. 'tcp/127.0.0.1:7447'): {ep!r}")
+        port = _endpoint_port(ep)
+        if proto != "unixsock-stream" and (port is None or not 0 <= port <= 65535):
+            raise ConfigError(join(path, i), f"needs a port in [0, 65535] (host:port): {ep!r}")
     return tuple(value)
 
 

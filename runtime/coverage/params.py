@@ -24,6 +24,7 @@ from adacov.runtime.config import (
     join,
     number,
     points,
+    real,
     section,
     string,
 )
@@ -38,6 +39,17 @@ FloatArray = npt.NDArray[np.float64]
 DEFAULT_MAX_DEGREE = 8
 #: rho_min = RHO_MIN_REL * sqrt(|Q|) unless set (1 mm in the unit square, 5.6 mm in the lab)
 RHO_MIN_REL = 1e-3
+#: physical ranges of the section's numbers (a value outside is a config error with its key).
+#: Basis size: Lambda is m x m per robot and a_hat crosses the radio 10 times a second.
+MAX_GRID_AXIS, MAX_BASIS = 64, 1024
+#: sigma2 (m^2) relative to the region's area: narrower resolves nothing, wider is flat
+SIGMA2_REL = (1e-6, 1e2)
+#: a dead zone wider than this fraction of sqrt(|Q|) would park robots far from their centroid
+RHO_MIN_MAX_REL = 0.1
+GAIN_MAX = 1e3  # gamma, k, h, zeta, delta, beta (paper: 3, 1, 1, 1, 1, 0.1)
+ADAPT_GAIN_MAX = 1e6  # xi and the entries of Gamma (paper: 1000, 1)
+DT_S = (1e-3, 1.0)  # the control period
+V_MAX_M_S, OMEGA_MAX_RAD_S = 10.0, 50.0  # far above any wheeled lab robot (P3-AT: 0.7, 5.2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,24 +101,31 @@ class CoverageParams:
         params = cls(
             region=region,
             basis=basis,
-            gamma=number(st, "gamma", st_path, 3.0, lo=0.0, strict_lo=True),
-            k=number(st, "k", st_path, 1.0, lo=0.0, strict_lo=True),
-            h=number(st, "h", st_path, 1.0, lo=0.0, strict_lo=True),
+            gamma=_gain(st, "gamma", st_path, 3.0),
+            k=_gain(st, "k", st_path, 1.0),
+            h=_gain(st, "h", st_path, 1.0),
             rho_min=(
                 RHO_MIN_REL * math.sqrt(region.area)
                 if rho_min is None
-                else number(st, "rho_min", st_path, lo=0.0, strict_lo=True)
+                else number(
+                    st,
+                    "rho_min",
+                    st_path,
+                    lo=0.0,
+                    hi=RHO_MIN_MAX_REL * math.sqrt(region.area),
+                    strict_lo=True,
+                )
             ),
             Gamma=_gamma(es.get("Gamma", 1.0), basis.m, join(es_path, "Gamma")),
-            xi=number(es, "xi", es_path, 1000.0, lo=0.0),
-            zeta=number(es, "zeta", es_path, 1.0, lo=0.0),
-            delta=number(es, "delta", es_path, 1.0, lo=0.0),
-            beta=number(es, "beta", es_path, 0.1, lo=0.0, strict_lo=True),
-            dt=number(mapping, "dt", path, 0.1, lo=0.0, strict_lo=True),
+            xi=number(es, "xi", es_path, 1000.0, lo=0.0, hi=ADAPT_GAIN_MAX),
+            zeta=number(es, "zeta", es_path, 1.0, lo=0.0, hi=GAIN_MAX),
+            delta=number(es, "delta", es_path, 1.0, lo=0.0, hi=GAIN_MAX),
+            beta=_gain(es, "beta", es_path, 0.1),
+            dt=number(mapping, "dt", path, 0.1, lo=DT_S[0], hi=DT_S[1]),
             f_term=boolean(es, "f_term", es_path, True),
             projection=string(es, "projection", es_path, "active_set", choices=PROJECTIONS),
-            v_max_m_s=_limit(lim, "v_m_s", lim_path, 0.4),
-            omega_max_rad_s=_limit(lim, "omega_rad_s", lim_path, 1.5),
+            v_max_m_s=_limit(lim, "v_m_s", lim_path, 0.4, V_MAX_M_S),
+            omega_max_rad_s=_limit(lim, "omega_rad_s", lim_path, 1.5, OMEGA_MAX_RAD_S),
         )
         degree = DEFAULT_MAX_DEGREE if n_robots is None else max(int(n_robots) - 1, 0)
         msg = consensus_gain_warning(params.zeta * float(params.Gamma.max()), params.dt, degree)
@@ -139,19 +158,28 @@ class CoverageParams:
 
 
 def _basis(spec: dict[str, Any], region: Region, path: str) -> GaussianBasis:
-    """{grid: [nx, ny], sigma2} or {means: [[x, y], ...], sigma2}."""
+    """{grid: [nx, ny], sigma2} or {means: [[x, y], ...], sigma2}; at most MAX_BASIS of them."""
     check_keys(spec, ["grid", "means", "sigma2"], path)
-    sigma2 = number(spec, "sigma2", path, lo=0.0, strict_lo=True)
+    lo, hi = (rel * region.area for rel in SIGMA2_REL)
+    sigma2 = number(spec, "sigma2", path, lo=lo, hi=hi)
     if ("grid" in spec) == ("means" in spec):
         raise ConfigError(path, "give exactly one of 'grid: [nx, ny]' or 'means: [[x, y], ...]'")
     if "means" in spec:
-        return GaussianBasis(points(spec["means"], join(path, "means")), sigma2)
+        means = points(spec["means"], join(path, "means"), max_count=MAX_BASIS)
+        return GaussianBasis(means, sigma2)
     grid = spec["grid"]
     gpath = join(path, "grid")
     if not isinstance(grid, list | tuple) or len(grid) != 2:
         raise ConfigError(gpath, f"must be [nx, ny], got {grid!r}")
     nx, ny = (_grid_count(grid[i], f"{gpath}[{i}]") for i in (0, 1))
+    if nx * ny > MAX_BASIS:
+        raise ConfigError(gpath, f"{nx} x {ny} = {nx * ny} basis functions: at most {MAX_BASIS}")
     return GaussianBasis.grid(region, nx, ny, sigma2)
+
+
+def _gain(mapping: Mapping[str, Any], key: str, path: str, default: float) -> float:
+    """A positive gain of at most GAIN_MAX."""
+    return number(mapping, key, path, default, lo=0.0, hi=GAIN_MAX, strict_lo=True)
 
 
 def _gamma(value: Any, m: int, path: str) -> FloatArray:
@@ -169,19 +197,18 @@ def _gamma(value: Any, m: int, path: str) -> FloatArray:
 
 
 def _real(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(where, f"must be a finite number, got {value!r}")
-    return float(value)
+    """An entry of Gamma: a number in (0, ADAPT_GAIN_MAX]."""
+    return real(value, where, lo=0.0, hi=ADAPT_GAIN_MAX, strict_lo=True)
 
 
 def _grid_count(value: Any, where: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ConfigError(where, f"must be a positive integer, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_GRID_AXIS:
+        raise ConfigError(where, f"must be an integer in [1, {MAX_GRID_AXIS}], got {value!r}")
     return value
 
 
-def _limit(mapping: Mapping[str, Any], key: str, path: str, default: float) -> float:
+def _limit(mapping: Mapping[str, Any], key: str, path: str, default: float, hi: float) -> float:
     """A positive speed limit; ``null`` means unlimited (ideal unicycle of the paper's sim)."""
     if key in mapping and mapping[key] is None:
         return math.inf
-    return number(mapping, key, path, default, lo=0.0, strict_lo=True)
+    return number(mapping, key, path, default, lo=0.0, hi=hi, strict_lo=True)

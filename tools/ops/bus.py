@@ -120,10 +120,12 @@ def _zenoh_file(name: str | None) -> Path | None:
     if name is None:
         return None
     from adacov.runtime.config import ConfigError
+    from adacov.runtime.zenoh_bus import BusSettings, check_zenoh_config
 
     path = Path(name)
     if not path.is_file():
         raise ConfigError("--zenoh-config", f"no such file: {path}")
+    check_zenoh_config(BusSettings(zenoh_config=path), "--zenoh-config")
     return path
 
 

@@ -19,6 +19,7 @@ from adacov.runtime.config import (
     load_yaml,
     number,
     points,
+    real,
     section,
     string,
 )
@@ -29,6 +30,11 @@ TOP_KEYS = ("scenario", "fleet", "coverage", "truth", "robots", "duration_s", "s
 TOP_KEYS_OPTIONAL = ("bus", "record")
 #: default: the coverage cost H (a full Voronoi partition) is computed every this many ticks
 H_EVERY_TICKS = 10
+#: physical ranges of a scenario's own numbers (coverage, truth and base have theirs)
+MAX_ROBOTS = 1000
+MAX_DURATION_S = 1e6
+MAX_LATENCY_S = 10.0
+MAX_NOISE_STD = 1e6  # density units
 
 
 @dataclass
@@ -72,14 +78,14 @@ def _robots(spec: dict[str, Any], override: int | None, path: str) -> dict[str, 
     if "poses" in spec:
         check_keys(spec, ("poses", "radius_m"), path)
         raw = spec["poses"]
-        if not isinstance(raw, list) or not raw:
-            raise ConfigError(join(path, "poses"), "must be a list of [x, y, heading]")
+        if not isinstance(raw, list) or not 1 <= len(raw) <= MAX_ROBOTS:
+            raise ConfigError(join(path, "poses"), f"must be 1 to {MAX_ROBOTS} [x, y, heading]")
         poses = []
         for i, item in enumerate(raw):
             if not isinstance(item, list) or len(item) != 3:
                 raise ConfigError(join(join(path, "poses"), i), "must be [x_m, y_m, heading_rad]")
             xy = points([item[:2]], join(join(path, "poses"), i))[0]
-            head = number({"h": item[2]}, "h", join(join(path, "poses"), i))
+            head = real(item[2], join(join(path, "poses"), i), lo=-4 * math.pi, hi=4 * math.pi)
             poses.append((xy[0], xy[1], head))
         radius = number(spec, "radius_m", path, 0.0, lo=0.0)
         where = join(path, "poses")
@@ -91,9 +97,9 @@ def _robots(spec: dict[str, Any], override: int | None, path: str) -> dict[str, 
             poses = poses[:override]
         return {"poses": poses}
     check_keys(spec, ("count", "seed_box"), path)
-    count = integer(spec, "count", path, lo=1) if override is None else override
-    if count < 1:
-        raise ConfigError(join(path, "count"), f"must be >= 1, got {count}")
+    count = integer(spec, "count", path, lo=1, hi=MAX_ROBOTS) if override is None else override
+    if not 1 <= count <= MAX_ROBOTS:
+        raise ConfigError(join(path, "count"), f"must be in [1, {MAX_ROBOTS}], got {count}")
     box = points(spec.get("seed_box"), join(path, "seed_box"), min_count=2)
     if len(box) != 2 or not (box[0][0] < box[1][0] and box[0][1] < box[1][1]):
         raise ConfigError(join(path, "seed_box"), "must be [[xmin, ymin], [xmax, ymax]]")
@@ -135,12 +141,12 @@ def load_scenario(
         robots=robot_spec,
         duration_s=duration_s
         if duration_s is not None
-        else number(data, "duration_s", "", lo=0.0, strict_lo=True),
-        noise_std=number(sensor, "noise_std", "sensor", 0.0, lo=0.0),
+        else number(data, "duration_s", "", lo=0.0, hi=MAX_DURATION_S, strict_lo=True),
+        noise_std=number(sensor, "noise_std", "sensor", 0.0, lo=0.0, hi=MAX_NOISE_STD),
         base=base_kwargs,
-        latency_s=number(bus, "latency_s", "bus", 0.0, lo=0.0),
+        latency_s=number(bus, "latency_s", "bus", 0.0, lo=0.0, hi=MAX_LATENCY_S),
         loss=number(bus, "loss", "bus", 0.0, lo=0.0, hi=0.99),
-        H_every=integer(record, "H_every_ticks", "record", H_EVERY_TICKS, lo=1),
+        H_every=integer(record, "H_every_ticks", "record", H_EVERY_TICKS, lo=1, hi=10**6),
         path=path,
     )
 
