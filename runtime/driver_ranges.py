@@ -97,6 +97,9 @@ RULES: dict[str, Any] = {
     "drift_rad_m": Range(-10.0, 10.0),
     "battery_v": Range(0.0, 100.0),
     "noise_std": Range(0.0, 1e6),  # density units
+    "noise_std_rel": Range(0.0, 10.0),  # fraction of the reading
+    "noise_std_lux": Range(0.0, 1e6),
+    "odom_origin": Pose(),
     "lux_per_unit": Range(0.0, 1e6, strict_lo=True),
     "seed": SEED,
     "serial_number": Range(-1, 2**31 - 1, integer=True),  # -1: any device

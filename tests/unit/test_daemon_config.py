@@ -138,7 +138,7 @@ def test_a_simulated_light_over_an_arcos_base(tmp_path: Path) -> None:
     data["light"] = {"driver": "field", "noise_std_lux": -1.0}
     with pytest.raises(ConfigError) as err:
         load_daemon_config(write(tmp_path, data))
-    assert err.value.path == "light" and "noise_std_lux" in str(err.value)
+    assert err.value.path == "light.noise_std_lux" and "[0, 1e+06]" in str(err.value)
 
 
 def test_daemon_check_refuses_a_pairing_that_cannot_run(tmp_path: Path) -> None:
