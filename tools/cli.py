@@ -38,6 +38,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "adacov.tools.bench.command",
         "benchmarks: tick cost, centroid accuracy, parser, fleet",
     ),
+    "netlab": (
+        "adacov.tools.netlab.command",
+        "network namespaces joined by a relay that loses, delays and partitions",
+    ),
     "config": (
         "adacov.tools.ops.configs",
         "list the shipped configs or print one to copy and edit",

@@ -41,3 +41,18 @@ def fleet_file(tmp_path: Path, seed_port: int) -> FleetFactory:
         return seeded_fleet(tmp_path, seed_port, n, **kwargs)
 
     return make
+
+
+@pytest.fixture
+def netlab() -> Iterator[Any]:
+    """Namespaces ``a``, ``b``, ``tools`` (10.99.0.1-3) joined by the impairing relay; deleted
+    afterwards. Skipped where namespaces cannot be made (not root, no ``ip``, no TAP)."""
+    import os
+
+    from adacov.tools.netlab.lab import NetLab, unavailable
+
+    why = unavailable()
+    if why is not None:
+        pytest.skip(f"netlab: {why}")
+    with NetLab(f"nlt{os.getpid() % 100000}", ["a", "b", "tools"], seed=5) as lab:
+        yield lab

@@ -1,0 +1,71 @@
+"""The netlab table row from recorded states: first time everyone sees everyone, settling time
+of ρ̄, peer-count changes after the fleet first meshed (hand-built state sequences)."""
+
+from __future__ import annotations
+
+import pytest
+
+from adacov.runtime.messages import StateMsg
+from adacov.tools.netlab.measure import Timeline, peer_flaps, settled_time, table_row
+
+ROBOTS = ["r1", "r2", "r3"]
+
+
+def state(robot: str, peers: int, rho: float, x: float) -> StateMsg:
+    return StateMsg(
+        robot=robot,
+        seq=1,
+        stamp=0.0,
+        pose=(x, 1.0, 0.0),
+        velocity=(0.0, 0.0),
+        a_hat=(1.0,),
+        centroid=(x, 1.0),
+        rho=rho,
+        alpha=0.0,
+        theta=0.0,
+        mode="running",
+        peers=peers,
+    )
+
+
+def series(peers: dict[str, list[int]], rho: list[float]) -> list[tuple[float, StateMsg]]:
+    """One state per robot per 0.1 s step, robots staggered by 0.01 s."""
+    out = []
+    for k, rh in enumerate(rho):
+        for i, r in enumerate(ROBOTS):
+            out.append((100.0 + 0.1 * k + 0.01 * i, state(r, peers[r][k], rh, float(i))))
+    return out
+
+
+def test_row_times_and_flaps() -> None:
+    peers = {
+        "r1": [0, 1, 2, 2, 2, 2, 2, 2, 2, 2],
+        "r2": [0, 0, 2, 2, 1, 2, 2, 2, 2, 2],  # dropped one peer once after meshing: 2 changes
+        "r3": [0, 0, 1, 2, 2, 2, 2, 2, 2, 2],
+    }
+    rho = [1.0, 0.5, 0.2, 0.05, 0.009, 0.02, 0.008, 0.007, 0.006, 0.005]
+    states = series(peers, rho)
+    row = table_row(states, ROBOTS, None, 100.0, 101.0)
+    # all three report 2 peers first at step 3 (r3's state at 100.32)
+    assert row["all_peers_s"] == pytest.approx(0.32)
+    # ρ̄ dips below 0.01 at step 4 but comes back above at step 5; it stays below from step 6,
+    # once the newest state of every robot is below (r3's at 100.62 completes that)
+    assert row["rho_settled_s"] == pytest.approx(0.62)
+    assert row["peer_changes"] == {"r1": 0, "r2": 2, "r3": 0}
+    assert row["short_fraction"]["r2"] == pytest.approx(1 / 8)
+    assert row["end_rho_bar_m"] == pytest.approx(0.005)
+    assert row["end_H"] is None  # no coverage params given
+
+
+def test_never_meshed_and_never_settled() -> None:
+    states = series({r: [1] * 5 for r in ROBOTS}, [0.5] * 5)
+    row = table_row(states, ROBOTS, None, 100.0, 101.0)
+    assert row["all_peers_s"] is None and row["rho_settled_s"] is None
+    assert peer_flaps(states, "r1", 2, 100.0, 101.0) == (0, 1.0, 0.0)
+
+
+def test_timeline_keeps_only_the_window() -> None:
+    states = series({r: [2] * 5 for r in ROBOTS}, [0.001] * 5)
+    tl = Timeline.build(states, 100.15, 100.35)  # steps 2 and 3: six states
+    assert tl.times[0] == pytest.approx(0.05) and len(tl.times) == 6
+    assert settled_time(tl, lambda snap: len(snap) == 3) == pytest.approx(0.07)

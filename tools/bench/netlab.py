@@ -1,0 +1,252 @@
+"""``adacov bench netlab``: the 4-robot loopback fleet split over two network namespaces.
+
+Side ``a`` holds the router and loop-1, loop-2, side ``b`` loop-3, loop-4, side ``tools`` the
+recorder; the relay impairs a <-> b only (the recorder's paths stay clean, so it sees what the
+robots publish, not what they hear). Each run records every state and reduces it to a row of
+issue 12's table (tools/netlab/measure.py). Variants are fleet settings side by side: the
+transport, the lease, ``daemon.stale_after_s`` and the seed endpoints. Needs root; numbers on a
+shared 2-core machine are pessimistic.
+``python -m adacov.tools.bench.netlab --variant shipped --impair 0.3:50 --duration 60``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from adacov.tools.demo import fleet as df
+from adacov.tools.netlab.lab import NetLab
+
+SIDES = ("a", "b", "tools")
+ROBOT_SIDE = {"loop-1": "a", "loop-2": "a", "loop-3": "b", "loop-4": "b"}
+ROUTER_PORT, ROBOT_PORT0 = 7447, 7451
+FLEET = "netlab"
+
+
+@dataclass(frozen=True)
+class Variant:
+    """Fleet settings under test; ``zenoh`` are json5 keys inserted into robots and router."""
+
+    name: str
+    proto: str = "tcp"
+    lease_ms: int = 3000
+    stale_after_s: float = 1.0
+    seeds: str = "router"  # router: the router only; all: the router and every other robot
+    zenoh: dict[str, Any] = field(default_factory=dict)  # merged into every session's config
+    shipped: bool = False  # start from configs/zenoh/robot.json5 and router.json5
+
+
+#: the fleet files as they were before issue 12 (one seed, TCP, lease 3 s, stale 1 s)
+OLD = Variant("old")
+VARIANTS = {
+    "old": OLD,
+    "lease10": replace(OLD, name="lease10", lease_ms=10000),
+    "stale3": replace(OLD, name="stale3", stale_after_s=3.0),
+    "lease10-stale3": replace(OLD, name="lease10-stale3", lease_ms=10000, stale_after_s=3.0),
+    "udp": replace(OLD, name="udp", proto="udp"),
+    "udp-stale3": replace(OLD, name="udp-stale3", proto="udp", stale_after_s=3.0),
+    "tls": replace(OLD, name="tls", proto="tls"),
+    "quic": replace(OLD, name="quic", proto="quic"),
+    "multilink": replace(OLD, name="multilink", proto="tcp+udp", seeds="all"),
+    "multilink-lease10": replace(
+        OLD, name="multilink-lease10", proto="tcp+udp", seeds="all", lease_ms=10000
+    ),
+    "shipped": Variant("shipped", shipped=True),
+}
+
+
+def address(side: str) -> str:
+    return f"10.99.0.{SIDES.index(side) + 1}"
+
+
+def endpoints(host: str, port: int, proto: str) -> list[str]:
+    """``tcp+udp``: a reliable TCP link and a best-effort UDP link on the same port number."""
+    if proto == "tcp+udp":
+        return [f"tcp/{host}:{port}?rel=1", f"udp/{host}:{port}?rel=0"]
+    return [f"{proto}/{host}:{port}"]
+
+
+def robot_endpoints(robot: str, proto: str) -> list[str]:
+    port = ROBOT_PORT0 + list(ROBOT_SIDE).index(robot)
+    return endpoints(address(ROBOT_SIDE[robot]), port, proto)
+
+
+def router_endpoints(proto: str) -> list[str]:
+    return endpoints(address("a"), ROUTER_PORT, proto)
+
+
+def fleet_file(directory: Path, v: Variant, duration_s: float) -> Path:
+    """The lab fleet (demo speeds, the light still for the whole run) with ``v``'s settings."""
+    cfg = df.fleet_config(
+        n=4,
+        ports=[0] * 4,
+        seeds=[],
+        fleet=FLEET,
+        switch_at_s=10 * duration_s + 1000,
+        v_max_m_s=0.8,
+        omega_max_rad_s=2.5,
+        daemon={"stale_after_s": v.stale_after_s},
+    )
+    for robot, over in cfg["robots"].items():
+        seeds = router_endpoints(v.proto)
+        if v.seeds == "all":
+            seeds += [e for r in ROBOT_SIDE if r != robot for e in robot_endpoints(r, v.proto)]
+        over["bus"] = {"listen": robot_endpoints(robot, v.proto), "connect": seeds}
+    zfile = zenoh_file(directory, v, "robot")
+    cfg["bus"] = {"mode": "peer", "lease_ms": v.lease_ms, "zenoh_config": str(zfile)}
+    return df.write_config(directory / "fleet.yaml", cfg)
+
+
+def merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, x in over.items():
+        out[k] = merge(out[k], x) if isinstance(x, dict) and isinstance(out.get(k), dict) else x
+    return out
+
+
+def zenoh_file(directory: Path, v: Variant, role: str) -> Path:
+    """The zenoh config of ``role`` (robot, router, tool) for variant ``v``, as a JSON file."""
+    from adacov.runtime.config import CONFIG_DIR
+
+    base: dict[str, Any] = {"scouting": {"multicast": {"enabled": False}}}
+    if v.shipped:
+        name = "router.json5" if role == "router" else "robot.json5"
+        base = _json5(CONFIG_DIR / "zenoh" / name)
+    cfg = merge(base, {"transport": {"link": {"tx": {"lease": v.lease_ms}}}})
+    if v.proto == "tcp+udp":  # one link of each kind per peer; zenoh picks by reliability
+        cfg = merge(cfg, {"transport": {"unicast": {"max_links": 2}}})
+    cfg = merge(cfg, v.zenoh)
+    if v.proto in ("tls", "quic"):
+        from adacov.tools.netlab.tlsfiles import tls_section  # needs cryptography
+
+        cfg = merge(cfg, tls_section(directory))
+    path = directory / f"zenoh-{role}.json5"
+    path.write_text(json.dumps(cfg, indent=1))
+    return path
+
+
+def _json5(path: Path) -> dict[str, Any]:
+    """The shipped json5 as a dict (through zenoh, which parses json5)."""
+    import zenoh
+
+    cfg = zenoh.Config.from_file(str(path))
+    return {k: json.loads(cfg.get_json(k)) for k in ("mode", "scouting", "transport")}
+
+
+class LabFleet:
+    """The lab, its processes and the recording of one run."""
+
+    def __init__(self, lab: NetLab, v: Variant, tmp: Path, duration_s: float) -> None:
+        self.lab, self.v, self.tmp = lab, v, tmp
+        self.config = fleet_file(tmp, v, duration_s)
+        self.procs = df.Processes(tmp / "logs")
+        self.mcap = tmp / "run.mcap"
+
+    def start(self, name: str, side: str, cmd: list[str]) -> None:
+        self.procs.start(name, self.lab.prefix(side) + cmd)
+
+    def start_router(self) -> None:
+        cmd = df.adacov_cmd("router")
+        cmd += [a for e in router_endpoints(self.v.proto) for a in ("--listen", e)]
+        cmd += ["--zenoh-config", str(zenoh_file(self.tmp, self.v, "router"))]
+        self.start("router", "a", cmd)
+
+    def start_robot(self, robot: str, epoch: float) -> None:
+        self.start(robot, ROBOT_SIDE[robot], df.daemon_cmd(self.config, robot, epoch))
+
+    def start_recorder(self) -> None:
+        seeds = router_endpoints(self.v.proto)
+        seeds += [e for r in ROBOT_SIDE for e in robot_endpoints(r, self.v.proto)]
+        cmd = df.adacov_cmd("record", "--out", str(self.mcap), "--config", str(self.config))
+        cmd += ["--zenoh-config", str(zenoh_file(self.tmp, self.v, "tool"))]
+        cmd += [a for s in seeds for a in ("--connect", s)]
+        self.start("recorder", "tools", cmd)
+
+    def states(self) -> list[tuple[float, Any]]:
+        from adacov.tools.record.mcap_io import read_mcap, recorded_states
+
+        return recorded_states(read_mcap(self.mcap))
+
+    def params(self) -> Any:
+        from adacov.runtime.config import load_yaml
+        from adacov.runtime.coverage.params import CoverageParams
+
+        return CoverageParams.from_config(load_yaml(self.config)["coverage"], path="coverage")
+
+    def stop(self) -> None:
+        names = [n for n in self.procs.procs if n != "recorder"]
+        self.procs.stop_all(timeout_s=5.0, names=names)
+        self.procs.stop_all(timeout_s=5.0, names=["recorder"])
+
+
+def converge(v: Variant, loss: float, delay_ms: float, duration_s: float) -> dict[str, Any]:
+    """Impair a <-> b, start everything, run ``duration_s``; the table row over the run."""
+    from adacov.tools.netlab.measure import table_row
+
+    with tempfile.TemporaryDirectory(prefix="adacov-netlab-") as tmp, _lab() as lab:
+        lab.impair(loss, delay_ms, src="a", dst="b")
+        lab.impair(loss, delay_ms, src="b", dst="a")
+        fleet = LabFleet(lab, v, Path(tmp), duration_s)
+        try:
+            fleet.start_recorder()
+            fleet.start_router()
+            time.sleep(1.0)  # the recorder and router listen before the robots come
+            t0 = time.time()
+            for robot in ROBOT_SIDE:
+                fleet.start_robot(robot, t0)
+            time.sleep(duration_s)
+            t1 = time.time()
+        finally:
+            fleet.stop()
+        row = table_row(fleet.states(), list(ROBOT_SIDE), fleet.params(), t0, t1)
+        row["relay"] = lab.status()["counts"]
+    return {"variant": v.name, "loss": loss, "delay_ms": delay_ms, "duration_s": duration_s, **row}
+
+
+def _lab() -> NetLab:
+    return NetLab(f"nlb{os.getpid() % 100000}", list(SIDES), seed=12)
+
+
+def format_row(r: dict[str, Any]) -> str:
+    def s(x: float | None, f: str = ".1f") -> str:
+        return "never" if x is None else format(x, f)
+
+    changes = r["peer_changes"].values()
+    return (
+        f"{r['variant']:15s} {r['loss']:4.0%} {r['delay_ms']:4.0f} ms | all see 3: "
+        f"{s(r['all_peers_s'])} s | rho<0.01 from {s(r['rho_settled_s'])} s | end "
+        f"{s(r['end_rho_bar_m'], '.4f')} / {s(r['end_H'], '.1f')} | changes "
+        f"{min(changes)}-{max(changes)} ({r['changes_per_min']:.1f}/min max) | short "
+        f"{max(r['short_fraction'].values()):.0%}"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m adacov.tools.bench.netlab")
+    p.add_argument("--variant", action="append", choices=sorted(VARIANTS))
+    p.add_argument("--impair", action="append", help="LOSS:DELAY_MS, e.g. 0.3:50 (repeatable)")
+    p.add_argument("--duration", type=float, default=60.0)
+    p.add_argument("--json", help="append the rows (JSON lines) to this file")
+    args = p.parse_args(argv)
+    for name in args.variant or ["old"]:
+        for spec in args.impair or ["0:0", "0.3:0", "0.3:50"]:
+            loss, _, delay = spec.partition(":")
+            row = converge(VARIANTS[name], float(loss), float(delay or 0), args.duration)
+            print(format_row(row), flush=True)
+            if args.json:
+                with open(args.json, "a") as f:
+                    f.write(json.dumps(row) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
+    sys.exit(main())
