@@ -22,7 +22,6 @@ from adacov.drivers.arcos.protocol import (
     Cmd,
     Packet,
     PacketType,
-    Sip,
     decode_config,
     decode_sip,
     encode_command,
@@ -37,7 +36,7 @@ _STOP_BYTES = encode_command(Cmd.STOP)
 _PULSE_BYTES = encode_command(Cmd.PULSE)
 
 
-class ArcosBase(ArcosState, BaseDriver):
+class ArcosBase(BaseDriver):
     """P3-AT base over ARCOS (docs/arcos.md). ``port`` is a pyserial URL.
 
     Keep-alive and dead-man: ``drive`` sends VEL and RVEL on every call. The reader thread sends
@@ -97,15 +96,10 @@ class ArcosBase(ArcosState, BaseDriver):
         self.enable_motors = enable_motors
         self.switch_baud = switch_baud
         self._clock = clock
-        self._lock = threading.Lock()
+        self.status = ArcosState()  # what the reader thread keeps: session, link, SIP, sonar
         self._stop_event = threading.Event()
         self._thread: threading.Thread | None = None
-        self._link: Link | None = None
-        self._session: Session | None = None
         self._odom: WrapSafeOdometry | None = None
-        self._latest: Odometry | None = None
-        self._last_sip: Sip | None = None
-        self._sonar: dict[int, float] = {}
         self._tx_lock = threading.Lock()  # makes the dead-man check and drive() mutually exclusive
         self._link_error: str | None = None
         self._last_tx = 0.0  # time.monotonic of the last write
@@ -139,7 +133,7 @@ class ArcosBase(ArcosState, BaseDriver):
         except BaseException:
             link.close()
             raise
-        with self._lock:
+        with self.status.lock:
             self._apply_session(link, session)
 
     def _apply_session(self, link: Link, session: Session) -> None:
@@ -147,7 +141,7 @@ class ArcosBase(ArcosState, BaseDriver):
             self._odom = WrapSafeOdometry(session.factors)
         else:
             self._odom.rebase()
-        self._link, self._session = link, session
+        self.status.link, self.status.session = link, session
         self._set_limits(session.config)
         self._link_error = None
         self._last_tx = self._last_rx = time.monotonic()
@@ -166,7 +160,7 @@ class ArcosBase(ArcosState, BaseDriver):
         if self._thread is not None:
             self._thread.join(timeout=self.connect_timeout_s + 2.0)
             self._thread = None
-        link, self._link = self._link, None
+        link, self.status.link = self.status.link, None
         if link is None:
             return
         try:
@@ -225,7 +219,7 @@ class ArcosBase(ArcosState, BaseDriver):
     def _require_link(self) -> Link:
         if not self._is_open:
             raise DriverError("ArcosBase used before open()")
-        link, error = self._link, self._link_error
+        link, error = self.status.link, self._link_error
         if link is None or error is not None:
             raise DriverLinkLost(f"ARCOS link {self.port!r} is down: {error}")
         return link
@@ -233,7 +227,7 @@ class ArcosBase(ArcosState, BaseDriver):
     # --- state ------------------------------------------------------------------------------
     def read(self) -> Odometry:
         self._require_link()
-        latest = self._latest
+        latest = self.status.latest
         if latest is None:
             raise DriverTimeout(f"no SIP from {self.port!r} yet")
         age = self._clock() - latest.stamp
@@ -245,7 +239,7 @@ class ArcosBase(ArcosState, BaseDriver):
     def _run(self) -> None:
         backoff = BACKOFF_S[0]
         while not self._stop_event.is_set():
-            link = self._link
+            link = self.status.link
             if link is None or self._link_error is not None:
                 if not self.auto_reconnect or self._stop_event.wait(backoff):
                     return
@@ -303,12 +297,12 @@ class ArcosBase(ArcosState, BaseDriver):
         odom = self._odom
         if odom is None:
             return
-        sonar = dict(self._sonar)
+        sonar = dict(self.status.sonar)
         odo = odometry_from_sip(stamp, sip, odom.update(sip), odom.factors, sonar)
-        with self._lock:
-            self._last_sip = sip
-            self._sonar = sonar
-            self._latest = odo
+        with self.status.lock:
+            self.status.last_sip = sip
+            self.status.sonar = sonar
+            self.status.latest = odo
         self.stats["sips"] += 1
 
     def _on_config(self, packet: Packet) -> None:
@@ -317,16 +311,16 @@ class ArcosBase(ArcosState, BaseDriver):
         except ValueError:
             self.stats["bad_config"] += 1
             return
-        session = self._session
+        session = self.status.session
         if session is not None:
-            with self._lock:
-                self._session = Session(session.name, session.robot_class, session.subclass,
+            with self.status.lock:
+                self.status.session = Session(session.name, session.robot_class, session.subclass,
                                         session.factors, config, session.baudrate)  # fmt: skip
                 self._set_limits(config)
 
     def _drop_link(self, reason: str) -> None:
-        with self._lock:
-            link, self._link = self._link, None
+        with self.status.lock:
+            link, self.status.link = self.status.link, None
             self._link_error = reason
         if link is not None:
             link.close()

@@ -41,6 +41,7 @@ class CommandHandlers:
 
     _emit: Callable[[bytes, float], None]
     close_session: Callable[[float], None]
+    set_odometry: Callable[..., None]
 
     def dispatch(self, cmd: int, arg: p.CommandArg, now: float) -> None:
         """Act on one command of an open session; unknown or malformed ones are only counted."""
@@ -120,9 +121,9 @@ class CommandHandlers:
         """SETO: odometry to 0, or to AMRISim's optional (x mm, y mm, th deg) int16 triple."""
         if isinstance(arg, bytes) and len(arg) == 7 and arg[0] == p.ARG_INT:
             x_mm, y_mm, th_deg = struct.unpack("<hhh", arg[1:])
-            self.motion.reset_odometry(x_mm / 1000.0, y_mm / 1000.0, math.radians(th_deg))
+            self.set_odometry(x_mm / 1000.0, y_mm / 1000.0, math.radians(th_deg))
         else:
-            self.motion.reset_odometry()
+            self.set_odometry()
 
     def config(self) -> p.ArcosConfig:
         """The CONFIG reply: the current limits in ARCOS units (docs/arcos.md §7).

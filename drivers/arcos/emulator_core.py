@@ -15,6 +15,7 @@ from collections.abc import Callable
 from adacov.drivers.arcos import protocol as p
 from adacov.drivers.arcos.emulator_commands import TICKS_MM, CommandHandlers
 from adacov.drivers.arcos.emulator_motion import Motion, MotionLimits
+from adacov.drivers.arcos.odometry import compose, inverse
 
 WAIT_SYNC, GOT_SYNC0, GOT_SYNC1, SYNCED, OPEN = (
     "wait_sync", "got_sync0", "got_sync1", "synced", "open"
@@ -25,6 +26,9 @@ _NEXT_STATE = {0: GOT_SYNC0, 1: GOT_SYNC1, 2: SYNCED}
 PARTIAL_TIMEOUT_S = 0.1  # ARIA's in-packet timeout (docs/arcos.md §3.1)
 SONAR_COUNT = 16
 NO_ECHO_MM = 5000  # what AMRISim reports for a sonar that sees nothing (docs/arcos.md §6)
+#: what a server does with its odometry at OPEN: keep it (the emulator's default, a robot whose
+#: power stayed on) or reset it to zero (as some servers do)
+ODOMETRY_AT_OPEN = ("keep", "reset")
 
 
 class ArcosEmulator(CommandHandlers):
@@ -52,7 +56,11 @@ class ArcosEmulator(CommandHandlers):
         corrupt_rate: float = 0.0,
         delay_s: float = 0.0,
         seed: int = 0,
+        odometry_at_open: str = "keep",
+        origin: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
+        if odometry_at_open not in ODOMETRY_AT_OPEN:
+            raise ValueError(f"odometry_at_open must be one of {ODOMETRY_AT_OPEN}")
         self.conv = p.conv_factors(subclass)  # an unknown subclass would make ARIA hang up
         self.clock = clock
         self.identity = (name, robot_class, subclass)
@@ -66,6 +74,10 @@ class ArcosEmulator(CommandHandlers):
         self.silent = False
         self.stall_bumpers = 0  # STALL_BUMPERS bits to report (tests and bench work set them)
         self.motion = Motion(limits)
+        self.odometry_at_open = odometry_at_open
+        # the world pose of the odometry frame: where the robot stood at power-up, moved by SETO
+        # and by a reset at OPEN, so the world pose stays continuous while odometry restarts
+        self.origin = (float(origin[0]), float(origin[1]), float(origin[2]))
         self.stats: Counter[str] = Counter()
         self._rng = random.Random(seed)
         self._parser = p.PacketParser()
@@ -210,7 +222,20 @@ class ArcosEmulator(CommandHandlers):
         else:
             self.state, self._state_since = WAIT_SYNC, now
 
+    @property
+    def world_pose(self) -> tuple[float, float, float]:
+        """Where the robot is in the world: ``origin`` composed with the odometry pose."""
+        m = self.motion
+        return compose(self.origin, (m.x_m, m.y_m, m.heading_rad))
+
+    def set_odometry(self, x_m: float = 0.0, y_m: float = 0.0, heading_rad: float = 0.0) -> None:
+        """SETO or a reset at OPEN: the odometry jumps, the robot (its world pose) does not."""
+        self.origin = compose(self.world_pose, inverse((x_m, y_m, heading_rad)))
+        self.motion.reset_odometry(x_m, y_m, heading_rad)
+
     def _open(self, now: float) -> None:
+        if self.odometry_at_open == "reset":
+            self.set_odometry()
         self.state, self._state_since = OPEN, now
         self._open_at, self._next_slot = now, 1
         self._watchdog_tripped = False

@@ -44,19 +44,37 @@ class Pose:
     omega_rad_s: float
 
 
+def compose(
+    a: tuple[float, float, float], b: tuple[float, float, float]
+) -> tuple[float, float, float]:
+    """Pose ``b`` given in the frame whose pose is ``a``: a ∘ b (heading wrapped)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], wrap_angle(a[2] + b[2])
+
+
+def inverse(a: tuple[float, float, float]) -> tuple[float, float, float]:
+    """The pose ``a⁻¹`` with a ∘ a⁻¹ = identity."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return -c * a[0] - s * a[1], s * a[0] - c * a[1], wrap_angle(-a[2])
+
+
 class WrapSafeOdometry:
     """Integrates SIP counters (§10.2) with the conversion factors of the reported subclass.
 
-    The first SIP sets the pose from the counters (read as signed 15-bit, so a robot just behind
-    its origin is at -16 mm, not at +32.75 m). ``rebase()`` makes the next SIP a new baseline
-    without moving the pose: used after a reconnect, when the controller may have reset its
-    counters.
+    The pose is reported in the *driver's* frame: the first SIP ever reads (0, 0, 0), whatever the
+    server's counters say, so a server that keeps its pose across sessions and one that resets it
+    at OPEN look the same, and ``odom_origin`` is where the robot stood when the driver opened.
+    ``rebase()`` (a reconnect: the counters may have been reset, or kept) makes the next SIP a new
+    baseline that continues the reported pose. Within a session x and y accumulate wrapped
+    deltas, so the pose is unbounded.
     """
 
     def __init__(self, factors: ConvFactors) -> None:
         self.factors = factors
         self._last: tuple[int, int, int] | None = None
-        self._started = False
+        # the session's server pose (unwrapped x, y) and the server frame in the driver frame
+        self._server = (0.0, 0.0, 0.0)
+        self._frame = (0.0, 0.0, 0.0)
         self.x_m = 0.0
         self.y_m = 0.0
         self.heading_rad = 0.0
@@ -70,18 +88,19 @@ class WrapSafeOdometry:
         f = self.factors
         x, y, th = sip.x & 0x7FFF, sip.y & 0x7FFF, sip.th
         m_per_unit = f.dist_mm / 1000.0
-        if self._last is None:
-            if not self._started:
-                self.x_m = wrap_delta_xy(x, 0) * m_per_unit
-                self.y_m = wrap_delta_xy(y, 0) * m_per_unit
-                self.heading_rad = wrap_angle(wrap_delta_th(th, 0) * f.angle_rad)
-                self._started = True
+        heading = wrap_angle(wrap_delta_th(th, 0) * f.angle_rad)
+        if self._last is None:  # a session's first SIP: signed counters, frame kept continuous
+            self._server = (wrap_delta_xy(x, 0) * m_per_unit, wrap_delta_xy(y, 0) * m_per_unit,
+                            heading)  # fmt: skip
+            here = (self.x_m, self.y_m, self.heading_rad)
+            self._frame = compose(here, inverse(self._server))
         else:
-            lx, ly, lth = self._last
-            self.x_m += wrap_delta_xy(x, lx) * m_per_unit
-            self.y_m += wrap_delta_xy(y, ly) * m_per_unit
-            self.heading_rad = wrap_angle(self.heading_rad + wrap_delta_th(th, lth) * f.angle_rad)
+            lx, ly, _ = self._last
+            sx, sy, _ = self._server
+            self._server = (sx + wrap_delta_xy(x, lx) * m_per_unit,
+                            sy + wrap_delta_xy(y, ly) * m_per_unit, heading)  # fmt: skip
         self._last = (x, y, th)
+        self.x_m, self.y_m, self.heading_rad = compose(self._frame, self._server)
         left = sip.lvel * f.vel_mm_s
         right = sip.rvel * f.vel_mm_s
         self.v_m_s = (left + right) / 2000.0

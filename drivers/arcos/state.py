@@ -1,6 +1,7 @@
-"""What the ``arcos`` driver exposes beyond odometry (for ``adacov probe`` and diagnostics).
+"""What the ``arcos`` driver knows about its robot beyond odometry (for ``adacov probe``, tests).
 
-A mixin of read-only properties over the state the reader thread keeps (client.py).
+``ArcosState`` owns what the reader thread writes (session, link, newest SIP and odometry, sonar)
+and the lock that guards it; ``ArcosBase`` holds one as ``status``: composition, not a mixin.
 """
 
 from __future__ import annotations
@@ -17,51 +18,48 @@ from adacov.drivers.base import Odometry
 class ArcosState:
     """Identity, CONFIG, battery, motor flag, stall, bumpers, sonar and link counters."""
 
-    _lock: threading.Lock
-    _session: Session | None
-    _link: Link | None
-    _latest: Odometry | None
-    _last_sip: Sip | None
-    _sonar: dict[int, float]
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.session: Session | None = None
+        self.link: Link | None = None
+        self.latest: Odometry | None = None
+        self.last_sip: Sip | None = None
+        self.sonar: dict[int, float] = {}
 
     @property
     def identity(self) -> tuple[str, str, str]:
-        s = self._session
+        s = self.session
         return ("", "", "") if s is None else (s.name, s.robot_class, s.subclass)
 
     @property
     def config(self) -> ArcosConfig | None:
-        return None if self._session is None else self._session.config
-
-    @property
-    def last_sip(self) -> Sip | None:
-        return self._last_sip
+        return None if self.session is None else self.session.config
 
     @property
     def battery_v(self) -> float:
-        odo = self._latest
+        odo = self.latest
         return math.nan if odo is None else odo.battery_v
 
     @property
     def motors_enabled(self) -> bool:
-        odo = self._latest
+        odo = self.latest
         return odo is not None and odo.motors_enabled
 
     @property
     def stall(self) -> bool:
-        odo = self._latest
+        odo = self.latest
         return odo is not None and odo.stall
 
     @property
     def bumpers(self) -> tuple[int, int]:
         """(front, rear) bump-switch bit masks."""
-        sip = self._last_sip
+        sip = self.last_sip
         return (0, 0) if sip is None else (sip.front_bumpers, sip.rear_bumpers)
 
     @property
     def link_stats(self) -> dict[str, int]:
         """The current link's counters: bytes, packets, skipped bytes and bad packets."""
-        link = self._link
+        link = self.link
         if link is None:
             return {}
         p = link.parser
@@ -71,5 +69,5 @@ class ArcosState:
     @property
     def sonar_mm(self) -> dict[int, float]:
         """Latest range per transducer (only the sonar new in each SIP are updated)."""
-        with self._lock:
-            return dict(self._sonar)
+        with self.lock:
+            return dict(self.sonar)

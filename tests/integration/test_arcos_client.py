@@ -91,20 +91,20 @@ def ramp_distance(v: float, accel: float, t: float) -> float:
 
 def test_handshake(arcos_target: Target) -> None:
     with ArcosBase(port=arcos_target.url) as base:
-        name, cls, subclass = base.identity
+        name, cls, subclass = base.status.identity
         assert cls == "Pioneer" and subclass in ("p3at-sh", "p3at") and name
         assert base.limits["from_config"] and base.limits["v_max_m_s"] > 0
         odo = fresh_read(base)
-        assert odo.motors_enabled and base.motors_enabled
+        assert odo.motors_enabled and base.status.motors_enabled
         assert 9.0 < odo.battery_v < 16.0 and not odo.stall
         assert 0 < base.v_max_m_s <= 0.75
-        assert base.link_stats["packets"] > 0 and base.link_stats["bad_packets"] == 0
+        assert base.status.link_stats["packets"] > 0 and base.status.link_stats["bad_packets"] == 0
         if arcos_target.server is not None:
             emu = arcos_target.server.emulator
-            assert base.identity == ("adacov-emu", "Pioneer", "p3at-sh")
+            assert base.status.identity == ("adacov-emu", "Pioneer", "p3at-sh")
             assert base.limits["accel_m_s2"] == ACCEL_M_S2 and base.limits["watchdog_s"] == 2.0
             assert emu.is_open and emu.motion.enabled
-            assert base.battery_v == 13.0
+            assert base.status.battery_v == 13.0
 
 
 def test_straight_line_follows_the_ramp(arcos_target: Target) -> None:
@@ -200,10 +200,10 @@ def test_sensors_are_exposed() -> None:
             pty.emulator.stall_bumpers = 0x0101 | (1 << 10)  # both wheels stalled, front bumper 2
         with ArcosBase(port=pty.path) as base:
             odo = fresh_read(base)
-            assert odo.stall and base.stall
-            assert base.bumpers == (0b10, 0) and odo.bumpers == 1 << 10
-            assert base.sonar_mm == {i: 5000.0 for i in range(16)}
-            assert base.last_sip is not None and base.last_sip.flags & 0x1E
+            assert odo.stall and base.status.stall
+            assert base.status.bumpers == (0b10, 0) and odo.bumpers == 1 << 10
+            assert base.status.sonar_mm == {i: 5000.0 for i in range(16)}
+            assert base.status.last_sip is not None and base.status.last_sip.flags & 0x1E
 
 
 def test_corrupt_and_dropped_packets_are_counted_not_raised() -> None:
@@ -212,14 +212,14 @@ def test_corrupt_and_dropped_packets_are_counted_not_raised() -> None:
         o0 = fresh_read(base)
         time.sleep(1.0)
         o1 = fresh_read(base)
-        assert o1.stamp > o0.stamp and base.link_stats["bad_packets"] > 0
+        assert o1.stamp > o0.stamp and base.status.link_stats["bad_packets"] > 0
         assert tcp.emulator.stats["corrupted_out"] > 0
 
 
 def test_stale_odometry_raises_timeout_on_the_injected_clock(pty: PtyServer) -> None:
     now = [100.0]
     with ArcosBase(port=pty.path, stale_after_s=0.5, clock=lambda: now[0]) as base:
-        wait_for(lambda: base._latest is not None, 1.0, "a SIP")
+        wait_for(lambda: base.status.latest is not None, 1.0, "a SIP")
         assert base.read().stamp == 100.0
         pty.silent = True
         time.sleep(0.3)  # let a SIP already on the wire land before moving the clock
@@ -290,7 +290,7 @@ def test_robot_left_open_is_closed_and_resynced(pty: PtyServer) -> None:
     finally:
         os.close(fd)  # a client that went away without CLOSE: SIPs keep coming
     with ArcosBase(port=pty.path) as base:
-        assert base.identity[2] == "p3at-sh"
+        assert base.status.identity[2] == "p3at-sh"
         fresh_read(base)
     assert pty.emulator.stats["sessions"] == 2
 
@@ -384,7 +384,11 @@ def test_constructor_validates_and_does_no_io() -> None:
 
     assert resolve("base", "arcos") is ArcosBase
     base = ArcosBase(port="/dev/nonexistent-arcos")  # no I/O: constructing cannot fail on it
-    assert not base.is_open and base.identity == ("", "", "") and math.isnan(base.battery_v)
+    assert (
+        not base.is_open
+        and base.status.identity == ("", "", "")
+        and math.isnan(base.status.battery_v)
+    )
     with pytest.raises(DriverError, match="before open"):
         base.drive(0.1, 0.0)
     with pytest.raises(DriverError, match="before open"):
@@ -394,3 +398,38 @@ def test_constructor_validates_and_does_no_io() -> None:
         ArcosBase(port="socket://127.0.0.1:1", stale_after_s=0)
     with pytest.raises(ValueError, match="pyserial URL"):
         ArcosBase(port="")
+
+
+def _relative(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple:
+    from adacov.drivers.arcos.odometry import compose, inverse
+
+    return compose(inverse(a), b)
+
+
+@pytest.mark.parametrize("behaviour", ["keep", "reset"])
+def test_pose_at_open_is_the_origin_and_a_reconnect_keeps_it_continuous(behaviour: str) -> None:
+    """docs/arcos.md §10.2: a server that keeps its odometry across sessions and one that resets
+    it at OPEN both give pose (0, 0, 0) at the driver's open, and the pose goes on through a
+    dropped link. Oracle: the emulator's own world pose, which no session changes."""
+    with TcpServer(port=0, odometry_at_open=behaviour) as tcp:
+        emu = tcp.emulator
+        with ArcosBase(port=tcp.url) as first:
+            drive_for(first, 0.3, 0.4, 1.5)  # the robot leaves its power-up pose
+        wait_for(lambda: not emu.motion.moving, 2.0, "the robot to stop after CLOSE")
+        with ArcosBase(port=tcp.url, reconnect=True) as base:
+            odo = fresh_read(base)
+            with tcp.lock:
+                at_open = emu.world_pose
+            assert (odo.x_m, odo.y_m, odo.heading_rad) == pytest.approx((0, 0, 0), abs=2e-3)
+            drive_for(base, 0.3, -0.3, 1.0)
+            tcp.drop_connection()  # a serial unplug: the session ends, the driver reconnects
+            wait_for(lambda: base.stats["reconnects"] >= 1, 5.0, "the reconnect")
+            base.stop()
+            time.sleep(1.0)  # stopped: the decel ramp is over and the next SIP is the pose
+            odo = fresh_read(base)
+            with tcp.lock:
+                truth = _relative(at_open, emu.world_pose)
+            assert emu.stats["sessions"] >= 3
+            assert (odo.x_m, odo.y_m) == pytest.approx(truth[:2], abs=5e-3)
+            assert wrap_angle(odo.heading_rad - truth[2]) == pytest.approx(0.0, abs=5e-3)
+            assert math.hypot(*truth[:2]) > 0.15  # it did move between open and the end

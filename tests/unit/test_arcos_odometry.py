@@ -70,19 +70,22 @@ def test_odometry_across_the_wrap_driving_the_emulator_core() -> None:
     assert odo.y_m == pytest.approx(emu.motion.y_m, abs=0.002)
 
 
-def test_first_sip_is_signed_and_velocities_convert() -> None:
+def test_first_sip_is_the_origin_and_velocities_convert() -> None:
     import math
 
     from adacov.drivers.arcos.odometry import WrapSafeOdometry
     from adacov.drivers.arcos.protocol import Sip, conv_factors
 
     odo = WrapSafeOdometry(conv_factors("p3at-sh"))
+    # a server that kept its pose from an earlier session: just behind its origin, facing +y
     pose = odo.update(Sip(x=0x7FF0, y=16, th=1024, lvel=-294, rvel=294))
-    assert (pose.x_m, pose.y_m) == (-0.016, 0.016)  # just behind the origin, not at +32.75 m
-    assert pose.heading_rad == pytest.approx(math.pi / 2)
+    assert (pose.x_m, pose.y_m, pose.heading_rad) == pytest.approx((0, 0, 0), abs=1e-15)
     # no ROTVEL in the SIP: omega from the wheels, (vR - vL) / 2 * DiffConv (docs/arcos.md §9)
     assert pose.v_m_s == 0.0 and pose.omega_rad_s == pytest.approx(294 * 0.0034)
-    pose = odo.update(Sip(x=0x7FF0, y=16, th=1024, lvel=290, rvel=310, rotvel=430))
+    # 100 mm along the server's +x (across the XPOS wrap) is 100 mm to the robot's right
+    pose = odo.update(Sip(x=84, y=16, th=1024 + 512, lvel=290, rvel=310, rotvel=430))
+    assert pose.x_m == pytest.approx(0.0, abs=1e-12) and pose.y_m == pytest.approx(-0.1)
+    assert pose.heading_rad == pytest.approx(math.pi / 4)
     assert pose.v_m_s == pytest.approx(0.3) and pose.omega_rad_s == pytest.approx(math.radians(43))
     # p3at (P2OS era): 0.465 mm per XPOS unit
     old = WrapSafeOdometry(conv_factors("p3at"))
@@ -100,3 +103,26 @@ def test_rebase_keeps_the_pose_across_a_counter_reset() -> None:
     odo.rebase()  # a reconnect: the new session's counters start again at 0
     assert odo.update(Sip(x=0)).x_m == pytest.approx(1.5)
     assert odo.update(Sip(x=200)).x_m == pytest.approx(1.7)
+
+
+@pytest.mark.parametrize("kept", [True, False])
+def test_rebase_continues_the_pose_whether_the_server_kept_or_reset_its_counters(
+    kept: bool,
+) -> None:
+    """A reconnect after the robot turned: the new session's counters are the old ones (kept)
+    or zero (reset at OPEN); either way the reported pose goes on from where it was."""
+    import math
+
+    from adacov.drivers.arcos.odometry import WrapSafeOdometry
+    from adacov.drivers.arcos.protocol import Sip, conv_factors
+
+    odo = WrapSafeOdometry(conv_factors("p3at-sh"))
+    odo.update(Sip(x=0, y=0, th=0))
+    odo.update(Sip(x=1000, y=0, th=1024))  # 1 m along x, then turned to face +y
+    odo.rebase()
+    first = Sip(x=1000, y=0, th=1024) if kept else Sip(x=0, y=0, th=0)
+    assert odo.update(first).x_m == pytest.approx(1.0)
+    ahead = Sip(x=1000, y=500, th=1024) if kept else Sip(x=500, y=0, th=0)
+    pose = odo.update(ahead)  # 0.5 m forward, which is +y in the driver's frame
+    assert (pose.x_m, pose.y_m) == (pytest.approx(1.0), pytest.approx(0.5))
+    assert pose.heading_rad == pytest.approx(math.pi / 2)

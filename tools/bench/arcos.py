@@ -58,7 +58,7 @@ def tick_cost(n_ticks: int) -> dict[str, float]:
 
     with PtyServer() as server, ArcosBase(port=server.path) as base:
         deadline = time.monotonic() + 2.0
-        while base.last_sip is None and time.monotonic() < deadline:
+        while base.status.last_sip is None and time.monotonic() < deadline:
             time.sleep(0.01)
         samples = []
         for i in range(n_ticks):

@@ -54,6 +54,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sonar", action="store_true", help="sonar on at OPEN (16 × 5000 mm)")
     parser.add_argument("--battery", type=float, default=13.0, metavar="V", help="battery volts")
     parser.add_argument(
+        "--odometry",
+        choices=("keep", "reset"),
+        default="keep",
+        help="at OPEN keep the odometry of the last session (a robot whose power stayed on; "
+        "default) or reset it to zero (as some robot servers do)",
+    )
+    parser.add_argument(
         "--stats", type=float, default=0.0, metavar="S", help="print counters to stderr every S s"
     )
 
@@ -73,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         sonar=args.sonar,
         battery_v=args.battery,
+        odometry_at_open=args.odometry,
     )
     # handlers first: a client may signal us as soon as the path or URL is printed
     done = threading.Event()

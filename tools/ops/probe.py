@@ -169,17 +169,18 @@ def _wait_still(base: Any, sleep: Callable[[float], None], clock: Callable[[], f
 def _base_state(base: Any) -> dict[str, Any]:
     """What the driver exposes beyond odometry (ArcosBase: identity, CONFIG limits, flags)."""
     odo = base.read()
-    ident = getattr(base, "identity", None)
-    bumpers = getattr(base, "bumpers", odo.bumpers)
+    status = getattr(base, "status", None)  # ArcosBase.status: an ArcosState
+    ident = getattr(status, "identity", None)
+    bumpers = getattr(status, "bumpers", odo.bumpers)
     front, rear = bumpers if isinstance(bumpers, tuple) else (bumpers, 0)
-    sonar = getattr(base, "sonar_mm", {}) or {}
-    battery = getattr(base, "battery_v", odo.battery_v)
+    sonar = getattr(status, "sonar_mm", {}) or {}
+    battery = getattr(status, "battery_v", odo.battery_v)
     return {
         "identity": None if ident is None else dict(zip(_IDENTITY, ident, strict=True)),
         "limits": _jsonable(getattr(base, "limits", {})),
         "battery_v": None if battery is None or math.isnan(battery) else battery,
-        "motors_enabled": bool(getattr(base, "motors_enabled", odo.motors_enabled)),
-        "stall": bool(getattr(base, "stall", odo.stall)),
+        "motors_enabled": bool(getattr(status, "motors_enabled", odo.motors_enabled)),
+        "stall": bool(getattr(status, "stall", odo.stall)),
         "bumpers": {"front": int(front), "rear": int(rear)},
         "sonar_mm": {str(k): v for k, v in sorted(sonar.items())},
     }
