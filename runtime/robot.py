@@ -108,6 +108,8 @@ class Robot:
         )
         self.state = EstimatorState.initial(params.basis.m, params.beta)
         self.parked = False
+        self.theta_prev: float | None = None  # theta of the last moving tick (continuity)
+        self.park_switches = 0  # parked <-> moving transitions (chattering shows here)
         self.seq = 0
         self.peers_seen = False
         self.publish_errors = 0
@@ -271,13 +273,14 @@ class Robot:
         x, y, heading = self.pose(odo)
         if peers is None:
             peers = self.fresh_peers()
-        result = coverage_tick(
-            self.params, self.state, TickInput(x, y, heading, phi, peers, self.parked)
-        )
+        inp = TickInput(x, y, heading, phi, peers, self.parked, self.theta_prev)
+        result = coverage_tick(self.params, self.state, inp)
         st = result.steering
         if not (math.isfinite(st.u) and math.isfinite(st.omega)):
             raise self._fault("command", f"non-finite command ({st.u}, {st.omega})")
+        self.park_switches += st.parked != self.parked
         self.state, self.parked = result.state, st.parked
+        self.theta_prev = None if st.parked else st.theta
         if drive:
             self.base.drive(st.u, st.omega)
         else:

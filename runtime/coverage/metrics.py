@@ -6,6 +6,8 @@ Lloyd iteration to a centroidal Voronoi configuration, and the prediction error 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -35,9 +37,16 @@ def coverage_cost(
     region: Region, positions: npt.ArrayLike, basis: GaussianBasis, a: npt.ArrayLike
 ) -> float:
     """H of eq. (1) with f(|q - p_i|) = |q - p_i|^2: sum_i J_{V_i, p_i} of (2)."""
+    return float(cell_costs(region, positions, basis, a).sum())
+
+
+def cell_costs(
+    region: Region, positions: npt.ArrayLike, basis: GaussianBasis, a: npt.ArrayLike
+) -> FloatArray:
+    """Each robot's term J_{V_i, p_i} of (1) (its share of H) under the density K^T a."""
     P = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     cells = voronoi_partition(region, P)
-    return float(sum(polar_moment(c, p, basis, a) for c, p in zip(cells, P, strict=True)))
+    return np.array([polar_moment(c, p, basis, a) for c, p in zip(cells, P, strict=True)])
 
 
 def centroids(
@@ -82,3 +91,71 @@ def prediction_error(
     a_true = np.asarray(a, dtype=np.float64)
     err = np.einsum("ij,ij->i", K, A - a_true[None, :])
     return float(np.mean(np.abs(err) / (K @ a_true))) if len(P) else 0.0
+
+
+def _grid_samples(
+    region: Region, basis: GaussianBasis, a: npt.ArrayLike, side: int
+) -> tuple[FloatArray, FloatArray]:
+    """Cell centres of a side x side grid over Q's bounding box that lie in Q, and phi there."""
+    xmin, ymin, xmax, ymax = region.bounds
+    xs = xmin + (np.arange(side) + 0.5) * (xmax - xmin) / side
+    ys = ymin + (np.arange(side) + 0.5) * (ymax - ymin) / side
+    X, Y = (g.ravel() for g in np.meshgrid(xs, ys))
+    inside = np.all(np.outer(X, region._normals[:, 0]) + np.outer(Y, region._normals[:, 1])
+                    >= region._offsets[None, :], axis=1)  # fmt: skip
+    Q = np.column_stack((X[inside], Y[inside]))
+    return Q, basis.phi_xy(Q[:, 0], Q[:, 1], a)
+
+
+def _discrete_lloyd(Q: FloatArray, w: FloatArray, P: FloatArray, tol: float) -> FloatArray:
+    """Weighted Lloyd (k-means) on samples Q with weights w: a cheap way into a basin."""
+    for _step in range(500):
+        owner = _tree_owner(P, Q)[1]
+        mass = np.bincount(owner, w, len(P))
+        C = np.column_stack([np.bincount(owner, w * Q[:, d], len(P)) for d in (0, 1)])
+        C = np.where(mass[:, None] > 0, C / np.maximum(mass, 1e-300)[:, None], P)
+        step = float(np.max(np.hypot(*(C - P).T)))
+        P = np.asarray(C, dtype=np.float64)
+        if step < tol:
+            break
+    return P
+
+
+def best_lloyd(
+    region: Region,
+    basis: GaussianBasis,
+    a: npt.ArrayLike,
+    n: int,
+    *,
+    starts: int = 4,
+    seed: int = 0,
+    side: int = 100,
+    polish_iter: int = 200,
+) -> tuple[FloatArray, float]:
+    """A global reference for H: a multi-start Lloyd, ``starts`` seeded starts drawn from the
+    density, each run to its basin on a side x side sample grid; the best is polished by the
+    exact ``lloyd`` (at most ``polish_iter`` steps). Returns its positions and H. Different
+    starts end in different local optima, so this tells a poor optimum from a good one; it is
+    no proof of the best."""
+    Q, w = _grid_samples(region, basis, a, side)
+    spacing = math.sqrt(region.area) / side
+    best_P, best_H = np.zeros((0, 2)), math.inf
+    for s in range(starts):
+        rng = np.random.default_rng([seed, s])
+        pick = rng.choice(len(Q), size=n, replace=False, p=w / w.sum())
+        P0 = Q[pick] + rng.uniform(-0.5, 0.5, (n, 2)) * spacing
+        P = _discrete_lloyd(Q, w, P0, 0.05 * spacing)
+        owner = _tree_owner(P, Q)[1]
+        cost = float(np.sum(w * np.sum((Q - P[owner]) ** 2, axis=1)))
+        if cost < best_H:
+            best_P, best_H = P, cost
+    polished = lloyd(region, best_P, basis, a, tol=1e-6 * region.scale, max_iter=polish_iter)
+    return polished, coverage_cost(region, polished, basis, a)
+
+
+def _tree_owner(P: FloatArray, Q: FloatArray) -> tuple[FloatArray, npt.NDArray[np.intp]]:
+    """Distance to and index of the nearest generator of every sample (its Voronoi owner)."""
+    from scipy.spatial import cKDTree
+
+    dist, owner = cKDTree(P).query(Q)
+    return np.asarray(dist, dtype=np.float64), np.asarray(owner, dtype=np.intp)

@@ -1,7 +1,9 @@
 """Coverage parameters from the ``coverage:`` config section, validated with key paths.
 
 Defaults are the paper's simulation gains (section IV): gamma = 3, k = h = 1, Gamma = I,
-xi = 1000, zeta = 1, delta = 1, beta = 0.1, dt = 0.1 s; rho_min defaults to 1e-3 sqrt(|Q|).
+xi = 1000, zeta = 1, delta = 1, beta = 0.1, dt = 0.1 s. The parking radius rho_min of Remark 2
+defaults to a fraction of the robot's own cell, RHO_MIN_CELL sqrt(|V_i|), so it shrinks with the
+cells as the fleet grows; a fixed ``steering.rho_min`` (metres) replaces it.
 """
 
 from __future__ import annotations
@@ -37,8 +39,10 @@ FloatArray = npt.NDArray[np.float64]
 #: Voronoi degree assumed by the load-time consensus check when the fleet size is not given;
 #: a spread-out planar fleet rarely has a cell with more than 8 neighbours.
 DEFAULT_MAX_DEGREE = 8
-#: rho_min = RHO_MIN_REL * sqrt(|Q|) unless set (1 mm in the unit square, 5.6 mm in the lab)
-RHO_MIN_REL = 1e-3
+#: default parking radius: rho_min_i = RHO_MIN_CELL * sqrt(|V_i|) (docs/algorithm.md, Remark 2)
+RHO_MIN_CELL = 2e-3
+#: the floor of a cell-relative radius, and the goal tolerance: RHO_MIN_FLOOR_REL * sqrt(|Q|)
+RHO_MIN_FLOOR_REL = 1e-5
 #: physical ranges of the section's numbers (a value outside is a config error with its key).
 #: Basis size: Lambda is m x m per robot and a_hat crosses the radio 10 times a second.
 MAX_GRID_AXIS, MAX_BASIS = 64, 1024
@@ -61,7 +65,8 @@ class CoverageParams:
     gamma: float
     k: float
     h: float
-    rho_min: float  # metres
+    rho_min: float  # metres: the fixed parking radius, or the floor of the cell-relative one
+    rho_min_cell: float  # rho_min_i = max(rho_min, rho_min_cell sqrt(|V_i|)); 0 = fixed radius
     Gamma: FloatArray  # (m,) diagonal of the adaptation gain matrix of (8)
     xi: float
     zeta: float
@@ -90,8 +95,8 @@ class CoverageParams:
         basis = _basis(section(mapping, "basis", path, required=True), region, join(path, "basis"))
         st_path = join(path, "steering")
         st = section(mapping, "steering", path)
-        check_keys(st, ["gamma", "k", "h", "rho_min"], st_path)
-        rho_min = st.get("rho_min")
+        check_keys(st, ["gamma", "k", "h", "rho_min", "rho_min_cell"], st_path)
+        rho_min, rho_min_cell = _parking(st, region, st_path)
         es_path = join(path, "estimator")
         es = section(mapping, "estimator", path)
         check_keys(es, ["Gamma", "xi", "zeta", "delta", "beta", "f_term", "projection"], es_path)
@@ -104,18 +109,8 @@ class CoverageParams:
             gamma=_gain(st, "gamma", st_path, 3.0),
             k=_gain(st, "k", st_path, 1.0),
             h=_gain(st, "h", st_path, 1.0),
-            rho_min=(
-                RHO_MIN_REL * math.sqrt(region.area)
-                if rho_min is None
-                else number(
-                    st,
-                    "rho_min",
-                    st_path,
-                    lo=0.0,
-                    hi=RHO_MIN_MAX_REL * math.sqrt(region.area),
-                    strict_lo=True,
-                )
-            ),
+            rho_min=rho_min,
+            rho_min_cell=rho_min_cell,
             Gamma=_gamma(es.get("Gamma", 1.0), basis.m, join(es_path, "Gamma")),
             xi=number(es, "xi", es_path, 1000.0, lo=0.0, hi=ADAPT_GAIN_MAX),
             zeta=number(es, "zeta", es_path, 1.0, lo=0.0, hi=GAIN_MAX),
@@ -141,7 +136,7 @@ class CoverageParams:
         doc = {
             "region": self.region.to_json(),
             "basis": self.basis.to_json(),
-            "steering": [self.gamma, self.k, self.h, self.rho_min],
+            "steering": [self.gamma, self.k, self.h, self.rho_min, self.rho_min_cell],
             "estimator": {
                 "Gamma": self.Gamma.tolist(),
                 "xi": self.xi,
@@ -155,6 +150,27 @@ class CoverageParams:
         }
         text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+    def parking_radius(self, cell_area: float) -> float:
+        """rho_min of Remark 2 for a cell of ``cell_area`` m^2 (see ``rho_min_cell``)."""
+        if self.rho_min_cell <= 0.0 or not cell_area > 0.0:
+            return self.rho_min
+        return max(self.rho_min, self.rho_min_cell * math.sqrt(cell_area))
+
+
+def _parking(st: Mapping[str, Any], region: Region, path: str) -> tuple[float, float]:
+    """(rho_min, rho_min_cell): a set ``rho_min`` is a fixed radius unless ``rho_min_cell`` is
+    set too (then it is the floor); by default the radius is RHO_MIN_CELL sqrt(|V_i|)."""
+    cell = st.get("rho_min_cell")
+    cell_frac = (
+        number(st, "rho_min_cell", path, lo=0.0, hi=0.5)
+        if cell is not None
+        else (RHO_MIN_CELL if st.get("rho_min") is None else 0.0)
+    )
+    if st.get("rho_min") is None:
+        return RHO_MIN_FLOOR_REL * math.sqrt(region.area), cell_frac
+    hi = RHO_MIN_MAX_REL * math.sqrt(region.area)
+    return number(st, "rho_min", path, lo=0.0, hi=hi, strict_lo=True), cell_frac
 
 
 def _basis(spec: dict[str, Any], region: Region, path: str) -> GaussianBasis:

@@ -42,6 +42,7 @@ class Steering:
     alpha: float
     theta: float
     parked: bool
+    rho_min: float = 0.0  # the parking radius this tick was judged by, metres
 
 
 def wrap_angle(angle: float) -> float:
@@ -60,6 +61,14 @@ def polar_state(
     rho = math.hypot(ex, ey)
     theta = math.atan2(ey, ex) if rho > 0.0 else 0.0
     return rho, wrap_angle(theta - psi), theta
+
+
+def continue_angle(angle: float, previous: float | None) -> float:
+    """``angle`` moved by a multiple of 2 pi to lie within pi of ``previous`` (no jump at the
+    +-pi cut); ``angle`` itself without a previous value."""
+    if previous is None or not math.isfinite(previous):
+        return angle
+    return previous + wrap_angle(angle - previous)
 
 
 def steering_law(
@@ -83,18 +92,27 @@ def steer(
     goal: Sequence[float] | npt.NDArray[np.float64],
     params: SteeringGains,
     parked: bool,
+    *,
+    rho_min: float | None = None,
+    theta_prev: float | None = None,
 ) -> Steering:
     """Law (16) towards ``goal`` with the goal frame oriented along the global x axis.
 
-    Remark 2 with hysteresis: a moving robot parks when rho < rho_min; a parked one moves again
-    only once rho > 2 rho_min, so it does not twitch while the estimate creeps.
+    Remark 2 with hysteresis: a moving robot parks when rho < rho_min (``params.rho_min``
+    unless given); a parked one moves again only once rho > 2 rho_min. ``theta_prev``, the
+    last tick's theta of a moving robot, keeps theta continuous across the +-pi cut, so the
+    h theta term of omega does not jump by 2 pi gamma h; a robot that starts from rest takes
+    theta in (-pi, pi].
     """
     x, y, psi = float(pose[0]), float(pose[1]), float(pose[2])
     gx, gy = float(goal[0]), float(goal[1])
+    r_min = params.rho_min if rho_min is None else rho_min
     rho, alpha, theta = polar_state(x, y, psi, gx, gy)
-    now_parked = rho <= 2.0 * params.rho_min if parked else rho < params.rho_min
+    now_parked = rho <= 2.0 * r_min if parked else rho < r_min
     if now_parked:
-        return Steering(0.0, 0.0, rho, alpha, theta, True)
+        return Steering(0.0, 0.0, rho, alpha, theta, True, r_min)
+    if not parked:
+        theta = continue_angle(theta, theta_prev)
     u, omega = steering_law(alpha, rho, theta, params.gamma, params.k, params.h)
     u, omega = saturate(u, omega, params.v_max_m_s, params.omega_max_rad_s)
-    return Steering(u, omega, rho, alpha, theta, False)
+    return Steering(u, omega, rho, alpha, theta, False, r_min)

@@ -16,7 +16,7 @@ import numpy.typing as npt
 
 from adacov.runtime.coverage.basis import GaussianBasis
 from adacov.runtime.coverage.estimator import EstimatorState, estimator_step
-from adacov.runtime.coverage.geometry import Region, voronoi_cell_xy
+from adacov.runtime.coverage.geometry import Region, polygon_area, voronoi_cell_xy
 from adacov.runtime.coverage.params import CoverageParams
 from adacov.runtime.coverage.quadrature import CellIntegrals, basis_moments, integrals_from_moments
 from adacov.runtime.coverage.steering import Steering, steer
@@ -49,6 +49,8 @@ class TickInput:
     phi_meas: float | None
     peers: Mapping[str, Peer]
     parked: bool
+    #: last tick's theta while moving (None at rest): keeps theta continuous across +-pi
+    theta_prev: float | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,8 +72,9 @@ GEOMETRY_CACHE_SIZE = 512
 @functools.lru_cache(maxsize=GEOMETRY_CACHE_SIZE)
 def _cell_geometry(
     region: Region, basis: GaussianBasis, x: float, y: float, names: tuple[str, ...], blob: bytes
-) -> tuple[FloatArray, tuple[str, ...], FloatArray, FloatArray, FloatArray]:
-    """V_i, N_i, the basis moments (∫K, g) of step 1-2 and K(p_i): functions of the positions.
+) -> tuple[FloatArray, tuple[str, ...], FloatArray, FloatArray, FloatArray, float]:
+    """V_i, N_i, the basis moments (∫K, g) of step 1-2, K(p_i) and |V_i|: functions of the
+    positions.
 
     ``blob`` holds the peers' float64 (x, y) in the order of ``names``: a bytes key compares
     bit for bit, so a hit returns exactly what the computation would. The arrays are shared
@@ -83,7 +86,7 @@ def _cell_geometry(
     int_K, g = _cell_moments(basis, x, y, cell.tobytes())
     K_p = basis.K((x, y))  # K(p_i) for (28)-(29): a function of the position too
     K_p.setflags(write=False)
-    return cell, tuple(neighbours), int_K, g, K_p
+    return cell, tuple(neighbours), int_K, g, K_p, polygon_area(cell)
 
 
 @functools.lru_cache(maxsize=GEOMETRY_CACHE_SIZE)
@@ -113,16 +116,24 @@ def coverage_tick(params: CoverageParams, state: EstimatorState, inp: TickInput)
     """
     p = np.array([inp.x, inp.y], dtype=np.float64)
     x, y = float(inp.x), float(inp.y)
-    cell, nbrs, int_K, g, K_p = _cell_geometry(
+    cell, nbrs, int_K, g, K_p, area = _cell_geometry(
         params.region, params.basis, x, y, *_positions_key(inp.peers)
     )
     neighbours = list(nbrs)
     integrals = integrals_from_moments(int_K, g, p, state.a_hat)
+    rho_min = params.parking_radius(area)
     goal = integrals.centroid
-    if not (integrals.mass > 0 and params.region.contains(goal[0], goal[1], params.rho_min)):
+    if not (integrals.mass > 0 and params.region.contains(goal[0], goal[1], rho_min)):
         # only with projection "off" can phi_hat go negative and C leave Q; never chase it
         goal = params.region.closest_point(goal if integrals.mass > 0 else p)
-    steering = steer((inp.x, inp.y, inp.heading), goal, params, inp.parked)
+    steering = steer(
+        (inp.x, inp.y, inp.heading),
+        goal,
+        params,
+        inp.parked,
+        rho_min=rho_min,
+        theta_prev=inp.theta_prev,
+    )
     velocity = (steering.u * math.cos(inp.heading), steering.u * math.sin(inp.heading))
     new_state = estimator_step(
         params,

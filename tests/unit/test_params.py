@@ -49,7 +49,10 @@ def test_brief_config_gives_the_paper_gains() -> None:
     )
     assert p.basis.m == 64 and p.basis.sigma2 == 0.05
     assert np.all(p.Gamma == 1.0) and p.Gamma.shape == (64,)
-    assert p.rho_min == pytest.approx(1e-3)
+    # rho_min: null -> cell-relative radius 2e-3 sqrt(|V_i|) with a floor of 1e-5 sqrt(|Q|)
+    assert p.rho_min == pytest.approx(1e-5) and p.rho_min_cell == pytest.approx(2e-3)
+    assert p.parking_radius(0.25) == pytest.approx(1e-3)  # a quarter of the square: 2e-3 * 0.5
+    assert p.parking_radius(1e-8) == pytest.approx(1e-5)  # a sliver cell: the floor
     assert p.f_term is True and p.projection == "active_set"
     assert (p.v_max_m_s, p.omega_max_rad_s) == (0.4, 1.5)
 
@@ -61,7 +64,8 @@ def test_minimal_config_uses_defaults_and_lab_rho_min() -> None:
             "basis": {"grid": [8, 8], "sigma2": 0.7},
         }
     )
-    assert p.rho_min == pytest.approx(1e-3 * math.sqrt(4.7 * 6.6))  # 5.6 mm in the lab
+    assert p.rho_min == pytest.approx(1e-5 * math.sqrt(4.7 * 6.6))  # the floor, 56 um in the lab
+    assert p.parking_radius(4.7 * 6.6 / 4) == pytest.approx(2e-3 * math.sqrt(4.7 * 6.6 / 4))
     assert p.xi == 1000.0 and p.projection == "active_set"
     assert np.allclose(p.basis.means[0], (4.7 / 16, 6.6 / 16))
 
@@ -75,7 +79,11 @@ def test_explicit_means_gamma_list_and_unlimited_speeds() -> None:
     p = load(cfg)
     assert p.basis.m == 3 and list(p.Gamma) == [1.0, 0.25, 0.5]
     assert p.v_max_m_s == math.inf and p.omega_max_rad_s == math.inf
-    assert p.rho_min == 0.01
+    assert p.rho_min == 0.01 and p.rho_min_cell == 0.0  # a set radius is fixed
+    assert p.parking_radius(0.5) == 0.01
+    cfg["steering"]["rho_min_cell"] = 0.05  # both set: the cell fraction with rho_min as floor
+    p = load(cfg)
+    assert p.parking_radius(0.25) == pytest.approx(0.025) and p.parking_radius(1e-4) == 0.01
 
 
 @pytest.mark.parametrize(
@@ -127,6 +135,16 @@ def test_explicit_means_gamma_list_and_unlimited_speeds() -> None:
         (lambda c: c["steering"].update(gamma=10**400), "coverage.steering.gamma", "finite"),
         (lambda c: c.update(dt=60), "coverage.dt", "<= 1"),
         (lambda c: c.update(region=[[0, 0], [1e9, 0], [0, 1]]), "coverage.region[1]", "+-10000 m"),
+        (
+            lambda c: c["steering"].update(rho_min_cell=0.9),
+            "coverage.steering.rho_min_cell",
+            "<= 0.5",
+        ),
+        (
+            lambda c: c["steering"].update(rho_min_cell=-0.1),
+            "coverage.steering.rho_min_cell",
+            ">= 0",
+        ),
         (lambda c: c["limits"].update(v_ms=1), "coverage.limits.v_ms", "did you mean 'v_m_s'"),
         (lambda c: c.update(basis=None), "coverage.basis", "missing"),
     ],

@@ -80,7 +80,7 @@ def test_plot_an_mcap_recording_writes_every_figure(tmp_path: Path) -> None:
     out = tmp_path / "plots"
     assert main(["plot", str(run), "--out", str(out), "--robot", "r2"]) == 0
     names = sorted(p.name for p in out.glob("*.png"))
-    assert names == ["cost.png", "estimate.png", "fig3.png", "fig4.png", "map.png"]
+    assert names == ["cost.png", "estimate.png", "fig3.png", "fig4.png", "lyapunov.png", "map.png"]
     for png in out.glob("*.png"):
         assert_not_blank(png)
 

@@ -246,9 +246,9 @@ def test_lone_robot_drives_to_its_centroid(world) -> None:  # type: ignore[no-un
         clock.t = 0.1 * k
         report = b.tick()
     steer = report.result.steering
-    assert steer.parked and steer.rho < 2 * b.params.rho_min
+    assert steer.parked and steer.rho < 2 * steer.rho_min  # the radius of its own cell
     centroid = report.result.integrals.centroid
-    assert np.hypot(*(np.array(report.pose[:2]) - centroid)) < 2 * b.params.rho_min
+    assert np.hypot(*(np.array(report.pose[:2]) - centroid)) < 2 * steer.rho_min
     b.close()
     b.close()  # idempotent
 

@@ -19,7 +19,9 @@ from adacov.tools.sim.trace import RunTrace
 SUMMARY_FIELDS = {
     "scenario", "seed", "robots", "duration_s", "wall_s", "ticks", "final_positions",
     "final_headings", "rho_bar_final", "c_a_final", "c_a_peak", "prediction_error_final",
-    "H_final", "H_lloyd", "rho_bar_peak_after_switch", "settle_times_s", "nan_count",
+    "H_final", "H_lloyd", "rho_bar_peak_after_switch", "settle_times_s", "nan_count", "H_best",
+    "V_final", "V_H_final", "V_est_final", "V_steer_final", "a_err_final", "theta_abs_max_final",
+    "prediction_error_visited_final", "park_switches_per_robot",
 }  # fmt: skip
 
 
@@ -34,7 +36,7 @@ def test_short_paper_run_converges(short_run) -> None:  # type: ignore[no-untype
     assert summary["nan_count"] == 0 and summary["ticks"] == 200 and summary["robots"] == 6
     # rho_bar (26) falls from its start to the parking band of Remark 2 (below 2 rho_min)
     assert trace.rho_bar[0] > 0.02
-    assert summary["rho_bar_final"] < 2 * summary["rho_min"]
+    assert summary["rho_bar_final"] < 2 * summary["rho_min_final_mean"]
     assert summary["settle_times_s"][0] is not None
     # the coverage cost H (1) is Lyapunov-like: it falls overall and never rises by more than 1 %
     H = trace.H[np.isfinite(trace.H)]
@@ -44,6 +46,12 @@ def test_short_paper_run_converges(short_run) -> None:  # type: ignore[no-untype
     assert summary["H_final"] / summary["H_lloyd"] < 1.01
     assert summary["prediction_error_final"] < 1e-3
     assert summary["c_a_final"] < 1e-3 * summary["c_a_peak"]
+    # the paper's quantities: V of (17) fell, Theorem 2's error over the visited points is small
+    assert summary["V_HE_max_rise_rel"] <= 0.0  # H/2 + sum 1/2 |a_tilde|^2, first interval
+    assert summary["V_final"] < 0.01 * (trace.V[0] if trace.V is not None else 0.0)
+    assert summary["prediction_error_visited_final"] < 1e-2
+    assert summary["H_best"] <= summary["H_lloyd"] and summary["H_best_ratio"] < 1.01
+    assert max(summary["park_switches_per_robot"]) <= 10  # no chattering
 
 
 def test_lab_respects_the_p3at_limits() -> None:
@@ -62,7 +70,7 @@ def test_latency_and_loss_still_converge(tmp_path: Path) -> None:
     scen = load_scenario(str(_edited(tmp_path, lossy)), robots=6, duration_s=20.0)
     trace, summary = simulate(scen, seed=0)
     assert summary["nan_count"] == 0 and summary["rejected"] == {}
-    assert summary["rho_bar_final"] < 2 * summary["rho_min"]
+    assert summary["rho_bar_final"] < 2 * summary["rho_min_final_mean"]
     assert summary["H_final"] / summary["H_lloyd"] < 1.02
 
 

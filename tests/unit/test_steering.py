@@ -165,3 +165,39 @@ def test_saturation_keeps_curvature(
     assert cmd.u * u >= 0 and cmd.omega * omega >= 0
     assert cmd.omega * u == pytest.approx(omega * cmd.u, rel=1e-9, abs=1e-12)
     assert saturate(1.0, 0.5, 2.0, 2.0) == (1.0, 0.5)  # inside the limits: untouched
+
+
+def test_omega_is_continuous_across_the_theta_cut() -> None:
+    # goal at the origin, robot just above / below the negative x axis' mirror: the bearing of
+    # the goal, atan2(-y, -x), crosses +-pi between the two poses
+    g = Gains(rho_min=1e-6)
+    before = steer((1.0, -1e-4, 3.0), (0.0, 0.0), g, parked=False)
+    assert before.theta == pytest.approx(math.pi, abs=1e-3)
+    raw = steer((1.0, 1e-4, 3.0), (0.0, 0.0), g, parked=False)
+    kept = steer((1.0, 1e-4, 3.0), (0.0, 0.0), g, parked=False, theta_prev=before.theta)
+    assert raw.theta == pytest.approx(-math.pi, abs=1e-3)  # atan2 alone jumps by 2 pi
+    assert kept.theta == pytest.approx(math.pi + 1e-4, abs=1e-6)  # continued past pi
+    assert abs(raw.omega - before.omega) > 2.0  # ~2 pi gamma h cos(alpha) sinc(alpha)
+    assert abs(kept.omega - before.omega) < 1e-2  # the O(1e-4) change of the pose
+    assert kept.alpha == raw.alpha  # alpha stays wrapped: only theta is continued
+    # a robot that starts from rest takes theta in (-pi, pi] again
+    restart = steer((1.0, 1e-4, 3.0), (0.0, 0.0), g, parked=True, theta_prev=before.theta)
+    assert -math.pi < restart.theta <= math.pi
+
+
+def test_a_robot_circling_its_goal_has_no_omega_jump() -> None:
+    # unicycle steps of law (16) with theta carried over, through several +-pi crossings of
+    # the goal bearing: omega changes by at most a small amount per 10 ms step
+    g = Gains(gamma=1.0, k=0.2, h=0.5, rho_min=1e-6)
+    s = np.array([1.0, -0.05, 2.0])  # goal to the -x side, moving up across y = 0
+    goal = (0.0, 0.0)
+    prev, omegas, crossings = None, [], 0
+    for _ in range(3000):
+        cmd = steer(tuple(s), goal, g, parked=False, theta_prev=prev)
+        if prev is not None and abs(wrap_angle(cmd.theta) - wrap_angle(prev)) > math.pi:
+            crossings += 1
+        prev = cmd.theta
+        omegas.append(cmd.omega)
+        s = s + 0.01 * np.array([cmd.u * math.cos(s[2]), cmd.u * math.sin(s[2]), cmd.omega])
+    assert crossings >= 1
+    assert np.max(np.abs(np.diff(omegas))) < 0.2

@@ -123,9 +123,9 @@ def test_coincident_peer_and_missing_reading() -> None:
 
 def test_parked_robot_stays_parked_near_its_centroid() -> None:
     a = symmetric_a(8, diagonal=True)
-    r = tick(0.5 + 1.5 * P.rho_min, 0.5, 0.0, a, {}, parked=True)
+    r = tick(0.5 + 1.5 * P.parking_radius(P.region.area), 0.5, 0.0, a, {}, parked=True)
     assert r.steering.parked and r.steering.u == 0.0 and r.steering.omega == 0.0
-    r = tick(0.5 + 1.5 * P.rho_min, 0.5, 0.0, a, {}, parked=False)
+    r = tick(0.5 + 1.5 * P.parking_radius(P.region.area), 0.5, 0.0, a, {}, parked=False)
     assert not r.steering.parked
 
 
@@ -181,7 +181,7 @@ def test_tick_against_independent_pieces(seed: int, n_peers: int) -> None:
     alpha = math.remainder(theta - heading, 2 * math.pi)
     rho = math.hypot(ex, ey)
     assert r.steering.rho == pytest.approx(rho, abs=1e-7)
-    if rho > 2 * P.rho_min and abs(abs(alpha) - math.pi) > 1e-6:
+    if rho > 2 * P.parking_radius(P.region.area) and abs(abs(alpha) - math.pi) > 1e-6:
         # the centroids agree to 1e-7 m, so the bearing of a centroid rho away to 1e-7 / rho
         assert r.steering.alpha == pytest.approx(alpha, abs=max(1e-6, 2e-7 / rho))
         assert r.steering.u == pytest.approx(P.gamma * math.cos(alpha) * rho, abs=1e-6)

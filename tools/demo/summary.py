@@ -37,6 +37,7 @@ class TraceRecorder(Recorder):
             if getattr(trace, name) is not None:
                 setattr(self, name, getattr(trace, name))
         self._last_a_hats = trace.a_hat[-1].astype(float)
+        self.parked = None  # received states do not say whether a robot was parked
 
 
 def build_trace(
@@ -67,7 +68,7 @@ def summarize(
 ) -> dict[str, Any]:
     scen = SimpleNamespace(name="lab-demo", params=cfg.params, truth=truth, H_every=H_EVERY)
     rec = TraceRecorder(trace.sliced(trace.first_full_sample()), scen, rejected)
-    _, summary = rec.finish(seed=0, wall_s=wall_s)
+    _, summary = rec.finish(seed=0, wall_s=wall_s)  # with the paper's quantities
     summary["robots"] = trace.n
     summary["robot_ticks"] = summary["ticks"] * trace.n
     summary["duration_s"] = float(trace.t[-1]) if len(trace.t) else 0.0
@@ -97,13 +98,22 @@ def write_results(
     truth = TrueDensity.from_config(cfg.truth, cfg.params.basis, "truth")
     trace = build_trace(cfg, truth, states, t_epoch)
     summary = summarize(cfg, truth, trace, wall_s, rejected, nan)
+    from adacov.tools.sim.quantities import trace_quantities
+
+    q = trace_quantities(trace, cfg.params.Gamma, cfg.params.h)
+    if q is not None:
+        trace.set_quantities(q)
     out.mkdir(parents=True, exist_ok=True)
     trace.save(out)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if plots:
         from adacov.tools.plots.figures import plot_cost, plot_fig3, plot_map
+        from adacov.tools.plots.paper import plot_lyapunov
+        from adacov.tools.plots.recorded import plot_fig4
 
         plot_fig3(trace, out / "fig3.png")
+        plot_fig4(trace, out / "fig4.png")
+        plot_lyapunov(trace, out / "lyapunov.png")
         plot_cost(trace, out / "cost.png")
         plot_map(trace, out / "map.png", truth_a=truth.a(float(trace.t[-1])))
     return summary

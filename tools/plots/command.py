@@ -92,7 +92,13 @@ def trace_from_mcap(path: Path, args: argparse.Namespace) -> Any:
         meta={"scenario": path.stem, "source": str(path), "truncated": contents.truncated},
     )
     fill_cost(trace, params, args.h_every)
-    return trace.sliced(trace.first_full_sample(within_s=2.0))
+    trace = trace.sliced(trace.first_full_sample(within_s=2.0))
+    from adacov.tools.sim.quantities import trace_quantities
+
+    q = trace_quantities(trace, params.Gamma, params.h)
+    if q is not None:
+        trace.set_quantities(q)
+    return trace
 
 
 def shifted_switches(truth: Any, shift_s: float) -> tuple[list[float], list[Any]]:
@@ -132,10 +138,12 @@ def load_run(run: Path, args: argparse.Namespace) -> Any:
 
 def make_plots(trace: Any, out: Path, robot: str | None, cutoff_hz: float) -> list[Path]:
     from adacov.tools.plots.figures import plot_cost, plot_fig3, plot_map
+    from adacov.tools.plots.paper import plot_lyapunov
     from adacov.tools.plots.recorded import plot_cost_estimated, plot_estimate, plot_fig4
 
     by_truth = trace.meta.get("H_against", "true" if trace.true_a else "estimated") == "true"
-    return [
+    lyap = plot_lyapunov(trace, out / "lyapunov.png")
+    return ([] if lyap is None else [lyap]) + [
         plot_fig3(trace, out / "fig3.png"),
         plot_fig4(trace, out / "fig4.png", cutoff_hz),
         (plot_cost if by_truth else plot_cost_estimated)(trace, out / "cost.png"),

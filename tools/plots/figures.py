@@ -91,6 +91,9 @@ def plot_cost(trace: RunTrace, path: str | Path) -> Path:
     h_lloyd = trace.meta.get("H_lloyd")
     if h_lloyd:
         ax.axhline(h_lloyd, color="black", ls=":", lw=1, label="Lloyd optimum from final positions")
+    h_best = trace.meta.get("H_best")
+    if h_best and h_best < (h_lloyd or float("inf")) * (1 - 1e-9):
+        ax.axhline(h_best, color="tab:red", ls="--", lw=1, label="best of a multi-start Lloyd")
     _switches(ax, trace)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"H [density $\cdot$ m$^4$]")

@@ -129,16 +129,21 @@ def run(args: argparse.Namespace) -> int:
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if not args.no_plots:
         from adacov.tools.plots.figures import plot_cost, plot_fig3, plot_map
+        from adacov.tools.plots.paper import plot_lyapunov
+        from adacov.tools.plots.recorded import plot_fig4
 
         plot_fig3(trace, out / "fig3.png")
+        plot_fig4(trace, out / "fig4.png")
         plot_cost(trace, out / "cost.png")
         plot_map(trace, out / "map.png")
+        plot_lyapunov(trace, out / "lyapunov.png")
     ratio = summary["H_final"] / summary["H_lloyd"] if summary["H_lloyd"] else math.nan
     console.print(
         f"{scen.name} seed {args.seed}: {summary['robots']} robots, {summary['duration_s']:g} s "
         f"in {summary['wall_s']:.2f} s wall ({summary['realtime_factor']:.1f}x real time, "
         f"CPU {summary['cpu_s']:.2f} s); "
         f"rho_bar {summary['rho_bar_final']:.2e} m, H/H_lloyd {ratio:.4f}, "
+        f"H/H_best {summary['H_best_ratio']:.4f}, "
         f"prediction error {summary['prediction_error_final']:.1e}, NaN {summary['nan_count']}"
     )
     console.print(f"wrote {out}/summary.json, trace.npz" + ("" if args.no_plots else ", *.png"))

@@ -12,18 +12,22 @@ from typing import Any
 
 import numpy as np
 
+from adacov.tools.sim.quantities import park_switches, summary_fields
 from adacov.tools.sim.trace import PER_SAMPLE, Array, RunTrace, relative_prediction_errors
 
 #: a robot's row for ``Recorder.record_rows``: true x, y, heading, centroid x, y, rho, alpha,
-#: theta, then a_hat (m)
-ROW_FIXED = 8
+#: theta, rho_min, parked (0/1), then a_hat (m)
+ROW_FIXED = 10
+#: multi-start Lloyd starts for the summary's H_best (scenario ``record.lloyd_starts``)
+LLOYD_STARTS = 4
 
 
 def report_row(report: Any, true_pose: Sequence[float]) -> Array:
     """One robot's tick as a ``Recorder`` row (see ROW_FIXED)."""
     st = report.result.steering
     cx, cy = report.msg.centroid
-    head = (true_pose[0], true_pose[1], true_pose[2], cx, cy, st.rho, st.alpha, st.theta)
+    x, y, psi = true_pose[0], true_pose[1], true_pose[2]
+    head = (x, y, psi, cx, cy, st.rho, st.alpha, st.theta, st.rho_min, float(st.parked))
     return np.concatenate((head, report.result.state.a_hat))
 
 
@@ -46,9 +50,13 @@ class Recorder:
         self.a_hat = np.zeros((ticks, n, m), dtype=np.float32)
         self.c_a, self.rho_bar = np.zeros(ticks), np.zeros(ticks)
         self.H = np.full(ticks, np.nan)
+        self.J = np.full((ticks, n), np.nan)
+        self.rmin = np.full((ticks, n), np.nan)
+        self.parked: Array | None = np.zeros((ticks, n), dtype=bool)
         self.nan_count = 0
         self._last_a_hats = np.zeros((n, m))
         self._H_key, self._H_last = b"", math.nan
+        self._J_last = np.full(n, np.nan)
 
     def record(self, k: int, reports: Sequence[Any]) -> None:
         """Tick ``k`` from the robots' TickReports (in fleet order) and the bases' true poses."""
@@ -66,6 +74,9 @@ class Recorder:
         self.positions[k], self.headings[k] = poses[:, :2], poses[:, 2]
         self.centroids[k] = rows[:, 3:5]
         self.rho[k], self.alpha[k], self.theta[k] = rows[:, 5], rows[:, 6], rows[:, 7]
+        self.rmin[k] = rows[:, 8]
+        if self.parked is not None:
+            self.parked[k] = rows[:, 9] > 0.5
         self.a_hat[k] = a_hats
         self._last_a_hats = a_hats
         a = truth.a(float(self.t[k]))
@@ -77,18 +88,71 @@ class Recorder:
             key = poses[:, :2].tobytes() + np.asarray(a, dtype=np.float64).tobytes()
             if key != self._H_key:
                 self._H_key = key
-                self._H_last = metrics.coverage_cost(params.region, poses[:, :2], params.basis, a)
-            self.H[k] = self._H_last
+                self._J_last = metrics.cell_costs(params.region, poses[:, :2], params.basis, a)
+                self._H_last = float(self._J_last.sum())
+            self.H[k], self.J[k] = self._H_last, self._J_last
         # a sum is finite when every term is (the usual case: one reduction per array)
         for values in (a_hats, poses, self.rho[k]):
             if not math.isfinite(float(values.sum())):
                 self.nan_count += int(np.count_nonzero(~np.isfinite(values)))
 
+    def _rho_min_bar(self) -> Array:
+        """(T,) the robots' mean parking radius; where not recorded, that of an average cell."""
+        params = self.scen.params
+        n = max(self.rmin.shape[1], 1)
+        default = params.parking_radius(params.region.area / n)
+        rows = np.isfinite(self.rmin).any(axis=1)
+        out = np.full(len(self.t), default)
+        out[rows] = np.nanmean(self.rmin[rows], axis=1)
+        return out
+
+    def quantities(self) -> Any:
+        """The paper's quantities of the run (tools/sim/quantities.py)."""
+        from adacov.tools.sim.quantities import paper_quantities
+
+        params = self.scen.params
+        return paper_quantities(
+            self.t,
+            self.positions,
+            self.a_hat,
+            self.alpha,
+            self.theta,
+            self.H,
+            a_at=self.scen.truth.a,
+            switch_times=self.scen.truth.switch_times,
+            basis=params.basis,
+            Gamma=params.Gamma,
+            h=params.h,
+        )
+
+    def _switch_counts(self) -> dict[str, Any]:
+        """Parked <-> moving switches per robot (None when the run did not record parking)."""
+        counts = park_switches(self.parked)
+        if counts is None:
+            return {"park_switches_per_robot": None}
+        return {
+            "park_switches_per_robot": counts,
+            "park_switches_mean": float(np.mean(counts)) if counts else 0.0,
+            "park_switches_max": int(max(counts)) if counts else 0,
+        }
+
+    def _H_best(self, seed: int, a: Array, H_lloyd: float) -> tuple[float, int]:
+        """(H_best, starts): the lower of H_lloyd and a seeded multi-start Lloyd's H."""
+        from adacov.runtime.coverage import metrics
+
+        params = self.scen.params
+        starts = int(getattr(self.scen, "lloyd_starts", LLOYD_STARTS))
+        if starts <= 0:
+            return H_lloyd, 0
+        n = len(self.fleet.robots)
+        _, H_multi = metrics.best_lloyd(params.region, params.basis, a, n, starts=starts, seed=seed)
+        return min(H_lloyd, H_multi), starts
+
     def _per_switch(self) -> tuple[list[float], list[float | None], list[float]]:
         peaks: list[float] = []
         settle: list[float | None] = []
         decay: list[float] = []
-        rho_min = self.scen.params.rho_min
+        rho_min = self._rho_min_bar()
         switches = self.scen.truth.switch_times
         for s, ts in enumerate(switches):
             end = switches[s + 1] if s + 1 < len(switches) else math.inf
@@ -98,7 +162,7 @@ class Recorder:
             window = self.rho_bar[idx]
             peak = int(np.argmax(window))
             peaks.append(float(window[peak]))
-            below = np.flatnonzero(window[peak:] < 2.0 * rho_min)
+            below = np.flatnonzero(window[peak:] < 2.0 * rho_min[idx][peak:])
             t_settle = float(self.t[idx[peak + below[0]]] - ts) if below.size else None
             settle.append(None if t_settle is None else round(t_settle, 6))
             c_window = self.c_a[idx]
@@ -117,7 +181,9 @@ class Recorder:
         H_final = metrics.coverage_cost(params.region, final, params.basis, a)
         lloyd = metrics.lloyd(params.region, final, params.basis, a)
         H_lloyd = metrics.coverage_cost(params.region, lloyd, params.basis, a)
+        H_best, starts = self._H_best(seed, a, H_lloyd)
         peaks, settle, decay = self._per_switch()
+        q = self.quantities()
         duration = self.ticks * params.dt
         summary = {
             "scenario": scen.name,
@@ -138,17 +204,25 @@ class Recorder:
             "H_final": H_final,
             "H_lloyd": H_lloyd,
             "H_ratio": H_final / H_lloyd if H_lloyd > 0 else math.nan,
+            "H_best": H_best,  # min of H_lloyd and a multi-start Lloyd (lloyd_starts starts)
+            "H_best_ratio": H_final / H_best if H_best > 0 else math.nan,
+            "lloyd_starts": starts,
             "switch_times": list(scen.truth.switch_times),
             "rho_bar_peak_after_switch": peaks,
             "settle_times_s": settle,
             "c_a_end_over_peak_per_switch": decay,
             "rho_min": params.rho_min,
+            "rho_min_cell": params.rho_min_cell,
+            "rho_min_final_mean": float(self._rho_min_bar()[-1]),
             "H_every_ticks": scen.H_every,
             "nan_count": self.nan_count,
+            **summary_fields(q, self.t, self.theta, scen.truth.switch_times),
+            **self._switch_counts(),
             "rejected": rejected_total(self.fleet.robots),
         }
+        extra = {"J": self.J, "parked": self.parked, "rho_min": self.rmin}
         trace = RunTrace.assemble(
-            {k: getattr(self, k) for k in PER_SAMPLE},
+            {**{k: getattr(self, k) for k in PER_SAMPLE}, **extra},
             region=params.region.vertices,
             means=params.basis.means,
             sigma2=params.basis.sigma2,
@@ -160,9 +234,13 @@ class Recorder:
                 "seed": seed,
                 "rho_min": params.rho_min,
                 "H_lloyd": H_lloyd,
+                "H_best": H_best,
                 "H_every_ticks": scen.H_every,
+                "Gamma": params.Gamma.tolist(),
+                "h": params.h,
             },
         )
+        trace.set_quantities(q)
         return trace, summary
 
 

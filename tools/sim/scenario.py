@@ -53,6 +53,7 @@ class Scenario:
     loss: float
     H_every: int
     path: Path
+    lloyd_starts: int = 4  # multi-start Lloyd starts behind the summary's H_best; 0 = off
 
     def start_poses(self, seed: int) -> list[tuple[float, float, float]]:
         if "poses" in self.robots:
@@ -132,7 +133,7 @@ def load_scenario(
     bus = section(data, "bus", "")
     check_keys(bus, ("latency_s", "loss"), "bus")
     record = section(data, "record", "")
-    check_keys(record, ("H_every_ticks",), "record")
+    check_keys(record, ("H_every_ticks", "lloyd_starts"), "record")
     return Scenario(
         name=string(data, "scenario", ""),
         fleet=string(data, "fleet", ""),
@@ -148,6 +149,7 @@ def load_scenario(
         loss=number(bus, "loss", "bus", 0.0, lo=0.0, hi=0.99),
         H_every=integer(record, "H_every_ticks", "record", H_EVERY_TICKS, lo=1, hi=10**6),
         path=path,
+        lloyd_starts=integer(record, "lloyd_starts", "record", 4, lo=0),
     )
 
 

@@ -36,7 +36,10 @@ PER_SAMPLE = (
     "rho_bar",
     "centroids",
 )
-_ARRAYS = (*PER_SAMPLE, "region", "means")
+#: the paper's quantities (tools/sim/quantities.py) and parking, per sample too; None in traces
+#: that lack them (written before them, or without a known true density)
+QUANTITIES = ("V", "V_H", "V_est", "V_steer", "a_err", "pred_visited", "J", "parked", "rho_min")
+_ARRAYS = (*PER_SAMPLE, *QUANTITIES, "region", "means")
 
 
 @dataclass
@@ -62,6 +65,20 @@ class RunTrace:
     robot_ids: list[str]
     centroids: Array | None = None  # (T, n, 2) each robot's estimated centroid
     meta: dict[str, Any] = field(default_factory=dict)
+    V: Array | None = None  # (T,) V of (17), NaN where H was not computed
+    V_H: Array | None = None  # (T,) its H part, H / 2
+    V_est: Array | None = None  # (T, n) 1/2 a_tilde^T Gamma^-1 a_tilde
+    V_steer: Array | None = None  # (T, n) 1/2 (alpha^2 + h theta^2)
+    a_err: Array | None = None  # (T, n) |a_tilde_i|
+    pred_visited: Array | None = None  # (T, n) Theorem 2's error over the points since the switch
+    J: Array | None = None  # (T, n) each robot's share of H, NaN where not computed
+    parked: Array | None = None  # (T, n) bool, Remark 2
+    rho_min: Array | None = None  # (T, n) the parking radius, metres
+
+    def set_quantities(self, q: Any) -> None:
+        """Take the arrays of a ``quantities.PaperQuantities``."""
+        for name in ("V", "V_H", "V_est", "V_steer", "a_err", "pred_visited"):
+            setattr(self, name, getattr(q, name))
 
     @property
     def n(self) -> int:
@@ -104,11 +121,13 @@ class RunTrace:
             true_a=[np.asarray(a, dtype=float) for a in true_a] if true_a is not None else None,
             robot_ids=list(robot_ids),
             meta=dict(meta or {}),
+            **{k: np.asarray(series[k]) for k in QUANTITIES if series.get(k) is not None},
         )
 
     def sliced(self, start: int) -> RunTrace:
         """The trace from sample ``start`` on: every per-sample array cut alike."""
-        cut = {k: getattr(self, k)[start:] for k in PER_SAMPLE if getattr(self, k) is not None}
+        names = (*PER_SAMPLE, *QUANTITIES)
+        cut = {k: getattr(self, k)[start:] for k in names if getattr(self, k) is not None}
         return dataclasses.replace(self, **cut)
 
     def first_full_sample(self, within_s: float = math.inf) -> int:

@@ -1,0 +1,64 @@
+"""The Lyapunov-like function V of (17) in parts, and Theorem 2's error over the visited points.
+
+V = H/2 + sum_i [ 1/2 a_tilde_i^T Gamma^-1 a_tilde_i + 1/2 (alpha_i^2 + h theta_i^2) ], where H is
+the cost (1) with f = |q - p|^2: the proof's step (19) uses dH/dp_i = M_i (p_i - C_i), which is
+the derivative of H/2 (the paper's (3) has the factor 2), and it is H/2 whose cross term the
+f_i = g_i v_i of the estimator cancels. Computed by tools from the true density, never onboard.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def estimation_part(a_hats: npt.ArrayLike, a: npt.ArrayLike, Gamma: npt.ArrayLike) -> FloatArray:
+    """Per robot 1/2 a_tilde_i^T Gamma^-1 a_tilde_i (Gamma diagonal, given as its m entries)."""
+    err = np.asarray(a_hats, dtype=np.float64) - np.asarray(a, dtype=np.float64)
+    return 0.5 * np.einsum("nm,nm->n", err / np.asarray(Gamma, dtype=np.float64), err)
+
+
+def steering_part(alpha: npt.ArrayLike, theta: npt.ArrayLike, h: float) -> FloatArray:
+    """Per robot 1/2 (alpha_i^2 + h theta_i^2), the steering law's own V of (16)."""
+    al, th = np.asarray(alpha, dtype=np.float64), np.asarray(theta, dtype=np.float64)
+    return 0.5 * (al * al + h * th * th)
+
+
+def parameter_error(a_hats: npt.ArrayLike, a: npt.ArrayLike) -> FloatArray:
+    """Per robot |a_tilde_i| = |a_hat_i - a| (need not go to 0, Theorem 2)."""
+    err = np.asarray(a_hats, dtype=np.float64) - np.asarray(a, dtype=np.float64)
+    return np.sqrt(np.einsum("nm,nm->n", err, err))
+
+
+class VisitedError:
+    """Theorem 2's K(p_i(tau))^T a_tilde_i over every tau with w(tau) > 0 since the last switch.
+
+    Relative RMS per robot: sqrt( mean_tau (K(p_i(tau))^T a_tilde_i / phi(p_i(tau)))^2 ), kept as
+    the m x m sum P_i = sum_tau k k^T with k = K(p_i(tau)) / phi(p_i(tau)), so one sample costs
+    O(m^2) and the error of the current estimate is the quadratic form a_tilde^T P_i a_tilde.
+    """
+
+    def __init__(self, n: int, m: int) -> None:
+        self.P = np.zeros((n, m, m))
+        self.count = np.zeros(n)
+
+    def reset(self) -> None:
+        """At a switching time: w(tau) = 0 for every point visited before it."""
+        self.P[:] = 0.0
+        self.count[:] = 0.0
+
+    def add(self, K: FloatArray, phi: FloatArray, visited: npt.ArrayLike | None = None) -> None:
+        """One sample per robot: K (n, m) at the robots, phi (n,) the true density there."""
+        k = K / phi[:, None]
+        w = np.ones(len(phi)) if visited is None else np.asarray(visited, dtype=np.float64)
+        self.P += w[:, None, None] * np.einsum("ni,nj->nij", k, k)
+        self.count += w
+
+    def value(self, a_hats: npt.ArrayLike, a: npt.ArrayLike) -> FloatArray:
+        """Per robot relative RMS prediction error over the visited points (NaN before any)."""
+        err = np.asarray(a_hats, dtype=np.float64) - np.asarray(a, dtype=np.float64)
+        quad = np.einsum("ni,nij,nj->n", err, self.P, err)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.count > 0, np.sqrt(np.maximum(quad, 0.0) / self.count), np.nan)
