@@ -34,7 +34,8 @@ EPILOG = """\
 exit codes:
   0  clean stop (SIGTERM or SIGINT; the base was stopped first)
   2  config error (printed as 'config error: <key path>: ...'; no port was opened)
-  3  hardware or network unavailable (a driver or the zenoh session failed to open)
+  3  hardware or network unavailable (a driver or the zenoh session failed to open, or a
+     certificate of bus.security is missing, expired or not signed by the fleet's CA)
   4  unrecoverable fault (ticks kept failing for daemon.fault_exit_s; systemd restarts it)
 """
 log = logging.getLogger("adacov.daemon")
@@ -142,6 +143,8 @@ class Daemon:
         from adacov.runtime.modes import MotorGuard
 
         self._install_signals()
+        if not self._certificates_ok():
+            return EXIT_HARDWARE
         base, light = self.build_drivers()
         self.guard = MotorGuard(base, odom_max_age_s=self.cfg.options.odom_max_age_s)
         try:
@@ -155,6 +158,24 @@ class Daemon:
             return self._with_bus(light)
         finally:
             self._close_quietly(light, self.guard)
+
+    def _certificates_ok(self) -> bool:
+        """Check the TLS files before any port opens: a bad one is named, not a silent fleet."""
+        from adacov.runtime.bus_security import check_certificates
+        from adacov.runtime.pki import CertError
+        from adacov.runtime.zenoh_bus import warn_if_insecure
+
+        sec = self.cfg.bus.security
+        if sec is None:
+            warn_if_insecure(self.cfg.bus, self.cfg.robot_id)
+            return True
+        try:
+            who = check_certificates(sec, cn=self.cfg.robot_id)
+        except CertError as exc:
+            print(f"certificate unusable: {exc}", file=sys.stderr)
+            return False
+        log.info("%s: mutual TLS as %s (%s), expires %s", who.cn, who.cn, who.role, who.not_after)
+        return True
 
     def _with_bus(self, light: Any) -> int:
         from adacov.runtime.zenoh_bus import ZenohBus

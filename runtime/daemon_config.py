@@ -200,7 +200,14 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
     params = CoverageParams.from_config(section(data, "coverage", "", required=True), "coverage")
     base_cls, base_kwargs = driver_spec("base", data.get("base"), "base")
     light_cls, light_kwargs = driver_spec("light", data.get("light"), "light")
-    bus = BusSettings.from_config(section(data, "bus", ""), "bus", Path(path).parent)
+    bus = BusSettings.from_config(
+        section(data, "bus", ""),
+        "bus",
+        Path(path).parent,
+        fleet=fleet,
+        identity=robot_id,
+        roster=fleet_roster(raw),
+    )
     options = DaemonOptions.from_config(
         section(data, "daemon", ""),
         "daemon",
@@ -226,6 +233,12 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
     )
     check_pairing(cfg)  # the drivers as the daemon builds them (constructors do no I/O)
     return cfg
+
+
+def fleet_roster(raw: Mapping[str, Any]) -> tuple[str, ...]:
+    """The robot ids of a fleet file (the default of ``bus.security.robots``); () for a robot."""
+    robots = raw.get("robots")
+    return tuple(str(r) for r in robots) if isinstance(robots, Mapping) else ()
 
 
 def fleet_slot_ms(raw: Mapping[str, Any], robot: str | None, period_ms: float) -> float | None:

@@ -1,13 +1,16 @@
 """``ZenohBus``: the Bus interface over an Eclipse Zenoh session (docs/protocol.md).
 
-Peer mode, multicast scouting off and explicit ``tcp/`` endpoints by default; state puts never block
-(``CongestionControl.DROP``), commands are reliable (``BLOCK`` at ``INTERACTIVE_HIGH``).
+Peer mode, multicast scouting off and explicit endpoints only (zenoh's default plain listener is
+never opened); with ``bus.security`` only ``tls/`` endpoints, mutual TLS and the fleet's access
+control (runtime/bus_security.py). State puts never block (``CongestionControl.DROP``), commands are
+reliable (``BLOCK`` at ``INTERACTIVE_HIGH``).
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import re
 import threading
 from collections import Counter
@@ -24,13 +27,31 @@ from adacov.runtime.bus import (
     LivelinessCallback,
     Subscription,
 )
-from adacov.runtime.config import CONFIG_DIR, ConfigError, check_keys, integer, join, string
+from adacov.runtime.bus_security import SECURE_PROTOCOLS, SecuritySettings
+from adacov.runtime.config import (
+    CONFIG_DIR,
+    ConfigError,
+    check_keys,
+    integer,
+    join,
+    section,
+    string,
+)
 
-BUS_KEYS = ("mode", "listen", "connect", "zenoh_config", "lease_ms", "multicast_scouting")
+BUS_KEYS = (
+    "mode",
+    "listen",
+    "connect",
+    "zenoh_config",
+    "lease_ms",
+    "multicast_scouting",
+    "security",
+)
 #: a lease longer than 10 minutes would keep a dead robot's token alive that long
 MAX_LEASE_MS = 600_000
 MAX_ZENOH_CONFIG_BYTES = 1 << 20
 _RUST_WHERE = re.compile(r"\s+at \S+\.rs:\d+\.?\s*$")
+log = logging.getLogger("adacov.bus")
 ENDPOINT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
 
 
@@ -44,13 +65,22 @@ class BusSettings:
     zenoh_config: Path | None = None
     lease_ms: int = 3000
     multicast_scouting: bool = False
+    security: SecuritySettings | None = None  # None: plain links, anyone on the network joins
 
     @classmethod
     def from_config(
-        cls, mapping: Mapping[str, Any], path: str = "bus", base_dir: Path | None = None
+        cls,
+        mapping: Mapping[str, Any],
+        path: str = "bus",
+        base_dir: Path | None = None,
+        *,
+        fleet: str | None = None,
+        identity: str = "",
+        roster: tuple[str, ...] = (),
     ) -> BusSettings:
         """``zenoh_config`` may be absolute, relative to ``base_dir`` (the YAML file's folder)
-        or a name in the project's configs/zenoh/."""
+        or a name in the project's configs/zenoh/. With ``fleet`` given ``security`` is required
+        (``insecure: true`` to ask for plain links); ``identity`` names this node's certificate."""
         check_keys(mapping, BUS_KEYS, path)
         mode = string(mapping, "mode", path, "peer", choices=("peer", "client", "router"))
         listen = _endpoints(mapping.get("listen"), join(path, "listen"))
@@ -72,7 +102,9 @@ class BusSettings:
         scouting = mapping.get("multicast_scouting", False)
         if not isinstance(scouting, bool):
             raise ConfigError(join(path, "multicast_scouting"), "must be true or false")
-        settings = cls(mode, listen, connect, zpath, lease_ms, scouting)
+        security = _security(mapping, path, base_dir, fleet, identity, roster)
+        settings = cls(mode, listen, connect, zpath, lease_ms, scouting, security)
+        # builds the zenoh config: a broken file, or a plain endpoint with security on, fails here
         check_zenoh_config(settings, join(path, "zenoh_config") if zpath else path)
         return settings
 
@@ -87,6 +119,8 @@ class BusSettings:
             out["listen/endpoints"] = json.dumps(list(self.listen))
         if self.connect:
             out["connect/endpoints"] = json.dumps(list(self.connect))
+        if self.security is not None:
+            out |= self.security.zenoh_json()
         return out
 
 
@@ -118,6 +152,33 @@ def _endpoint_port(ep: str) -> int | None:
     return int(port)
 
 
+def _security(
+    mapping: Mapping[str, Any],
+    path: str,
+    base_dir: Path | None,
+    fleet: str | None,
+    identity: str,
+    roster: tuple[str, ...],
+) -> SecuritySettings | None:
+    where = join(path, "security")
+    if mapping.get("security") is None:
+        if fleet is None:
+            return None
+        raise ConfigError(
+            where,
+            "missing: the fleet's certificates (dir: a folder made by `adacov certs`) or "
+            "insecure: true to run plain TCP that anyone on the network can join",
+        )
+    return SecuritySettings.from_config(
+        section(mapping, "security", path),
+        where,
+        fleet=fleet or "",
+        identity=identity,
+        roster=roster,
+        base_dir=base_dir,
+    )
+
+
 def _endpoints(value: Any, path: str) -> tuple[str, ...]:
     if value is None:
         return ()
@@ -136,16 +197,53 @@ def _endpoints(value: Any, path: str) -> tuple[str, ...]:
 
 
 def make_config(settings: BusSettings) -> Any:
-    """A ``zenoh.Config``: the json5 file if any, then the section's values on top."""
+    """A ``zenoh.Config``: the json5 file if any, then the section's values on top.
+
+    Without a listen endpoint none is opened (zenoh's default would be a plain ``tcp/[::]:0``
+    that peers learn by gossip). Raises ConfigError for a plain endpoint with security on."""
     import zenoh
 
     if settings.zenoh_config is not None:
         cfg = zenoh.Config.from_file(str(settings.zenoh_config))
     else:
         cfg = zenoh.Config()
+        cfg.insert_json5("listen/endpoints", "[]")
     for key, value in settings.zenoh_config_json().items():
         cfg.insert_json5(key, value)
+    _check_protocols(cfg, settings.security is not None)
     return cfg
+
+
+def configured_endpoints(cfg: Any, which: str) -> list[str]:
+    """``listen`` or ``connect`` endpoints of a zenoh config (a per-mode mapping flattened)."""
+    value = json.loads(cfg.get_json(f"{which}/endpoints"))
+    if isinstance(value, dict):
+        mode = json.loads(cfg.get_json("mode")) or "peer"
+        value = value.get(mode, [])
+    return [str(v) for v in value or []]
+
+
+def _check_protocols(cfg: Any, secure: bool) -> None:
+    for which in ("listen", "connect"):
+        for i, ep in enumerate(configured_endpoints(cfg, which)):
+            proto = ep.partition("/")[0]
+            if secure and proto not in SECURE_PROTOCOLS:
+                raise ConfigError(
+                    f"bus.{which}[{i}]",
+                    f"{ep!r} is not TLS with bus.security on (use tls/{ep.partition('/')[2]})",
+                )
+            if not secure and proto in SECURE_PROTOCOLS:
+                raise ConfigError(f"bus.{which}[{i}]", f"{ep!r} needs bus.security (certificates)")
+
+
+def warn_if_insecure(settings: BusSettings, who: str) -> None:
+    """The start-up line that says a session takes anyone who can reach it."""
+    if settings.security is None:
+        log.warning(
+            "%s: INSECURE bus: plain links, no certificates, no access control (anyone who "
+            "can reach the endpoints can publish states and commands)",
+            who,
+        )
 
 
 @dataclass

@@ -42,6 +42,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "adacov.tools.netlab.command",
         "network namespaces joined by a relay that loses, delays and partitions",
     ),
+    "certs": (
+        "adacov.tools.ops.certs",
+        "the fleet's certificate authority: init, robot, operator, observer, router, check",
+    ),
     "config": (
         "adacov.tools.ops.configs",
         "list the shipped configs or print one to copy and edit",

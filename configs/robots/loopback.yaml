@@ -1,7 +1,9 @@
 # The lab fleet of p3at-*.yaml with loopback drivers on 127.0.0.1: a whole fleet on one laptop.
 # One robot per process: `adacov daemon --config configs/robots/loopback.yaml --robot loop-1`
 # (and loop-2 ... loop-4, plus `adacov router` for monitors). `adacov demo` writes a time-compressed
-# copy of this file with free ports instead.
+# copy of this file with free ports and its own certificates instead. Certificates for a copy of
+# this file: `adacov certs init --fleet loopback --out certs`, then `adacov certs robot loop-1`
+# ... `loop-4`, `adacov certs router router` and `adacov certs operator operator`.
 fleet: loopback
 coverage:
   region: [[0.0, 0.0], [4.7, 0.0], [4.7, 6.6], [0.0, 6.6]]
@@ -29,21 +31,23 @@ light:
   driver: loopback          # reads the truth at the base's true pose
 bus:
   mode: peer
-  connect: ["tcp/127.0.0.1:7447", "tcp/127.0.0.1:7451"]   # the router and loop-1; gossip meshes
+  connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7451"]   # the router and loop-1; gossip meshes
   lease_ms: 3000
+  security:
+    dir: certs              # next to this file: ca.pem, loop-N.pem, loop-N.key (robots: the roster)
 daemon:
   autostart: true
   stale_after_s: 1.0
 robots:
   loop-1:
     base: {start_pose: [0.6, 0.6, 0.0]}
-    bus: {listen: ["tcp/127.0.0.1:7451"], connect: ["tcp/127.0.0.1:7447"]}
+    bus: {listen: ["tls/127.0.0.1:7451"], connect: ["tls/127.0.0.1:7447"]}
   loop-2:
     base: {start_pose: [1.6, 0.6, 0.0]}
-    bus: {listen: ["tcp/127.0.0.1:7452"]}
+    bus: {listen: ["tls/127.0.0.1:7452"]}
   loop-3:
     base: {start_pose: [0.6, 1.6, 0.0]}
-    bus: {listen: ["tcp/127.0.0.1:7453"]}
+    bus: {listen: ["tls/127.0.0.1:7453"]}
   loop-4:
     base: {start_pose: [1.6, 1.6, 0.0]}
-    bus: {listen: ["tcp/127.0.0.1:7454"]}
+    bus: {listen: ["tls/127.0.0.1:7454"]}

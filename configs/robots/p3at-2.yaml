@@ -28,9 +28,18 @@ light:
 bus:
   mode: peer
   zenoh_config: robot.json5                                   # configs/zenoh/robot.json5
-  listen: ["tcp/0.0.0.0:7450"]
-  connect: ["tcp/192.168.1.10:7447", "tcp/192.168.1.101:7450"]
+  listen: ["tls/0.0.0.0:7450"]
+  connect: ["tls/192.168.1.10:7447", "tls/192.168.1.101:7450"]
   lease_ms: 3000
+  # mutual TLS and the fleet's access control (docs/operations.md, "Certificates"): the folder
+  # holds ca.pem, p3at-2.pem, p3at-2.key from `adacov certs robot p3at-2 --host 192.168.1.102`
+  # (the SAN must match the address the others reach this robot at); plain TCP only with
+  # `security: {insecure: true}`
+  security:
+    dir: /etc/adacov/certs
+    robots: [p3at-1, p3at-2, p3at-3, p3at-4]
+    operators: [operator]
+    routers: [base]          # the base station's router (192.168.1.10)
 daemon:
   autostart: false        # wait for `adacov fleet start`
   stale_after_s: 1.0

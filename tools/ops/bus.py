@@ -2,6 +2,8 @@
 
 A tool joins the fleet as a zenoh peer that connects to the given endpoints (``--connect``), or to
 the endpoints of the robot or fleet YAML given with ``--config``; gossip meshes it with the rest.
+It never listens unless ``--listen`` says so. With the config's ``bus.security`` (or ``--certs``)
+it joins over mutual TLS as ``--identity`` (``DIR/NAME.pem``), under the fleet's access control.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_FLEET = "lab"
 
 
-def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+def add_bus_arguments(parser: argparse.ArgumentParser, identity: str = "observer") -> None:
+    """``identity``: the certificate this tool presents by default (observers only watch)."""
     parser.add_argument(
         "--fleet", help=f"fleet name (default: from --config, else {DEFAULT_FLEET})"
     )
@@ -40,7 +43,25 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--config",
         metavar="YAML",
-        help="a robot or fleet config: fleet name, endpoints, coverage region/basis, robot list",
+        help="a robot or fleet config: fleet name, endpoints, coverage region/basis, robot list, "
+        "bus.security",
+    )
+    parser.add_argument(
+        "--certs",
+        metavar="DIR",
+        help="the fleet's certificate folder (adacov certs): join over mutual TLS (default: the "
+        "config's bus.security.dir)",
+    )
+    parser.add_argument(
+        "--identity",
+        default=identity,
+        metavar="NAME",
+        help=f"certificate to present, DIR/NAME.pem and DIR/NAME.key (default {identity})",
+    )
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="plain links even if the config has bus.security (anyone can listen in)",
     )
 
 
@@ -56,13 +77,20 @@ class OpsConfig:
     roster: tuple[str, ...] = ()
     zenoh_config: Path | None = None
     raw: Mapping[str, Any] = field(default_factory=dict)
+    security: Any = None  # runtime.bus_security.SecuritySettings, None for plain links
 
     def bus_settings(self) -> Any:
-        from adacov.runtime.zenoh_bus import BusSettings
+        from adacov.runtime.zenoh_bus import BusSettings, make_config
 
-        return BusSettings(
-            mode="peer", listen=self.listen, connect=self.connect, zenoh_config=self.zenoh_config
+        settings = BusSettings(
+            mode="peer",
+            listen=self.listen,
+            connect=self.connect,
+            zenoh_config=self.zenoh_config,
+            security=self.security,
         )
+        make_config(settings)  # a plain endpoint with security on is a config error here
+        return settings
 
     def coverage_params(self) -> Any:
         """CoverageParams from the config's ``coverage`` section, or None without one."""
@@ -113,6 +141,35 @@ def load_ops_config(args: argparse.Namespace) -> OpsConfig:
         roster=_roster(raw),
         zenoh_config=_zenoh_file(getattr(args, "zenoh_config", None)),
         raw=raw,
+        security=_security(args, raw),
+    )
+
+
+def _security(args: argparse.Namespace, raw: Mapping[str, Any]) -> Any:
+    """The tool's SecuritySettings: the config's ``bus.security`` shared part, ``--certs`` as
+    its folder, ``--identity`` as the certificate; None with ``--insecure`` or neither given."""
+    from adacov.runtime.bus_security import SecuritySettings
+    from adacov.runtime.config import ConfigError
+
+    bus = raw.get("bus") if isinstance(raw.get("bus"), Mapping) else {}
+    section = bus.get("security") if isinstance(bus, Mapping) else None
+    certs = getattr(args, "certs", None)
+    if getattr(args, "insecure", False) or (section is None and certs is None):
+        return None
+    if section is not None and not isinstance(section, Mapping):
+        raise ConfigError("bus.security", "must be a mapping")
+    mapping = {k: v for k, v in (section or {}).items() if k not in ("cert", "key")}
+    if certs is not None:
+        mapping = {**mapping, "dir": str(Path(certs).resolve()), "insecure": False}
+    base = Path(args.config).parent if args.config else None
+    fleet = args.fleet or _fleet_name(raw) or DEFAULT_FLEET
+    return SecuritySettings.from_config(
+        mapping,
+        "bus.security",
+        fleet=fleet,
+        identity=args.identity,
+        roster=_roster(raw),
+        base_dir=base,
     )
 
 
@@ -152,8 +209,26 @@ def _as_list(value: Any) -> list[str]:
 
 def open_bus(cfg: OpsConfig) -> Any:
     """An opened ZenohBus for ``cfg`` (the caller closes it, e.g. ``with open_bus(cfg) as bus``)."""
-    from adacov.runtime.zenoh_bus import ZenohBus
+    from adacov.runtime.zenoh_bus import ZenohBus, warn_if_insecure
 
-    bus = ZenohBus(cfg.bus_settings())
+    settings = cfg.bus_settings()
+    warn_if_insecure(settings, "this tool")
+    if settings.security is not None:
+        check_tool_certificates(settings.security)
+    bus = ZenohBus(settings)
     bus.open()
     return bus
+
+
+def check_tool_certificates(security: Any) -> None:
+    """A tool's bad certificate is a one-line error naming the file, exit 3."""
+    import sys
+
+    from adacov.runtime.bus_security import check_certificates
+    from adacov.runtime.pki import CertError
+
+    try:
+        check_certificates(security)
+    except CertError as exc:
+        print(f"certificate unusable: {exc}", file=sys.stderr)
+        raise SystemExit(3) from exc

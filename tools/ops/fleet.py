@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--robot", action="append", default=[], metavar="ID", help="address one robot (repeatable)"
     )
-    add_bus_arguments(parser)
+    add_bus_arguments(parser, identity="operator")
     parser.add_argument(
         "--timeout", type=float, default=3.0, metavar="S", help="wait this long for the new mode"
     )
