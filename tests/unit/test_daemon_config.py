@@ -59,7 +59,10 @@ def test_loopback_fleet_matches_the_lab() -> None:
         assert cfg.params.fingerprint() == lab
         assert tuple(cfg.base_kwargs["start_pose"]) == LAB_POSES[i - 1]
         assert cfg.loopback_light and cfg.truth is not None
-        assert cfg.bus.listen == (f"tcp/127.0.0.1:{7450 + i}",)
+        assert cfg.bus.listen == (f"tls/127.0.0.1:{7450 + i}",)
+        sec = cfg.bus.security  # secure by default: its own certificate, the fleet as roster
+        assert sec is not None and sec.cert == ROBOTS / "certs" / f"loop-{i}.pem"
+        assert sec.robots == ("loop-1", "loop-2", "loop-3", "loop-4")
 
 
 @pytest.mark.parametrize(("robot", "path"), [(None, "robots"), ("loop-9", "robots.loop-9")])
@@ -90,6 +93,12 @@ def test_fleet_file_needs_a_known_robot(robot: str | None, path: str) -> None:
         ({"bus": {"lease_ms": 10**9}}, "bus.lease_ms", "<= 600000"),
         ({"bus": {"connect": ["tcp/127.0.0.1:99999"]}}, "bus.connect[0]", "65535"),
         ({"bus": {"zenoh_config": "/etc/passwd"}}, "bus.zenoh_config", "not a valid zenoh"),
+        ({"bus": {"security": None}}, "bus.security", "insecure: true"),
+        ({"bus": {"security": {"dir": "c", "insecur": True}}}, "bus.security.insecur", "mean"),
+        ({"bus": {"security": {"robots": "loop-1"}}}, "bus.security.robots", "list of ids"),
+        ({"bus": {"security": {"dir": None}}}, "bus.security.ca", "missing"),
+        ({"bus": {"listen": ["tcp/127.0.0.1:7451"]}}, "bus.listen[0]", "tls/127.0.0.1:7451"),
+        ({"bus": {"security": {"insecure": True}}}, "bus.listen[0]", "needs bus.security"),
         ({"base": {"v_max": 1.0}}, "base.v_max", "did you mean"),
         ({"robot": {"odom_origin": [0, 0]}}, "robot.odom_origin", "heading"),
         ({"robot": {"id": "bad id"}}, "robot.id", "A-Za-z"),

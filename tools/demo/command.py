@@ -30,6 +30,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=None, help="default runs/demo-<timestamp>")
     parser.add_argument("--no-tui", action="store_true", help="print a line every 5 s instead")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="plain TCP (default: mutual TLS with a CA made for this run in DIR/certs)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -62,7 +67,11 @@ def _run(args: argparse.Namespace, out: Path, switch_at: float, procs: Any, stop
     from adacov.tools.ops.view import FleetView
 
     ports = df.free_ports(args.robots + 1)
-    router = df.endpoint(ports[0])
+    secure = not args.insecure
+    router = df.endpoint(ports[0], secure=secure)
+    ids = [f"loop-{i + 1}" for i in range(args.robots)]
+    if secure:  # an ephemeral CA for this run: every robot, the router and our observer
+        df.make_fleet_ca(out / "certs", "demo", ids)
     cfg = df.fleet_config(
         n=args.robots,
         ports=ports[1:],
@@ -71,11 +80,11 @@ def _run(args: argparse.Namespace, out: Path, switch_at: float, procs: Any, stop
         switch_at_s=switch_at,
         v_max_m_s=DEMO_V_MAX_M_S,
         omega_max_rad_s=DEMO_OMEGA_MAX_RAD_S,
+        security={"dir": "certs"} if secure else None,
     )
     config = df.write_config(out / "fleet.yaml", cfg)
-    ids = list(cfg["robots"])
     daemon_cfg = load_daemon_config(config, ids[0])  # validates the generated file once
-    procs.start("router", df.adacov_cmd("router", "--listen", router))
+    procs.start("router", df.adacov_cmd("router", "--listen", router, "--config", str(config)))
     if not _wait_for_line(procs, "router", "listening on", 20.0, stop):
         print(f"the router did not start: see {out / 'logs' / 'router.log'}")
         return 3
@@ -83,7 +92,9 @@ def _run(args: argparse.Namespace, out: Path, switch_at: float, procs: Any, stop
     t_epoch = time.monotonic()
     for r in ids:
         procs.start(r, df.daemon_cmd(config, r, epoch=epoch))
-    bus = ZenohBus(BusSettings(mode="client", connect=(router,)))
+    security = df.member_security(out / "certs", "demo", "observer", ids) if secure else None
+    bus = ZenohBus(BusSettings(mode="client", connect=(router,), security=security))
+    print(f"bus: {'mutual TLS, access control' if secure else 'INSECURE plain TCP'}", flush=True)
     params = daemon_cfg.params
     fleet_view = FleetView(
         "demo", clock=time.monotonic, params=params, fingerprint=params.fingerprint(), keep=True

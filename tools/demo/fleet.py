@@ -46,8 +46,25 @@ def free_ports(n: int) -> list[int]:
         return ports
 
 
-def endpoint(port: int) -> str:
-    return f"tcp/127.0.0.1:{port}"
+def endpoint(port: int, secure: bool = False) -> str:
+    return f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
+
+
+#: the members of a local fleet's CA besides its robots (the demo's and tests' own sessions)
+LOCAL_MEMBERS = (("router", "router"), ("observer", "observer"), ("operator", "operator"))
+
+
+def make_fleet_ca(folder: Path, fleet: str, robots: Sequence[str]) -> Path:
+    """An ephemeral CA in ``folder`` with a certificate for each robot, the router, an observer
+    and an operator (the layout of ``adacov certs``); returns the folder."""
+    from adacov.runtime.pki import issue, make_ca, write_pair
+
+    ca_key, ca = make_ca(fleet, days=2.0)
+    write_pair(folder, "ca", ca_key, ca)
+    members = [(r, "robot") for r in robots] + list(LOCAL_MEMBERS)
+    for name, role in members:
+        write_pair(folder, name, *issue(ca_key, ca, name, role, days=2.0))
+    return folder
 
 
 def fleet_config(
@@ -60,12 +77,15 @@ def fleet_config(
     v_max_m_s: float | None = None,
     omega_max_rad_s: float | None = None,
     daemon: dict[str, Any] | None = None,
+    security: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The loopback fleet file for ``n`` robots ``loop-1..n`` listening on ``ports``.
 
     ``seeds``: endpoints every robot connects to (a router, or the observer's session); gossip
-    meshes the rest. ``switch_at_s`` moves the light's second source earlier (time compression);
-    the speed limits, when given, replace both the coverage limits and the loopback base's.
+    meshes the rest. ``security``: the ``bus.security`` section (robots then listen on ``tls/``);
+    None writes ``insecure: true`` (plain TCP). ``switch_at_s`` moves the light's second source
+    earlier (time compression); the speed limits, when given, replace both the coverage limits
+    and the loopback base's.
     """
     cfg = load_yaml(TEMPLATE)
     cfg["fleet"] = fleet
@@ -77,12 +97,17 @@ def fleet_config(
         limits["v_m_s"] = cfg["base"]["v_max_m_s"] = float(v_max_m_s)
     if omega_max_rad_s is not None:
         limits["omega_rad_s"] = cfg["base"]["omega_max_rad_s"] = float(omega_max_rad_s)
-    cfg["bus"] = {"mode": "peer", "connect": list(seeds), "lease_ms": 3000}
+    cfg["bus"] = {
+        "mode": "peer",
+        "connect": list(seeds),
+        "lease_ms": 3000,
+        "security": security or {"insecure": True},
+    }
     cfg["daemon"] = {**cfg.get("daemon", {}), **(daemon or {})}
     cfg["robots"] = {
         f"loop-{i + 1}": {
             "base": {"start_pose": list(pose), "seed": i},
-            "bus": {"listen": [endpoint(ports[i])]},
+            "bus": {"listen": [endpoint(ports[i], secure=security is not None)]},
         }
         for i, pose in enumerate(start_poses(n))
     }
@@ -90,19 +115,53 @@ def fleet_config(
 
 
 def seeded_fleet(
-    directory: Path, seed_port: int, n: int, *, fleet: str = "itest", **kwargs: Any
+    directory: Path,
+    seed_port: int,
+    n: int,
+    *,
+    fleet: str = "itest",
+    secure: bool = False,
+    **kwargs: Any,
 ) -> tuple[Path, list[str]]:
     """Write a fleet file of ``n`` robots that all connect to one seed session on ``seed_port``
-    (an observer's or a router's); returns the file and the robot ids."""
-    cfg = fleet_config(n=n, ports=free_ports(n), seeds=[endpoint(seed_port)], fleet=fleet, **kwargs)
+    (an observer's or a router's); returns the file and the robot ids. ``secure``: a new CA in
+    ``directory/certs`` and mutual TLS (the seed then needs ``observer_bus(..., certs=...)``)."""
+    ids = [f"loop-{i + 1}" for i in range(n)]
+    security = None
+    if secure:
+        make_fleet_ca(directory / "certs", fleet, ids)
+        security = {"dir": "certs"}
+    seed = endpoint(seed_port, secure=secure)
+    cfg = fleet_config(
+        n=n, ports=free_ports(n), seeds=[seed], fleet=fleet, security=security, **kwargs
+    )
     return write_config(directory / f"{fleet}.yaml", cfg), list(cfg["robots"])
 
 
-def observer_bus(port: int) -> Any:
-    """A peer session listening on ``port``: the seed every daemon of a local fleet connects to."""
+def member_security(certs: Path, fleet: str, identity: str, robots: Sequence[str] = ()) -> Any:
+    """SecuritySettings of a session presenting ``certs/<identity>.pem`` in a local fleet."""
+    from adacov.runtime.bus_security import SecuritySettings
+
+    return SecuritySettings.from_config(
+        {"dir": str(certs)}, "bus.security", fleet=fleet, identity=identity, roster=robots
+    )
+
+
+def observer_bus(
+    port: int,
+    *,
+    certs: Path | None = None,
+    fleet: str = "itest",
+    robots: Sequence[str] = (),
+    identity: str = "observer",
+) -> Any:
+    """A peer session listening on ``port``: the seed every daemon of a local fleet connects to;
+    with ``certs`` (a folder of make_fleet_ca) over mutual TLS as ``identity``."""
     from adacov.runtime.zenoh_bus import BusSettings, ZenohBus
 
-    return ZenohBus(BusSettings(mode="peer", listen=(endpoint(port),), lease_ms=3000))
+    security = None if certs is None else member_security(certs, fleet, identity, robots)
+    listen = (endpoint(port, secure=security is not None),)
+    return ZenohBus(BusSettings(mode="peer", listen=listen, lease_ms=3000, security=security))
 
 
 def write_config(path: Path, cfg: dict[str, Any]) -> Path:
