@@ -3,6 +3,7 @@ sd_notify READY/WATCHDOG/STATUS/STOPPING on a fake socket, SIGTERM -> base stopp
 
 from __future__ import annotations
 
+import datetime as dt
 import signal
 import socket
 import subprocess
@@ -16,7 +17,8 @@ import pytest
 import yaml
 
 from adacov.runtime.config import CONFIG_DIR, load_yaml
-from adacov.tools.demo.fleet import Processes, adacov_cmd, daemon_cmd, free_ports
+from adacov.runtime.pki import issue, load_cert, load_key, write_pair
+from adacov.tools.demo.fleet import Processes, adacov_cmd, daemon_cmd, free_ports, make_fleet_ca
 from adacov.tools.ops.observer import Observer, poll
 
 pytestmark = pytest.mark.integration
@@ -34,8 +36,12 @@ def listener() -> Iterator[socket.socket]:
 
 
 def lab_config(tmp_path: Path, port_url: str, **changes: dict) -> Path:
+    """p3at-1.yaml on ``port_url`` with a fresh fleet CA in tmp_path/certs (its bus.security)."""
     data = load_yaml(CONFIG_DIR / "robots" / "p3at-1.yaml")
     data["base"]["port"] = port_url
+    if not (tmp_path / "certs" / "ca.pem").exists():
+        make_fleet_ca(tmp_path / "certs", "lab", ["p3at-1"])
+    data["bus"]["security"]["dir"] = str(tmp_path / "certs")
     for key, value in changes.items():
         data[key] = {**data.get(key, {}), **value}
     path = tmp_path / "p3at.yaml"
@@ -71,6 +77,34 @@ def test_config_error_exits_2_before_any_port_is_opened(
     assert proc.returncode == 2, proc.stderr
     assert f"config error: {message}" in proc.stderr
     assert not accepted(listener)  # the "serial port" was never touched
+
+
+def test_unusable_certificate_exits_3_naming_the_file_before_any_port(
+    tmp_path: Path, listener: socket.socket
+) -> None:
+    """Expired, signed by another CA, key missing: each named, the serial port never opened."""
+    url = f"socket://127.0.0.1:{listener.getsockname()[1]}"
+    cfg = lab_config(tmp_path, url)
+    certs = tmp_path / "certs"
+    ca_key, ca = load_key(certs / "ca.key"), load_cert(certs / "ca.pem")
+    past = dt.datetime.now(dt.UTC) - dt.timedelta(days=30)
+    expired = issue(ca_key, ca, "p3at-1", "robot", days=1.0, now=past)
+    make_fleet_ca(tmp_path / "other", "lab", ["p3at-1"])
+    foreign = load_key(tmp_path / "other" / "p3at-1.key"), load_cert(tmp_path / "other/p3at-1.pem")
+    for pair, why in [(expired, "expired on"), (foreign, "not signed by the CA")]:
+        write_pair(certs, "p3at-1", *pair)
+        proc = subprocess.run(adacov_cmd("daemon", "--config", str(cfg)), **RUN)
+        assert proc.returncode == 3, proc.stderr
+        assert f"certificate unusable: {certs / 'p3at-1.pem'}: {why}" in proc.stderr
+    write_pair(certs, "p3at-1", *issue(ca_key, ca, "p3at-1", "robot"))
+    (certs / "p3at-1.key").unlink()
+    proc = subprocess.run(adacov_cmd("daemon", "--config", str(cfg)), **RUN)
+    assert proc.returncode == 3
+    assert f"{certs / 'p3at-1.key'}: private key file missing" in proc.stderr
+    assert not accepted(listener)
+
+
+RUN: dict[str, Any] = {"capture_output": True, "text": True, "timeout": 60}
 
 
 def test_missing_hardware_exits_3(tmp_path: Path) -> None:
