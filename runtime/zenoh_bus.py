@@ -232,8 +232,13 @@ def _check_protocols(cfg: Any, secure: bool) -> None:
                     f"bus.{which}[{i}]",
                     f"{ep!r} is not TLS with bus.security on (use tls/{ep.partition('/')[2]})",
                 )
-            if not secure and proto in SECURE_PROTOCOLS:
+            if not secure and proto in SECURE_PROTOCOLS and not _file_has_tls(cfg):
                 raise ConfigError(f"bus.{which}[{i}]", f"{ep!r} needs bus.security (certificates)")
+
+
+def _file_has_tls(cfg: Any) -> bool:
+    """A hand-written zenoh file may bring its own TLS files (no access control from us)."""
+    return json.loads(cfg.get_json("transport/link/tls/root_ca_certificate")) is not None
 
 
 def warn_if_insecure(settings: BusSettings, who: str) -> None:

@@ -101,7 +101,13 @@ def fleet_file(directory: Path, v: Variant, duration_s: float) -> Path:
             seeds += [e for r in ROBOT_SIDE if r != robot for e in robot_endpoints(r, v.proto)]
         over["bus"] = {"listen": robot_endpoints(robot, v.proto), "connect": seeds}
     zfile = zenoh_file(directory, v, "robot")
-    cfg["bus"] = {"mode": "peer", "lease_ms": v.lease_ms, "zenoh_config": str(zfile)}
+    # a transport bench: TLS, when the variant has it, comes from its zenoh file, no ACL
+    cfg["bus"] = {
+        "mode": "peer",
+        "lease_ms": v.lease_ms,
+        "zenoh_config": str(zfile),
+        "security": {"insecure": True},
+    }
     return df.write_config(directory / "fleet.yaml", cfg)
 
 
