@@ -20,6 +20,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "adacov.tools.sim.command",
         "simulate a scenario in lock-step through the per-robot code",
     ),
+    "sweep": (
+        "adacov.tools.sweep.command",
+        "a grid of scenario parameters x seeds in parallel (resumable), one CSV table and plots",
+    ),
     "daemon": ("adacov.runtime.daemon", "run one robot's onboard daemon (what systemd starts)"),
     "router": ("adacov.tools.ops.router", "run a zenoh router for a base station or a laptop"),
     "monitor": ("adacov.tools.ops.monitor", "live terminal view of the fleet"),

@@ -1,0 +1,1 @@
+"""``adacov sweep``: a grid of scenario parameters x seeds, in parallel, resumable."""
