@@ -41,12 +41,19 @@ def fleet_starts(
     (the loopback base's, in the odometry frame). ``select(id)`` gives the merged mapping."""
     starts = []
     for rid in robots:
-        data = select(str(rid))
-        robot = data.get("robot") or {}
-        ox, oy, opsi = _triple(robot.get("odom_origin"))
-        sx, sy, _ = _triple((data.get("base") or {}).get("start_pose"))
-        over = robots[rid] or {}
-        key = "base.start_pose" if "start_pose" in (over.get("base") or {}) else "robot.odom_origin"
+        try:
+            data = select(str(rid))
+        except ConfigError as exc:  # another robot's overrides: name them by their full path
+            where = (
+                exc.path if exc.path.startswith("robots") else join(join("robots", rid), exc.path)
+            )
+            raise ConfigError(where, exc.message) from exc
+        ox, oy, opsi = _triple(_mapping(data.get("robot")).get("odom_origin"))
+        sx, sy, _ = _triple(_mapping(data.get("base")).get("start_pose"))
+        over = _mapping(robots[rid])
+        key = (
+            "base.start_pose" if "start_pose" in _mapping(over.get("base")) else "robot.odom_origin"
+        )
         c, s = math.cos(opsi), math.sin(opsi)
         starts.append(
             (join(join("robots", str(rid)), key), ox + c * sx - s * sy, oy + s * sx + c * sy)
@@ -58,6 +65,13 @@ def _triple(value: Any) -> tuple[float, float, float]:
     # already validated where it matters (robot.odom_origin); a bad start_pose fails its driver
     try:
         x, y, psi = (float(v) for v in value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
+        return 0.0, 0.0, 0.0
+    if not all(math.isfinite(v) for v in (x, y, psi)):
         return 0.0, 0.0, 0.0
     return x, y, psi
+
+
+def _mapping(value: Any) -> Mapping[str, Any]:
+    """``value`` if it is a mapping, else empty (its own validation reports it)."""
+    return value if isinstance(value, Mapping) else {}

@@ -119,7 +119,12 @@ def check_nodes(root: Any) -> None:
 
 def parse_yaml(text: str, source: str) -> Any:
     """Compose, check and construct one YAML document; errors are one-line ConfigErrors."""
-    loader = _Loader(text)
+    try:
+        loader = _Loader(text)  # the reader refuses control characters here
+    except yaml.reader.ReaderError as exc:
+        line = text.count("\n", 0, exc.position) + 1
+        what = f"character #x{exc.character:04x} on line {line}: {exc.reason}"
+        raise ConfigError(source, f"invalid YAML: {what}") from exc
     try:
         node = loader.get_single_node()
         if node is None:
