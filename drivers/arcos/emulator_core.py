@@ -15,6 +15,7 @@ from collections.abc import Callable
 from adacov.drivers.arcos import protocol as p
 from adacov.drivers.arcos.emulator_commands import TICKS_MM, CommandHandlers
 from adacov.drivers.arcos.emulator_motion import Motion, MotionLimits
+from adacov.drivers.arcos.emulator_world import World
 from adacov.drivers.arcos.odometry import compose, inverse
 
 WAIT_SYNC, GOT_SYNC0, GOT_SYNC1, SYNCED, OPEN = (
@@ -58,6 +59,9 @@ class ArcosEmulator(CommandHandlers):
         seed: int = 0,
         odometry_at_open: str = "keep",
         origin: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        world: World | None = None,
+        stall_at_s: float | None = None,
+        stall_for_s: float = 1.0,
     ) -> None:
         if odometry_at_open not in ODOMETRY_AT_OPEN:
             raise ValueError(f"odometry_at_open must be one of {ODOMETRY_AT_OPEN}")
@@ -78,6 +82,13 @@ class ArcosEmulator(CommandHandlers):
         # the world pose of the odometry frame: where the robot stood at power-up, moved by SETO
         # and by a reset at OPEN, so the world pose stays continuous while odometry restarts
         self.origin = (float(origin[0]), float(origin[1]), float(origin[2]))
+        # walls, other robots and sonar echoes (None: an open floor, sonar sees nothing)
+        self.world = world
+        if world is not None:
+            self.motion.blocked = self._blocked
+        # fault injection: the wheels jam (stall reported) from stall_at_s after the first OPEN
+        self.stall_at_s, self.stall_for_s = stall_at_s, stall_for_s
+        self._first_open: float | None = None
         self.stats: Counter[str] = Counter()
         self._rng = random.Random(seed)
         self._parser = p.PacketParser()
@@ -179,6 +190,7 @@ class ArcosEmulator(CommandHandlers):
             self.motion.stop()
             self._watchdog_tripped = True
             self.stats["watchdog_trips"] += 1
+        self.motion.jammed = self._injected_stall(now)
         self.motion.advance(now - self._t)
         self._t = now
 
@@ -233,7 +245,21 @@ class ArcosEmulator(CommandHandlers):
         self.origin = compose(self.world_pose, inverse((x_m, y_m, heading_rad)))
         self.motion.reset_odometry(x_m, y_m, heading_rad)
 
+    def _blocked(self, old: tuple[float, float], new: tuple[float, float]) -> bool:
+        assert self.world is not None
+        o = self.origin
+        a = compose(o, (old[0], old[1], 0.0))
+        b = compose(o, (new[0], new[1], 0.0))
+        return self.world.blocked((a[0], a[1]), (b[0], b[1]))
+
+    def _injected_stall(self, now: float) -> bool:
+        if self.stall_at_s is None or self._first_open is None:
+            return False
+        return 0.0 <= now - self._first_open - self.stall_at_s < self.stall_for_s
+
     def _open(self, now: float) -> None:
+        if self._first_open is None:
+            self._first_open = now
         if self.odometry_at_open == "reset":
             self.set_odometry()
         self.state, self._state_since = OPEN, now
@@ -270,7 +296,13 @@ class ArcosEmulator(CommandHandlers):
         wheel = m.omega_rad_s / f.diff  # mm/s each wheel adds or loses for the turn
         th = round(m.heading_rad / f.angle_rad)
         flags = (0x01 if m.enabled else 0) | (0x1E if self.sonar_on else 0)
-        sonar = tuple((i, NO_ECHO_MM) for i in range(SONAR_COUNT)) if self.sonar_on else ()
+        sonar: tuple[tuple[int, int], ...] = ()
+        if self.sonar_on:
+            no_echo = tuple((i, NO_ECHO_MM) for i in range(SONAR_COUNT))
+            sonar = no_echo if self.world is None else self.world.sonar_mm(self.world_pose)
+        # STALL_BUMPERS: bits 0 and 8 the wheels, bit 9 a front and bit 1 a rear bumper segment
+        contact = {1: 0x0200, -1: 0x0002}.get(m.contact, 0)
+        stall_bits = (0x0101 if m.stalled else 0) | contact | self.stall_bumpers
         battery = max(0, min(255, round(self.battery_v * 10)))
         return p.Sip(
             x=round(m.x_m * 1000.0 / f.dist_mm) % 0x8000,
@@ -279,7 +311,7 @@ class ArcosEmulator(CommandHandlers):
             lvel=_int16((v_mm_s - wheel) / f.vel_mm_s),
             rvel=_int16((v_mm_s + wheel) / f.vel_mm_s),
             battery=battery,
-            stall_bumpers=self.stall_bumpers & 0xFFFF,
+            stall_bumpers=stall_bits & 0xFFFF,
             flags=flags,
             sonar=sonar,
             battery_x10=battery,

@@ -7,6 +7,7 @@ step is integrated exactly; the heading uses the mid-step angle over sub-steps o
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 #: effective track width of a skid-steer P3-AT, 2 / DiffConvFactor (docs/arcos.md §9: 588 mm)
@@ -88,6 +89,13 @@ class Motion:
         self.enabled = False
         self.estopped = False
         self.left_m = self.right_m = 0.0  # cumulative wheel travel, for ENCODER packets
+        # obstacles: ``blocked(old_xy, new_xy)`` (odometry frame) refuses a step into a wall or a
+        # robot; ``jammed`` holds the wheels (fault injection). ``stalled`` while the motors push
+        # against either; ``contact`` +1 (front) or -1 (rear) bumper while blocked
+        self.blocked: Callable[[tuple[float, float], tuple[float, float]], bool] | None = None
+        self.jammed = False
+        self.stalled = False
+        self.contact = 0
 
     @property
     def moving(self) -> bool:
@@ -169,7 +177,10 @@ class Motion:
         w_goal = 0.0 if braking else self.omega_target
         self.v_m_s, d = ramp(self.v_m_s, v_goal, acc, dec, h)
         self.omega_rad_s, dth = ramp(self.omega_rad_s, w_goal, alp, ald, h)
+        if self.jammed:
+            self.v_m_s = self.omega_rad_s = d = dth = 0.0
         mid = self.heading_rad + 0.5 * dth
+        d = self._unless_blocked(d, mid)
         self.x_m += d * math.cos(mid)
         self.y_m += d * math.sin(mid)
         self.heading_rad = wrap(self.heading_rad + dth)
@@ -179,6 +190,22 @@ class Motion:
             self.move_left_m -= d
         if self.estopped and not self.moving:
             self.estopped = False
+
+    def _unless_blocked(self, d: float, heading: float) -> float:
+        """The step ``d`` along ``heading``, or 0 (wheels stalled) if an obstacle refuses it."""
+        pushing = self.v_target != 0.0
+        if self.jammed:
+            self.stalled, self.contact = pushing or self.omega_target != 0.0, 0
+            return 0.0
+        old = (self.x_m, self.y_m)
+        new = (self.x_m + d * math.cos(heading), self.y_m + d * math.sin(heading))
+        if d != 0.0 and self.blocked is not None and self.blocked(old, new):
+            self.v_m_s = 0.0
+            self.stalled, self.contact = True, (1 if d > 0 else -1)
+            return 0.0
+        if d != 0.0 or not pushing:
+            self.stalled, self.contact = False, 0
+        return d
 
     def _goal_targets(self) -> None:
         """Braking-curve targets, sqrt(2·decel·distance left), for MOVE and HEAD goals."""

@@ -19,6 +19,7 @@ from types import TracebackType
 from typing import Any, Self
 
 from adacov.drivers.arcos.emulator_core import ArcosEmulator
+from adacov.drivers.arcos.emulator_world import SharedPoses
 
 _MAX_WAIT_S = 0.05  # the thread checks for stop() at least this often
 _NO_CLIENT_POLL_S = 0.02
@@ -35,6 +36,7 @@ class _Transport(abc.ABC):
         self.bytes_in = self.bytes_out = self.bytes_discarded = 0
         self._drop_requested = False
         self.errors = 0  # exceptions the pump thread survived
+        self.shared: SharedPoses | None = None  # other emulators' poses (emulator_world.py)
 
     # -- life cycle -------------------------------------------------------------------------
 
@@ -52,6 +54,8 @@ class _Transport(abc.ABC):
             self._thread.join(timeout=2.0)
             self._thread = None
         self._close()
+        if self.shared is not None:
+            self.shared.close()
 
     def __enter__(self) -> Self:
         return self.start()
@@ -100,6 +104,9 @@ class _Transport(abc.ABC):
         with self.lock:
             out = self.emulator.receive(data) if data else []
             out += self.emulator.step()
+            emu = self.emulator
+            if self.shared is not None and emu.world is not None:
+                self.shared.sync(emu.world, emu.world_pose)
         if out:
             self._send(b"".join(out))
 

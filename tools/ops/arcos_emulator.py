@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import signal
 import sys
 import threading
 import time
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 
 def _host_port(text: str) -> tuple[str, int]:
@@ -28,6 +31,19 @@ def _rate(text: str) -> float:
     if not 0.0 <= value <= 1.0:
         raise argparse.ArgumentTypeError(f"a rate is between 0 and 1, got {text}")
     return value
+
+
+def _floats(n: int) -> Any:
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            values = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            values = ()
+        if len(values) != n or not all(math.isfinite(v) for v in values):
+            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
+        return values
+
+    return parse
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,6 +76,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="at OPEN keep the odometry of the last session (a robot whose power stayed on; "
         "default) or reset it to zero (as some robot servers do)",
     )
+    world = parser.add_argument_group("world (walls, other robots, sonar echoes, stalls)")
+    room = world.add_mutually_exclusive_group()
+    room.add_argument(
+        "--room", type=_floats(4), metavar="X0,Y0,X1,Y1", help="a rectangular room, metres"
+    )
+    room.add_argument(
+        "--region", metavar="CONFIG", help="the room is coverage.region of this YAML config"
+    )
+    world.add_argument(
+        "--pose", type=_floats(3), default=(0.0, 0.0, 0.0), metavar="X,Y,TH",
+        help="world pose at power-up (where odometry is 0; a robot's odom_origin)",
+    )  # fmt: skip
+    world.add_argument(
+        "--world", metavar="DIR",
+        help="share poses with the other emulators given the same directory (collisions, sonar)",
+    )  # fmt: skip
+    world.add_argument(
+        "--radius", type=float, default=0.3, metavar="M", help="the robot's disc (default 0.3 m)"
+    )
+    world.add_argument(
+        "--stall-at", type=float, metavar="S", help="jam the wheels S s after the first OPEN"
+    )
+    world.add_argument(
+        "--stall-for", type=float, default=1.0, metavar="S", help="for S s (default 1)"
+    )
     parser.add_argument(
         "--stats", type=float, default=0.0, metavar="S", help="print counters to stderr every S s"
     )
@@ -71,7 +112,12 @@ def run(args: argparse.Namespace) -> int:
     if args.delay < 0:
         print("arcos-emulator: --delay must be >= 0", file=sys.stderr)
         return 2
-    kwargs = dict(
+    try:
+        world = _world(args)
+    except ValueError as exc:
+        print(f"arcos-emulator: {exc}", file=sys.stderr)
+        return 2
+    kwargs: dict[str, Any] = dict(
         name=args.name,
         subclass=args.subclass,
         drop_rate=args.drop,
@@ -81,6 +127,10 @@ def run(args: argparse.Namespace) -> int:
         sonar=args.sonar,
         battery_v=args.battery,
         odometry_at_open=args.odometry,
+        origin=args.pose,
+        world=world,
+        stall_at_s=args.stall_at,
+        stall_for_s=args.stall_for,
     )
     # handlers first: a client may signal us as soon as the path or URL is printed
     done = threading.Event()
@@ -93,6 +143,10 @@ def run(args: argparse.Namespace) -> int:
     server: PtyServer | TcpServer
     try:
         server = PtyServer(**kwargs) if args.pty else TcpServer(*args.tcp, **kwargs)
+        if args.world and world is not None:
+            from adacov.drivers.arcos.emulator_world import SharedPoses
+
+            server.shared = SharedPoses(args.world, f"{args.name}-{os.getpid()}")
         server.start()
     except OSError as exc:
         print(f"arcos-emulator: cannot serve: {exc}", file=sys.stderr)
@@ -119,6 +173,31 @@ def run(args: argparse.Namespace) -> int:
         if args.pty and args.link and Path(args.link).is_symlink():
             Path(args.link).unlink()
     return 0
+
+
+def _world(args: argparse.Namespace) -> Any:
+    """The World of --room/--region/--world/--radius, or None (an open floor)."""
+    from adacov.drivers.arcos.emulator_world import World
+
+    if not args.radius > 0 or (args.stall_for is not None and not args.stall_for > 0):
+        raise ValueError("--radius and --stall-for must be > 0")
+    room: list[tuple[float, float]] | None = None
+    if args.room is not None:
+        x0, y0, x1, y1 = args.room
+        if not (x0 < x1 and y0 < y1):
+            raise ValueError("--room must be X0,Y0,X1,Y1 with X0 < X1 and Y0 < Y1")
+        room = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+    elif args.region is not None:
+        from adacov.runtime.config import ConfigError, load_yaml, points
+
+        try:
+            raw = load_yaml(args.region)
+            room = points((raw.get("coverage") or {}).get("region"), "coverage.region", min_count=3)
+        except ConfigError as exc:
+            raise ValueError(f"--region: {exc}") from exc
+    if room is None and args.world is None:
+        return None
+    return World(room, radius_m=args.radius)
 
 
 def _link(target: str, link: Path) -> None:
