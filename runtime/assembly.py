@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from adacov.drivers.base import BaseDriver, LightSensor
 from adacov.runtime.config import ConfigError
+from adacov.runtime.safety import SafetyLayer
 
 if TYPE_CHECKING:
     from adacov.runtime.daemon_config import DaemonConfig
@@ -64,3 +65,10 @@ def check_pairing(cfg: DaemonConfig) -> None:
         cfg.light_cls(**cfg.light_kwargs, **_injected(cfg.light_cls, available))
     except (TypeError, ValueError) as exc:
         raise ConfigError("light", str(exc)) from exc
+
+
+def build_safety(cfg: DaemonConfig) -> SafetyLayer | None:
+    """The safety layer of ``cfg.safety`` over the coverage region, or None when it is off."""
+    if cfg.safety is None:
+        return None
+    return SafetyLayer(cfg.safety, cfg.params.region.vertices.tolist())

@@ -192,6 +192,7 @@ class Daemon:
             bus.close()
 
     def _with_robot(self, bus: Any, light: Any) -> int:
+        from adacov.runtime.assembly import build_safety
         from adacov.runtime.commands import CommandValidator
         from adacov.runtime.daemon_loop import run_loop
         from adacov.runtime.messages import cmd_expr
@@ -211,6 +212,7 @@ class Daemon:
             reading_max_age_s=cfg.options.odom_max_age_s,  # the same limit as the motor guard's
             odom_origin=cfg.odom_origin,
             deferred=True,  # the loop drains its peers: no zenoh thread takes the GIL per state
+            safety=build_safety(cfg),
         )
         self.cmd_validator = CommandValidator(cfg.fleet)
         self.robot.open()

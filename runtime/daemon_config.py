@@ -30,10 +30,14 @@ from adacov.runtime.config import (
 )
 from adacov.runtime.coverage.params import CoverageParams
 from adacov.runtime.messages import valid_id
+from adacov.runtime.safety import SafetyParams
+from adacov.runtime.safety_config import safety_from_config
 from adacov.runtime.spacing import P3AT_RADIUS_M, check_spacing, fleet_starts
 from adacov.runtime.zenoh_bus import BusSettings
 
-TOP_KEYS = ("fleet", "robot", "coverage", "truth", "base", "light", "bus", "daemon", "robots")
+TOP_KEYS = (
+    "fleet", "robot", "coverage", "truth", "base", "light", "bus", "daemon", "safety", "robots",
+)  # fmt: skip
 ROBOT_KEYS = ("id", "odom_origin", "lux_per_unit", "radius_m")
 DAEMON_KEYS = (
     "autostart",
@@ -122,6 +126,7 @@ class DaemonConfig:
     odom_origin: tuple[float, float, float]
     lux_per_unit: float
     radius_m: float  # a circle around the robot's footprint (spacing, the safety layer)
+    safety: SafetyParams | None  # the safety layer under the coverage law; None: off
     truth: dict[str, Any] | None  # the loopback light's true density (runtime.truth)
 
     @property
@@ -229,6 +234,12 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
         odom_origin=odom_origin,
         lux_per_unit=lux_per_unit,
         radius_m=radius_m,
+        safety=safety_from_config(
+            section(data, "safety", ""),
+            "safety",
+            real_base=data["base"].get("driver") != "loopback",
+            radius_m=radius_m,
+        ),
         truth=truth,
     )
     check_pairing(cfg)  # the drivers as the daemon builds them (constructors do no I/O)

@@ -31,6 +31,7 @@ from adacov.runtime.messages import (
     state_expr,
     state_key,
 )
+from adacov.runtime.safety import SafetyLayer, Surroundings
 
 Clock = Callable[[], float]
 #: a received pose may lie this far (relative to the region's size) outside the region
@@ -89,6 +90,7 @@ class Robot:
         wall_clock: Clock = time.time,
         deferred: bool = False,
         reading_max_age_s: float | None = None,
+        safety: SafetyLayer | None = None,
     ) -> None:
         reading_max_age_s = stale_after_s if reading_max_age_s is None else reading_max_age_s
         if not (lux_per_unit > 0 and stale_after_s > 0 and reading_max_age_s > 0):
@@ -125,6 +127,8 @@ class Robot:
         self._handles: list[Subscription] = []
         self._key = state_key(fleet, robot_id)
         self.deferred = deferred
+        self.safety = safety  # limits the coverage command (runtime/safety.py); None: off
+        self.intervention: str | None = None
 
     # -- life cycle -------------------------------------------------------------------------
     def open(self) -> None:
@@ -281,21 +285,49 @@ class Robot:
         self.park_switches += st.parked != self.parked
         self.state, self.parked = result.state, st.parked
         self.theta_prev = None if st.parked else st.theta
-        if drive:
-            self.base.drive(st.u, st.omega)
+        u, omega = self._safe(st.u, st.omega, odo, (x, y, heading), peers, now)
+        if drive and (u or omega or self.intervention is None):
+            self.base.drive(u, omega)
         else:
             self.base.stop()
-        msg = self._message(result, (x, y, heading), phi, odo, peers, drive, mode, loop_stats)
+        msg = self._message(
+            result, (x, y, heading), (u, omega), phi, odo, peers, drive, mode, loop_stats
+        )
         try:
             self.bus.put(self._key, encode_state(self.fleet, msg), kind="state")
         except Exception:  # a lost network must not stop the loop; peers-lost handling does that
             self.publish_errors += 1
         return TickReport(result, msg, (x, y, heading), peers, phi, odo, drive)
 
+    def _safe(
+        self,
+        u: float,
+        omega: float,
+        odo: Odometry,
+        pose: tuple[float, float, float],
+        peers: dict[str, Peer],
+        now: float,
+    ) -> tuple[float, float]:
+        """The coverage command through the safety layer (unchanged without one)."""
+        if self.safety is None:
+            return u, omega
+        sonar = odo.extra.get("sonar_mm")
+        around = Surroundings(
+            pose=pose,
+            peers=[(float(p.position[0]), float(p.position[1])) for p in peers.values()],
+            sonar_m={i: r / 1000.0 for i, r in sonar.items()} if isinstance(sonar, dict) else None,
+            stall=odo.stall,
+            bumpers=odo.bumpers,
+        )
+        verdict = self.safety.apply(u, omega, around, now)
+        self.intervention = verdict.intervention
+        return verdict.v_m_s, verdict.omega_rad_s
+
     def _message(
         self,
         result: TickResult,
         pose: tuple[float, float, float],
+        command: tuple[float, float],
         phi: float | None,
         odo: Odometry,
         peers: dict[str, Peer],
@@ -313,7 +345,7 @@ class Robot:
             seq=self.seq,
             stamp=self.wall_clock(),
             pose=pose,
-            velocity=(st.u, st.omega) if drove else (0.0, 0.0),
+            velocity=command if drove else (0.0, 0.0),
             a_hat=tuple(result.state.a_hat.tolist()),
             centroid=(float(centroid[0]), float(centroid[1])),
             rho=st.rho,
@@ -327,4 +359,8 @@ class Robot:
             rejected=rejected,
             phi_meas=phi,
             peers=len(peers),
+            stall=odo.stall,
+            bumpers=odo.bumpers,
+            intervention=self.intervention,
+            safety=dict(self.safety.counts) if self.safety is not None else {},
         )

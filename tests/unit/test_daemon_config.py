@@ -225,3 +225,30 @@ def test_spacing_composes_odom_origin_with_the_start_pose(tmp_path: Path) -> Non
     with pytest.raises(ConfigError) as err:
         load_daemon_config(path, "loop-1")
     assert err.value.path == "robots.loop-3.base.start_pose" and "0.00 m from" in str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("safety", "key", "text"),
+    [
+        ({"separation_safe_m": 0.7}, "safety.separation_safe_m", ">= 0.82"),
+        ({"separation_slow_m": 0.9}, "safety.separation_slow_m", "> 0.9"),
+        ({"sonar_stop_m": 0.5, "sonar_slow_m": 0.4}, "safety.sonar_slow_m", "> 0.5"),
+        ({"sonar_cone_rad": 4.0}, "safety.sonar_cone_rad", "<="),
+        ({"backoff_v_m_s": 0.0}, "safety.backoff_v_m_s", "> 0"),
+        ({"enabled": "yes"}, "safety.enabled", "true, false or null"),
+        ({"sonar_stop": 0.3}, "safety.sonar_stop", "did you mean 'sonar_stop_m'"),
+    ],
+)
+def test_bad_safety_values_name_their_key(
+    tmp_path: Path, safety: dict, key: str, text: str
+) -> None:
+    data = load_yaml(ROBOTS / "p3at-1.yaml")
+    data["safety"] = safety
+    with pytest.raises(ConfigError) as err:
+        load_daemon_config(write(tmp_path, data))
+    assert err.value.path == key and text in str(err.value)
+
+
+def test_safety_is_on_for_the_lab_robots_and_off_for_loopback() -> None:
+    assert load_daemon_config(ROBOTS / "p3at-1.yaml").safety is not None
+    assert load_daemon_config(ROBOTS / "loopback.yaml", "loop-1").safety is None

@@ -188,6 +188,23 @@ def test_plain_lines_carry_the_table_content() -> None:
     assert text[3].startswith("  ρ̄ = 0.1250 m")
 
 
+def test_stalls_and_safety_interventions_are_shown() -> None:
+    from rich.console import Console
+
+    clock = FakeClock()
+    view = FleetView(FLEET, clock=clock)
+    feed(view, clock, state("r1", 1, stall=True, intervention="stall", safety={"stall": 2}))
+    feed(view, clock, state("r2", 1, intervention="sonar", safety={"sonar": 1, "stall": 1}))
+    r1 = row(view, "r1")
+    assert (r1.stall, r1.intervention, r1.safety) == (True, "stall", {"stall": 2})
+    text = lines(view.snapshot()).splitlines()
+    assert text[1].endswith("safety STALL stall:2")
+    assert text[2].endswith("safety sonar sonar:1 stall:1")
+    console = Console(record=True, width=250, color_system="truecolor", file=io.StringIO())
+    console.print(render(view.snapshot()))
+    assert "\x1b[1;31mSTALL" in console.export_text(styles=True, clear=False)
+
+
 def test_kept_history_and_freshness_follow_the_injected_clocks() -> None:
     clock, wall = FakeClock(), FakeClock()
     wall.t = 1.7e9

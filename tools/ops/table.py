@@ -39,6 +39,7 @@ def render(snap: FleetSnapshot, heading: str | None = None) -> Any:
         table.add_column(col)
     for col in ("rate Hz", "p99 ms", "age s", "battery V", "rejected"):
         table.add_column(col, justify="right")
+    table.add_column("safety")
     for r in snap.robots:
         pose = r.pose or (None, None, None)
         rej = sum(r.rejected.values())
@@ -58,9 +59,20 @@ def render(snap: FleetSnapshot, heading: str | None = None) -> Any:
             _num(r.age_s, ".2f"),
             _num(r.battery_v, ".1f"),
             f"{rej} ({reasons})" if rej else "0",
+            safety_text(r, rich=True),
         )
     table.caption = fleet_line(snap)
     return table
+
+
+def safety_text(r: RobotRow, *, rich: bool = False) -> str:
+    """What the safety layer does now (STALL / BUMPER from the base first) and its counts."""
+    now = "STALL" if r.stall else "BUMPER" if r.bumpers else r.intervention
+    counts = " ".join(f"{k}:{v}" for k, v in sorted(r.safety.items()))
+    head = now or "-"
+    if rich and now:
+        head = f"[{'bold red' if now in ('STALL', 'BUMPER') else 'yellow'}]{now}[/]"
+    return f"{head} {counts}" if counts else head
 
 
 def fleet_line(snap: FleetSnapshot) -> str:
@@ -81,6 +93,7 @@ def robot_line(r: RobotRow) -> str:
     return (
         f"  {r.robot}: {r.status:7s} {r.mode or '-':8s} ({r.pose[0]:.2f}, {r.pose[1]:.2f}) "
         f"ρ {_num(r.rho, '.3f')} nbrs {','.join(r.neighbours) or '-'} {r.rate_hz:.1f} Hz"
+        f" safety {safety_text(r)}"
     )
 
 

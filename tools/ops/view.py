@@ -46,6 +46,10 @@ class RobotRow:
     rejected: dict[str, int] = field(default_factory=dict)
     seq: int | None = None
     fingerprint: str | None = None
+    stall: bool = False  # the base reports a wheel stall
+    bumpers: int = 0
+    intervention: str | None = None  # the safety layer acting now
+    safety: dict[str, int] = field(default_factory=dict)  # interventions begun, by kind
 
 
 @dataclass
@@ -232,6 +236,8 @@ class FleetView:
         row.age_s = now - track.recv_time
         row.battery_v, row.rejected = msg.battery_v, dict(msg.rejected)
         row.fingerprint = msg.fingerprint
+        row.stall, row.bumpers, row.intervention = msg.stall, msg.bumpers, msg.intervention
+        row.safety = dict(msg.safety)
         return row
 
     def snapshot(self, now: float | None = None) -> FleetSnapshot:
