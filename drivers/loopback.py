@@ -203,7 +203,8 @@ class LoopbackBase(BaseDriver):
 class LoopbackLight(LightSensor):
     """Reads ``field(x, y, t)`` at the base's true pose: lux = (field + noise) * lux_per_unit.
 
-    ``noise_std`` is in density units (Gaussian, per reading); a reading is never negative.
+    Gaussian noise per reading: ``noise_std`` in density units (absolute) and ``noise_std_rel``
+    a fraction of the true value (as the field light's option); a reading is never negative.
     """
 
     INJECTED = ("clock", "base", "field")
@@ -217,9 +218,10 @@ class LoopbackLight(LightSensor):
         noise_std: float = 0.0,
         lux_per_unit: float = 1.0,
         seed: int = 0,
+        noise_std_rel: float = 0.0,
     ) -> None:
-        if noise_std < 0 or not lux_per_unit > 0:
-            raise ValueError("noise_std must be >= 0 and lux_per_unit > 0")
+        if noise_std < 0 or noise_std_rel < 0 or not lux_per_unit > 0:
+            raise ValueError("noise_std and noise_std_rel must be >= 0 and lux_per_unit > 0")
         if not isinstance(base, LoopbackBase):
             raise TypeError(
                 "the loopback light reads the loopback base's true pose, and the base is a "
@@ -229,6 +231,7 @@ class LoopbackLight(LightSensor):
         self.base = base
         self.field = field
         self.noise_std = float(noise_std)
+        self.noise_std_rel = float(noise_std_rel)
         self.lux_per_unit = float(lux_per_unit)
         self._rng = random.Random(seed)
         self.frozen = False
@@ -253,6 +256,8 @@ class LoopbackLight(LightSensor):
         self.base.step()
         x, y, _ = self.base.true_pose
         value = self.field(x, y, now)
+        if self.noise_std_rel:
+            value += abs(value) * self.noise_std_rel * self._rng.gauss(0.0, 1.0)
         if self.noise_std:
             value += self.noise_std * self._rng.gauss(0.0, 1.0)
         self._last = LightReading(stamp=now, lux=max(value, 0.0) * self.lux_per_unit)

@@ -8,7 +8,7 @@ duration_s: 150.0
 coverage:
   region: [[0, 0], [1, 0], [1, 1], [0, 1]]          # metres, counter-clockwise
   basis: {grid: [8, 8], sigma2: 0.05}               # means at the 8x8 cell centres, eq. (24)
-  steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}   # null -> 1e-3 sqrt(|Q|) = 1 mm
+  steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}   # null: 2e-3 sqrt(|V_i|), own cell
   estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, f_term: true,
               projection: active_set}
   dt: 0.1

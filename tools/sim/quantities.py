@@ -110,6 +110,19 @@ def max_rise_within_intervals(
     return worst
 
 
+def floors(t: Array, series: dict[str, Array], switch_times: Sequence[float]) -> dict[str, Any]:
+    """``<name>_floor``: the median of each series over the last quarter of the last switching
+    interval, where a noisy run has settled to what the noise allows."""
+    start = max([float(s) for s in switch_times if s <= float(t[-1])], default=float(t[0]))
+    sel = t >= start + 0.75 * (float(t[-1]) - start)
+    out: dict[str, Any] = {}
+    for name, values in series.items():
+        v = np.asarray(values, dtype=float)[sel]
+        v = v[np.isfinite(v)]
+        out[f"{name}_floor"] = float(np.median(v)) if v.size else None
+    return out
+
+
 def park_switches(parked: Array | None) -> list[int] | None:
     """Per robot: how often it went parked <-> moving (chattering shows here)."""
     if parked is None:

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from adacov.tools.sim.quantities import park_switches, summary_fields
+from adacov.tools.sim.quantities import floors, park_switches, summary_fields
 from adacov.tools.sim.trace import PER_SAMPLE, Array, RunTrace, relative_prediction_errors
 
 #: a robot's row for ``Recorder.record_rows``: true x, y, heading, centroid x, y, rho, alpha,
@@ -125,6 +125,14 @@ class Recorder:
             h=params.h,
         )
 
+    def _floor_series(self, q: Any) -> dict[str, Array]:
+        return {
+            "c_a": self.c_a,
+            "prediction_error": np.nanmean(self.pred_error, axis=1),
+            "prediction_error_visited": np.nanmean(q.pred_visited, axis=1),
+            "rho_bar": self.rho_bar,
+        }
+
     def _switch_counts(self) -> dict[str, Any]:
         """Parked <-> moving switches per robot (None when the run did not record parking)."""
         counts = park_switches(self.parked)
@@ -218,6 +226,7 @@ class Recorder:
             "nan_count": self.nan_count,
             **summary_fields(q, self.t, self.theta, scen.truth.switch_times),
             **self._switch_counts(),
+            **floors(self.t, self._floor_series(q), scen.truth.switch_times),
             "rejected": rejected_total(self.fleet.robots),
         }
         extra = {"J": self.J, "parked": self.parked, "rho_min": self.rmin}

@@ -35,6 +35,7 @@ MAX_ROBOTS = 1000
 MAX_DURATION_S = 1e6
 MAX_LATENCY_S = 10.0
 MAX_NOISE_STD = 1e6  # density units
+MAX_NOISE_REL = 10.0  # fraction of the reading, as the light drivers' noise_std_rel
 
 
 @dataclass
@@ -47,12 +48,13 @@ class Scenario:
     truth: Any  # TrueDensity
     robots: dict[str, Any]  # {"count": n, "box": ((x0, y0), (x1, y1))} or {"poses": [...]}
     duration_s: float
-    noise_std: float
+    noise_std: float  # light noise in density units (absolute)
     base: dict[str, Any]
     latency_s: float
     loss: float
     H_every: int
     path: Path
+    noise_std_rel: float = 0.0  # light noise as a fraction of the true density
     lloyd_starts: int = 4  # multi-start Lloyd starts behind the summary's H_best; 0 = off
 
     def start_poses(self, seed: int) -> list[tuple[float, float, float]]:
@@ -124,7 +126,7 @@ def load_scenario(
     truth = TrueDensity.from_config(section(data, "truth", "", required=True), params.basis)
     robot_spec = _robots(section(data, "robots", "", required=True), robots, "robots")
     sensor = section(data, "sensor", "")
-    check_keys(sensor, ("noise_std",), "sensor")
+    check_keys(sensor, ("noise_std", "noise_std_rel"), "sensor")
     base = section(data, "base", "")
     for fixed in ("start_pose", "seed"):
         if fixed in base:
@@ -144,6 +146,7 @@ def load_scenario(
         if duration_s is not None
         else number(data, "duration_s", "", lo=0.0, hi=MAX_DURATION_S, strict_lo=True),
         noise_std=number(sensor, "noise_std", "sensor", 0.0, lo=0.0, hi=MAX_NOISE_STD),
+        noise_std_rel=number(sensor, "noise_std_rel", "sensor", 0.0, lo=0.0, hi=MAX_NOISE_REL),
         base=base_kwargs,
         latency_s=number(bus, "latency_s", "bus", 0.0, lo=0.0, hi=MAX_LATENCY_S),
         loss=number(bus, "loss", "bus", 0.0, lo=0.0, hi=0.99),
@@ -186,7 +189,12 @@ def make_robot(scen: Scenario, seed: int, i: int, robot_id: str, clock: SimClock
     s = seed * 10_000 + i
     base = LoopbackBase(clock=clock, start_pose=pose, seed=s, **scen.base)
     light = LoopbackLight(
-        clock=clock, base=base, field=scen.truth.phi, noise_std=scen.noise_std, seed=s + 5000
+        clock=clock,
+        base=base,
+        field=scen.truth.phi,
+        noise_std=scen.noise_std,
+        noise_std_rel=scen.noise_std_rel,
+        seed=s + 5000,
     )
     robot = Robot(
         robot_id=robot_id,
