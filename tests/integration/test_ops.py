@@ -3,6 +3,7 @@ round trips, and the recorder killed with SIGKILL mid-run."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import signal
@@ -190,3 +191,44 @@ def test_a_killed_robot_is_marked_lost_and_named_by_fleet_start(fleet: Fleet) ->
         3.0,
     )
     assert running is not None
+
+
+@contextlib.contextmanager
+def tiny_filesystem(where: Path, size: str = "64k") -> Iterator[Path]:
+    """A tmpfs of ``size`` mounted at ``where`` (root only; skipped otherwise), unmounted after."""
+    where.mkdir()
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def test_recorder_on_a_full_disk_stops_with_one_line_and_a_valid_mcap(fleet: Fleet) -> None:
+    from mcap.reader import make_reader
+
+    with tiny_filesystem(fleet.tmp / "tiny") as disk:
+        out = disk / "full.mcap"
+        rec = adacov(
+            "record", "--out", str(out), "--connect", fleet.seed, "--config", str(fleet.config),
+            "--duration", "60", timeout_s=90.0,
+        )  # fmt: skip
+        assert rec.returncode == 1, rec.stderr
+        lines = [ln for ln in rec.stderr.splitlines() if ln.startswith("adacov record:")]
+        assert len(lines) == 1 and "Traceback" not in rec.stderr, rec.stderr
+        assert "No space left on device" in lines[0] and "stopped after" in lines[0]
+        kept = int(lines[0].split("stopped after ")[1].split()[0])
+        with open(out, "rb") as f:
+            reader = make_reader(f)  # mcap's own reader, footer and summary reading included
+            reader.get_summary()
+            messages = [m for _, _, m in reader.iter_messages()]
+        assert len(messages) == kept > 0
+        seqs = [m.sequence for m in messages if m.channel_id == messages[0].channel_id]
+        assert seqs == sorted(seqs)

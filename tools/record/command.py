@@ -79,17 +79,41 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     recorder = McapRecorder(args.out, flush_s=args.flush, metadata=config_metadata(cfg, args.epoch))
     end = None if args.duration is None else time.monotonic() + args.duration
-    with recorder, open_bus(cfg) as bus:
-        bus.subscribe(state_expr(cfg.fleet), on_message)
-        bus.subscribe(cmd_expr(cfg.fleet), on_message)
-        print(f"recording fleet '{cfg.fleet}' to {args.out}", file=sys.stderr, flush=True)
-        while not stop["now"] and (end is None or time.monotonic() < end):
-            _drain(inbox, recorder, bridge)
-        _drain(inbox, recorder, bridge, block=False)
-    if bridge is not None:
-        bridge.close()
+    try:
+        with recorder, open_bus(cfg) as bus:
+            bus.subscribe(state_expr(cfg.fleet), on_message)
+            bus.subscribe(cmd_expr(cfg.fleet), on_message)
+            print(f"recording fleet '{cfg.fleet}' to {args.out}", file=sys.stderr, flush=True)
+            while not stop["now"] and (end is None or time.monotonic() < end):
+                _drain(inbox, recorder, bridge)
+            _drain(inbox, recorder, bridge, block=False)
+    except OSError as exc:
+        if recorder.error is None and exc.filename is None:
+            raise  # not the file's: the tool's guard reports it
+        print(f"adacov record: {write_failure(args.out, recorder, exc)}", file=sys.stderr)
+        return 1
+    finally:
+        if bridge is not None:
+            bridge.close()
+    if recorder.error is not None:  # the summary did not fit at close
+        print(
+            f"adacov record: {write_failure(args.out, recorder, recorder.error)}", file=sys.stderr
+        )
+        return 1
     print(f"{recorder.count} messages in {args.out}", file=sys.stderr)
     return 0
+
+
+def write_failure(out: str, recorder: Any, exc: OSError) -> str:
+    """One line: what failed, how many messages are safe, and how the file ends."""
+    what = exc.strerror or str(exc)
+    if recorder.summary_written:
+        ending = "summary written"
+    elif recorder.ended_at is not None:
+        ending = f"closed after the last whole message at byte {recorder.ended_at}, no summary"
+    else:
+        ending = "nothing could be written, no file left"
+    return f"{out}: {what}: stopped after {recorder.count} messages; {ending}"
 
 
 def _drain(inbox: Any, recorder: Any, bridge: Any, *, block: bool = True) -> None:

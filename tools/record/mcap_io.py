@@ -11,11 +11,13 @@ streams the records the same way, stops quietly at the cut and drops a cut recor
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import struct
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import IO
@@ -27,6 +29,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from adacov.runtime.messages import StateMsg, StateValidator
 from adacov.runtime.schema import CMD_JSON_SCHEMA, STATE_JSON_SCHEMA
+from adacov.tools.record.record_file import KEEP_BOUNDARIES, RecordFile, open_raw
 
 PROFILE = "adacov"
 _UNBOUNDED = (-math.inf, -math.inf, math.inf, math.inf)
@@ -51,6 +54,7 @@ class McapRecorder:
         flush_s: float = 0.5,
         fsync: bool = True,
         metadata: dict[str, dict[str, str]] | None = None,
+        opener: Callable[[str], IO[bytes]] = open_raw,
     ) -> None:
         if flush_s <= 0 or flush_s > 1.0:
             raise ValueError("flush_s must be in (0, 1]: at most one second may be lost")
@@ -60,14 +64,28 @@ class McapRecorder:
         self.fsync = fsync
         self.metadata = metadata or {}
         self.count = 0
-        self._file: IO[bytes] | None = None
+        self.opener = opener
+        self.error: OSError | None = None  # the write error that stopped the recording
+        self.summary_written = False
+        self.ended_at: int | None = None  # where a recording cut short was closed
+        self._file: RecordFile | None = None
         self._writer: Writer | None = None
+        self._ends: deque[tuple[int, int]] = deque(maxlen=KEEP_BOUNDARIES)  # (offset, count)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._last_flush = 0.0
 
     def open(self) -> None:
-        self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        """Create the file and write header, metadata and schemas; an OSError closes it again."""
+        self._file = RecordFile(self.path, self.opener)
+        try:
+            self._start()
+        except OSError:
+            self.close()
+            raise
+
+    def _start(self) -> None:
+        assert self._file is not None
         self._writer = Writer(
             self._file,
             use_chunking=False,
@@ -85,6 +103,7 @@ class McapRecorder:
                 "adacov/cmd/1", "jsonschema", CMD_JSON_SCHEMA.encode()
             ),
         }
+        self._file.mark_data_start()
         self._last_flush = self.clock()
         self.flush(force=True)
 
@@ -110,6 +129,7 @@ class McapRecorder:
             sequence=seq,
         )
         self.count += 1
+        self._ends.append((self._file.tell() if self._file else 0, self.count))
         self.flush()
 
     def flush(self, *, force: bool = False) -> None:
@@ -117,20 +137,43 @@ class McapRecorder:
         now = self.clock()
         if self._file is None or not (force or now - self._last_flush >= self.flush_s):
             return
-        self._file.flush()
         if self.fsync:  # survives a power cut too, not only a killed process
-            os.fsync(self._file.fileno())
+            self._file.sync()
         self._last_flush = now
 
     def close(self) -> None:
-        """Write the summary and footer; idempotent."""
-        if self._writer is not None:
-            self._writer.finish()
-            self._writer = None
-        if self._file is not None:
-            self._file.flush()
-            self._file.close()
-            self._file = None
+        """Write the summary and footer; after a write error (a full disk) end the file at the
+        last whole record instead. Never raises; idempotent; ``finish`` runs at most once."""
+        writer, f = self._writer, self._file
+        self._writer, self._file = None, None
+        if f is None:
+            return
+        try:
+            candidates = list(f.boundaries)
+            if writer is not None and f.error is None:
+                try:
+                    writer.finish()
+                    self.summary_written = True
+                except OSError:
+                    pass  # f.error is set: end the data where the summary would have begun
+            if not self.summary_written:
+                self.ended_at = f.end_at_last_record(candidates)
+                self.count = self._kept(self.ended_at)
+            self.error = f.error
+        finally:
+            f.close()
+        if not self.summary_written and self.ended_at is None:
+            with contextlib.suppress(OSError):  # not even a header fitted: nothing to keep
+                os.unlink(self.path)
+
+    def _kept(self, ended_at: int | None) -> int:
+        """Messages before ``ended_at`` (the newest ones may have made room for the footer)."""
+        if ended_at is None:
+            return 0
+        kept = [n for end, n in self._ends if end <= ended_at]
+        if kept:
+            return kept[-1]
+        return self._ends[0][1] - 1 if self._ends else self.count
 
     def __enter__(self) -> McapRecorder:
         self.open()
