@@ -29,6 +29,7 @@ from adacov.runtime.config import (
     string,
 )
 from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.coverage_config import parse_coverage
 from adacov.runtime.messages import valid_id
 from adacov.runtime.safety import SafetyParams
 from adacov.runtime.safety_config import safety_from_config
@@ -202,7 +203,7 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
     if isinstance(raw.get("robots"), Mapping):
         starts = fleet_starts(raw["robots"], lambda rid: select_robot(raw, rid))
         check_spacing(starts, radius_m, "robot.radius_m")
-    params = CoverageParams.from_config(section(data, "coverage", "", required=True), "coverage")
+    params = parse_coverage(section(data, "coverage", "", required=True), "coverage")
     base_cls, base_kwargs = driver_spec("base", data.get("base"), "base")
     light_cls, light_kwargs = driver_spec("light", data.get("light"), "light")
     bus = BusSettings.from_config(

@@ -48,7 +48,6 @@ import numpy.typing as npt
 
 from adacov.runtime import state_memo
 from adacov.runtime.checks import Invalid, integer, json_object, opt_real, real, reals, text
-from adacov.runtime.coverage.tick import Peer
 
 SCHEMA_STATE = "adacov/state/1"
 
@@ -131,13 +130,6 @@ class StateMsg:
         # through bytes: a frombuffer array of immutable bytes is read-only, and packing the
         # floats costs half of np.array(tuple)
         return np.frombuffer(struct.pack(f"{len(self.a_hat)}d", *self.a_hat), dtype=np.float64)
-
-    @functools.cached_property
-    def peer(self) -> Peer:
-        """This state as the coverage tick's ``Peer`` (read-only arrays, built once per message
-        and shared by every in-process receiver)."""
-        pos = np.frombuffer(struct.pack("2d", self.pose[0], self.pose[1]), dtype=np.float64)
-        return Peer(pos, self.a_hat_array)
 
 
 _STATE_FIELDS = tuple(f.name for f in fields(StateMsg))

@@ -11,16 +11,19 @@ from __future__ import annotations
 
 import contextlib
 import math
+import struct
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from adacov.drivers.base import BaseDriver, DriverError, LightSensor, Odometry, world_pose
 from adacov.runtime.bus import Bus, Subscription
 from adacov.runtime.coverage.estimator import EstimatorState
 from adacov.runtime.coverage.params import CoverageParams
-from adacov.runtime.coverage.tick import Peer, TickInput, TickResult, coverage_tick
+from adacov.runtime.coverage.tick import CellCache, Peer, TickInput, TickResult, coverage_tick
 from adacov.runtime.messages import (
     StateMsg,
     StateValidator,
@@ -36,6 +39,13 @@ from adacov.runtime.safety import SafetyLayer, Surroundings
 Clock = Callable[[], float]
 #: a received pose may lie this far (relative to the region's size) outside the region
 BOUNDS_MARGIN_REL = 0.1
+
+
+def peer_of(msg: StateMsg) -> Peer:
+    """A peer's accepted state as the coverage tick's ``Peer``: its position and a_hat, read-only
+    (the wire types stay out of the core; this is the one place they meet)."""
+    position = np.frombuffer(struct.pack("2d", msg.pose[0], msg.pose[1]), dtype=np.float64)
+    return Peer(position, msg.a_hat_array)
 
 
 class RobotFault(RuntimeError):
@@ -109,6 +119,7 @@ class Robot:
             fleet, params.basis.m, (xmin, ymin, xmax, ymax), margin, self.fingerprint
         )
         self.state = EstimatorState.initial(params.basis.m, params.beta)
+        self.cells = CellCache(params.region, params.basis)  # this robot's last cell
         self.parked = False
         self.theta_prev: float | None = None  # theta of the last moving tick (continuity)
         self.park_switches = 0  # parked <-> moving transitions (chattering shows here)
@@ -203,7 +214,7 @@ class Robot:
                 if now - t > limit:
                     stale.append(r)
                 else:
-                    fresh[r] = m.peer
+                    fresh[r] = peer_of(m)
             for r in stale:
                 del self._peers[r]
             return fresh
@@ -278,7 +289,7 @@ class Robot:
         if peers is None:
             peers = self.fresh_peers()
         inp = TickInput(x, y, heading, phi, peers, self.parked, self.theta_prev)
-        result = coverage_tick(self.params, self.state, inp)
+        result = coverage_tick(self.params, self.state, inp, self.cells)
         st = result.steering
         if not (math.isfinite(st.u) and math.isfinite(st.omega)):
             raise self._fault("command", f"non-finite command ({st.u}, {st.omega})")

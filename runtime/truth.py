@@ -27,7 +27,7 @@ from adacov.runtime.config import (
     string,
 )
 from adacov.runtime.coverage.basis import GaussianBasis
-from adacov.runtime.coverage.params import MAX_BASIS
+from adacov.runtime.coverage_config import MAX_BASIS
 
 Array = npt.NDArray[np.float64]
 KINDS = ("expanding_circle", "peaks", "light_sources")

@@ -14,8 +14,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from adacov.runtime.config import ConfigError, points
-
 FloatArray = npt.NDArray[np.float64]
 
 #: relative tolerance (times the region's size) for "on the line" and "edge of positive length"
@@ -30,7 +28,7 @@ class Region:
         v.setflags(write=False)
         self.vertices: FloatArray = v
         x, y = v[:, 0], v[:, 1]
-        self.area = float(0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+        self.area = polygon_area(v)
         self.bounds = (float(x.min()), float(y.min()), float(x.max()), float(y.max()))
         self.scale = math.sqrt(self.area)
         # Inward unit normals n_e and offsets c_e: q is inside iff n_e . q >= c_e for every edge.
@@ -48,20 +46,21 @@ class Region:
         ]
 
     @classmethod
-    def from_points(cls, pts: Any, path: str = "coverage.region") -> Region:
-        """Validate config points: >= 3, distinct, no collinear triple, strictly convex, CCW."""
-        if isinstance(pts, np.ndarray):
-            pts = pts.tolist()
-        v = np.array(points(pts, path, min_count=3), dtype=np.float64)
+    def convex(cls, vertices: Any) -> Region:
+        """A Region after checking the vertices (k >= 3, distinct, no collinear triple, strictly
+        convex, counter-clockwise); ValueError says what is wrong."""
+        v = np.array(vertices, dtype=np.float64)
+        if v.ndim != 2 or v.shape[1] != 2 or len(v) < 3 or not np.isfinite(v).all():
+            raise ValueError("must be at least 3 [x, y] points of finite numbers")
         k = len(v)
         span = float(np.max(np.ptp(v, axis=0)))
         if span <= 0.0:
-            raise ConfigError(path, "degenerate region: all points coincide")
+            raise ValueError("degenerate region: all points coincide")
         for i in range(k):
             for j in range(i + 1, k):
                 if np.hypot(*(v[i] - v[j])) <= REL_TOL * span:
                     hint = " (do not repeat the first point at the end)" if j == k - 1 else ""
-                    raise ConfigError(path, f"degenerate region: points {i} and {j} coincide{hint}")
+                    raise ValueError(f"degenerate region: points {i} and {j} coincide{hint}")
         e_in = v - np.roll(v, 1, axis=0)  # edge arriving at vertex i
         e_out = np.roll(v, -1, axis=0) - v  # edge leaving vertex i
         cross = e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0]
@@ -69,14 +68,13 @@ class Region:
         turn = cross / norms  # sine of the turning angle at each vertex
         if np.any(np.abs(turn) <= 1e-9):
             i = int(np.argmin(np.abs(turn)))
-            raise ConfigError(path, f"degenerate region: collinear points around point {i}")
-        area = 0.5 * float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
-        if np.all(turn < 0) and area < 0:
-            raise ConfigError(path, "points are clockwise; list them counter-clockwise")
+            raise ValueError(f"degenerate region: collinear points around point {i}")
+        if np.all(turn < 0) and polygon_area(v) < 0:
+            raise ValueError("points are clockwise; list them counter-clockwise")
         angles = np.arctan2(cross, np.einsum("ij,ij->i", e_in, e_out))
         # All left turns that add up to one full turn: convex and simple (a pentagram turns twice).
         if not (np.all(turn > 0) and abs(float(np.sum(angles)) - 2 * math.pi) < 1e-6):
-            raise ConfigError(path, "region must be a convex polygon (counter-clockwise)")
+            raise ValueError("region must be a convex polygon (counter-clockwise)")
         return cls(v)
 
     def contains(self, x: float, y: float, tol: float = 0.0) -> bool:
@@ -192,7 +190,7 @@ def voronoi_cell_xy(
                     return np.zeros((0, 2)), []
                 poly = new_poly
                 r2 = max([(x - px) ** 2 + (y - py) ** 2 for x, y in poly])
-    if _area(poly) <= tol * region.scale:
+    if polygon_area(poly) <= tol * region.scale:
         return np.zeros((0, 2)), []
     neighbours: list[str] = []
     k = len(poly)
@@ -216,22 +214,13 @@ def voronoi_partition(region: Region, positions: npt.ArrayLike) -> list[FloatArr
     return cells
 
 
-def _area(poly: list[tuple[float, float]]) -> float:
-    """polygon_area of a list of float pairs, the same sums in the same order."""
-    if len(poly) < 3:
+def polygon_area(vertices: Sequence[Sequence[float]] | FloatArray) -> float:
+    """Signed area (shoelace), positive for counter-clockwise vertices; 0 below 3 vertices.
+
+    The one polygon area of the code (the region, the cells each tick, the tests' oracles use
+    shapely)."""
+    pts = vertices.tolist() if isinstance(vertices, np.ndarray) else list(vertices)
+    if len(pts) < 3:
         return 0.0
-    pairs = zip(poly, poly[1:] + poly[:1], strict=True)
+    pairs = zip(pts, [*pts[1:], pts[0]], strict=True)
     return 0.5 * sum([x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in pairs])
-
-
-def polygon_area(cell: Sequence[Sequence[float]] | FloatArray) -> float:
-    """Signed area (shoelace), positive for counter-clockwise vertices."""
-    pts = [(float(v[0]), float(v[1])) for v in cell]
-    k = len(pts)
-    if k < 3:
-        return 0.0
-    s = 0.0
-    for i in range(k):
-        (x0, y0), (x1, y1) = pts[i], pts[(i + 1) % k]
-        s += x0 * y1 - x1 * y0
-    return 0.5 * s

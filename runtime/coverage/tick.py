@@ -6,7 +6,6 @@ gets back the command and the next estimator state.
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -64,50 +63,68 @@ class TickResult:
     state: EstimatorState
 
 
-#: cells remembered by _cell_geometry: a robot and its peers that stand still (parked) give the
-#: same inputs bit for bit, tick after tick; one entry per robot of an in-process fleet suffices
-GEOMETRY_CACHE_SIZE = 512
+class CellCache:
+    """One robot's last cell: V_i, N_i, the basis moments (∫K, g), K(p_i) and |V_i|, with the
+    positions they were computed from.
 
-
-@functools.lru_cache(maxsize=GEOMETRY_CACHE_SIZE)
-def _cell_geometry(
-    region: Region, basis: GaussianBasis, x: float, y: float, names: tuple[str, ...], blob: bytes
-) -> tuple[FloatArray, tuple[str, ...], FloatArray, FloatArray, FloatArray, float]:
-    """V_i, N_i, the basis moments (∫K, g) of step 1-2, K(p_i) and |V_i|: functions of the
-    positions.
-
-    ``blob`` holds the peers' float64 (x, y) in the order of ``names``: a bytes key compares
-    bit for bit, so a hit returns exactly what the computation would. The arrays are shared
-    between hits and therefore read-only.
+    Owned by the caller (a ``Robot`` holds one), bound to one region and basis. A robot and its
+    peers that stand still (parked) give the same inputs bit for bit, tick after tick; a peer
+    that moved without touching V_i (not a Voronoi neighbour) leaves the cell, and so the
+    moments, bit for bit the same. Keys are bytes and compare exactly, so a hit returns what
+    the computation would; the arrays are shared between hits and therefore read-only.
     """
-    pos = np.frombuffer(blob, dtype=np.float64).reshape(-1, 2)
-    cell, neighbours = voronoi_cell_xy(region, x, y, names, pos)
-    cell.setflags(write=False)
-    int_K, g = _cell_moments(basis, x, y, cell.tobytes())
-    K_p = basis.K((x, y))  # K(p_i) for (28)-(29): a function of the position too
-    K_p.setflags(write=False)
-    return cell, tuple(neighbours), int_K, g, K_p, polygon_area(cell)
+
+    def __init__(self, region: Region, basis: GaussianBasis) -> None:
+        self.region, self.basis = region, basis
+        self.hits = self.misses = 0
+        self._key: tuple[float, float, tuple[str, ...], bytes] | None = None
+        self._geometry: tuple[FloatArray, tuple[str, ...], FloatArray, float] | None = None
+        self._moments_key: tuple[float, float, bytes] | None = None
+        self._moments: tuple[FloatArray, FloatArray] | None = None
+
+    def cell(
+        self, x: float, y: float, peers: Mapping[str, Peer]
+    ) -> tuple[FloatArray, tuple[str, ...], FloatArray, FloatArray, FloatArray, float]:
+        """V_i, N_i, ∫K, g (steps 1-2 of the tick), K(p_i) and |V_i|: functions of positions."""
+        key = (x, y, tuple(peers), b"".join([peer.position_bytes for peer in peers.values()]))
+        if key == self._key and self._geometry is not None:
+            self.hits += 1
+        else:
+            self.misses += 1
+            self._key, self._geometry = key, self._compute(x, y, key[2], key[3])
+        cell, neighbours, K_p, area = self._geometry
+        return (cell, neighbours, *self._cell_moments(x, y, cell), K_p, area)
+
+    def _compute(
+        self, x: float, y: float, names: tuple[str, ...], blob: bytes
+    ) -> tuple[FloatArray, tuple[str, ...], FloatArray, float]:
+        pos = np.frombuffer(blob, dtype=np.float64).reshape(-1, 2)
+        cell, neighbours = voronoi_cell_xy(self.region, x, y, names, pos)
+        cell.setflags(write=False)
+        K_p = self.basis.K((x, y))  # K(p_i) for (28)-(29): a function of the position too
+        K_p.setflags(write=False)
+        return cell, tuple(neighbours), K_p, polygon_area(cell)
+
+    def _cell_moments(self, x: float, y: float, cell: FloatArray) -> tuple[FloatArray, FloatArray]:
+        key = (x, y, cell.tobytes())
+        if key != self._moments_key or self._moments is None:
+            int_K, g = basis_moments(cell, np.array([x, y], dtype=np.float64), self.basis)
+            int_K.setflags(write=False)
+            g.setflags(write=False)
+            self._moments_key, self._moments = key, (int_K, g)
+        return self._moments
 
 
-@functools.lru_cache(maxsize=GEOMETRY_CACHE_SIZE)
-def _cell_moments(
-    basis: GaussianBasis, x: float, y: float, cell: bytes
-) -> tuple[FloatArray, FloatArray]:
-    """basis_moments of a cell given as float64 (x, y) bytes: a peer that moved without
-    touching V_i (not a Voronoi neighbour) leaves the cell bit for bit the same."""
-    vertices = np.frombuffer(cell, dtype=np.float64).reshape(-1, 2)
-    int_K, g = basis_moments(vertices, np.array([x, y], dtype=np.float64), basis)
-    int_K.setflags(write=False)
-    g.setflags(write=False)
-    return int_K, g
-
-
-def _positions_key(peers: Mapping[str, Peer]) -> tuple[tuple[str, ...], bytes]:
-    return tuple(peers), b"".join([peer.position_bytes for peer in peers.values()])
-
-
-def coverage_tick(params: CoverageParams, state: EstimatorState, inp: TickInput) -> TickResult:
+def coverage_tick(
+    params: CoverageParams,
+    state: EstimatorState,
+    inp: TickInput,
+    cache: CellCache | None = None,
+) -> TickResult:
     """Steps 1-4: V_i and N_i, C_i of phi_hat_i, law (16) towards C_i, estimator (28)-(31).
+
+    ``cache`` (one per robot, built for ``params``' region and basis) skips the cell and its
+    moments when the positions did not change; without it they are computed.
 
     An empty cell (the robot far outside Q, every point closer to a peer) steers to the nearest
     point of Q and adapts without the f_i term, whose integral is then zero anyway. A centroid
@@ -116,9 +133,11 @@ def coverage_tick(params: CoverageParams, state: EstimatorState, inp: TickInput)
     """
     p = np.array([inp.x, inp.y], dtype=np.float64)
     x, y = float(inp.x), float(inp.y)
-    cell, nbrs, int_K, g, K_p, area = _cell_geometry(
-        params.region, params.basis, x, y, *_positions_key(inp.peers)
-    )
+    if cache is None:
+        cache = CellCache(params.region, params.basis)
+    elif cache.region is not params.region or cache.basis is not params.basis:
+        raise ValueError("the cell cache was built for another region or basis")
+    cell, nbrs, int_K, g, K_p, area = cache.cell(x, y, inp.peers)
     neighbours = list(nbrs)
     integrals = integrals_from_moments(int_K, g, p, state.a_hat)
     rho_min = params.parking_radius(area)

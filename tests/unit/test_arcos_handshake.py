@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from types import SimpleNamespace
 
 import pytest
 
@@ -28,8 +29,25 @@ from adacov.drivers.base import DriverUnavailable
 Reply = Callable[[int, "FakeLink"], list[bytes]]
 
 
+class FakeClock:
+    """The handshake's monotonic clock: time passes only while the link is waited on."""
+
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+    def sleep(self, seconds: float) -> None:
+        self.t += max(seconds, 0.0)
+
+
+CLOCK = FakeClock()
+
+
 class FakeLink:
-    """Answers each command packet written with what ``reply(cmd, link)`` returns."""
+    """Answers each command packet written with what ``reply(cmd, link)`` returns; a read with
+    nothing to deliver waits ``wait_s`` on the fake clock."""
 
     def __init__(self, reply: Reply, *, is_serial: bool = False, baudrate: int = 9600) -> None:
         self.reply = reply
@@ -49,7 +67,9 @@ class FakeLink:
 
     def read_packets(self, wait_s: float) -> list[tuple[float, Packet]]:
         rx, self._rx = self._rx, []
-        return [(0.0, p) for p in PacketParser().feed(b"".join(rx))]
+        if not rx:
+            CLOCK.sleep(wait_s)
+        return [(CLOCK.t, p) for p in PacketParser().feed(b"".join(rx))]
 
     def drain(self, duration_s: float) -> int:
         n = len(self.read_packets(0.0))
@@ -90,7 +110,9 @@ def fast(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(handshake, "SYNC_REPLY_TIMEOUT_S", 0.002)
     monkeypatch.setattr(handshake, "CONFIG_TIMEOUT_S", 0.01)
     monkeypatch.setattr(handshake, "CONFIG_RETRY_S", 0.002)
-    monkeypatch.setattr(handshake, "_sleep", lambda stop, s: None)
+    monkeypatch.setattr(handshake, "_sleep", lambda stop, s: CLOCK.sleep(s))
+    # no wall clock: a loaded machine cannot squeeze the retries out of the timeouts
+    monkeypatch.setattr(handshake, "time", SimpleNamespace(monotonic=CLOCK, sleep=CLOCK.sleep))
 
 
 def commands(link: FakeLink) -> list[tuple[int, object]]:

@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from adacov.runtime.coverage.basis import GaussianBasis
-from adacov.runtime.coverage.geometry import Region
+from adacov.runtime.coverage_config import parse_region
 
-LAB = Region.from_points([[0, 0], [4.7, 0], [4.7, 6.6], [0, 6.6]])
+LAB = parse_region([[0, 0], [4.7, 0], [4.7, 6.6], [0, 6.6]])
 
 
 def direct_K(means: np.ndarray, sigma2: float, q: np.ndarray) -> np.ndarray:

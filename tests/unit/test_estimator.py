@@ -20,10 +20,11 @@ from adacov.runtime.coverage.estimator import (
     project_active_set,
 )
 from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.coverage_config import parse_coverage
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
-    PAPER = CoverageParams.from_config(
+    PAPER = parse_coverage(
         {"region": [[0, 0], [1, 0], [1, 1], [0, 1]], "basis": {"grid": [8, 8], "sigma2": 0.05}}
     )
 BASIS = PAPER.basis

@@ -11,7 +11,7 @@ import pytest
 
 from adacov.runtime.bus import LocalBus, LocalHub
 from adacov.runtime.commands import CommandValidator
-from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.coverage_config import parse_coverage
 from adacov.runtime.messages import StateMsg, alive_key, cmd_expr, encode_state, state_key
 from adacov.tools.ops.fleet import CommandWaiter, send
 from adacov.tools.ops.observer import attach
@@ -140,7 +140,7 @@ def test_fleet_line_rho_bar_and_consensus_error_match_eqs_26_27() -> None:
 
 
 def test_coverage_cost_with_the_config_matches_a_dense_grid() -> None:
-    params = CoverageParams.from_config(COVERAGE)
+    params = parse_coverage(COVERAGE)
     clock = FakeClock()
     view = FleetView(FLEET, clock=clock, params=params, fingerprint=params.fingerprint())
     a1, a2 = (1.0, 2.0, 3.0, 4.0), (3.0, 2.0, 1.0, 0.0)

@@ -13,12 +13,13 @@ from shapely.geometry import MultiPoint, Polygon
 
 from adacov.runtime.config import ConfigError
 from adacov.runtime.coverage.geometry import Region, polygon_area, voronoi_cell, voronoi_partition
+from adacov.runtime.coverage_config import parse_region
 
-SQUARE = Region.from_points([[0, 0], [1, 0], [1, 1], [0, 1]])
-HEXAGON = Region.from_points(
+SQUARE = parse_region([[0, 0], [1, 0], [1, 1], [0, 1]])
+HEXAGON = parse_region(
     [[math.cos(t) * 2 + 1, math.sin(t) * 1.5 - 3] for t in np.arange(6) * math.pi / 3]
 )
-LAB = Region.from_points([[0, 0], [4.7, 0], [4.7, 6.6], [0, 6.6]])
+LAB = parse_region([[0, 0], [4.7, 0], [4.7, 6.6], [0, 6.6]])
 
 
 def test_region_basic_properties() -> None:
@@ -47,7 +48,7 @@ def test_region_basic_properties() -> None:
 )
 def test_region_rejects_bad_polygons(pts: list, words: str) -> None:
     with pytest.raises(ConfigError) as exc:
-        Region.from_points(pts, path="robot.coverage.region")
+        parse_region(pts, path="robot.coverage.region")
     assert str(exc.value).startswith("robot.coverage.region")
     assert words in str(exc.value)
 
@@ -55,11 +56,11 @@ def test_region_rejects_bad_polygons(pts: list, words: str) -> None:
 def test_region_rejects_pentagram_and_bad_numbers() -> None:
     star = [[math.cos(t), math.sin(t)] for t in np.arange(5) * 4 * math.pi / 5]
     with pytest.raises(ConfigError, match="convex"):
-        Region.from_points(star)
+        parse_region(star)
     with pytest.raises(ConfigError, match=r"^coverage\.region\[1\]"):
-        Region.from_points([[0, 0], [1, "a"], [0, 1]])
+        parse_region([[0, 0], [1, "a"], [0, 1]])
     with pytest.raises(ConfigError, match=r"^coverage\.region\[2\]"):
-        Region.from_points([[0, 0], [1, 0], [0, float("nan")]])
+        parse_region([[0, 0], [1, 0], [0, float("nan")]])
 
 
 def test_closest_point() -> None:
@@ -202,4 +203,4 @@ def test_non_finite_peer_is_ignored() -> None:
 
 def test_closed_ring_gets_a_hint() -> None:
     with pytest.raises(ConfigError, match="do not repeat the first point"):
-        Region.from_points([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]])
+        parse_region([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]])

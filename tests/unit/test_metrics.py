@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from adacov.runtime.coverage.basis import GaussianBasis
-from adacov.runtime.coverage.geometry import Region
 from adacov.runtime.coverage.metrics import (
     centroids,
     consensus_error,
@@ -15,8 +14,9 @@ from adacov.runtime.coverage.metrics import (
     prediction_error,
     rho_bar,
 )
+from adacov.runtime.coverage_config import parse_region
 
-SQUARE = Region.from_points([[0, 0], [1, 0], [1, 1], [0, 1]])
+SQUARE = parse_region([[0, 0], [1, 0], [1, 1], [0, 1]])
 FLAT = GaussianBasis([[0.5, 0.5]], 1e14)  # phi = a to ~1e-15: a uniform density
 PAPER_BASIS = GaussianBasis.grid(SQUARE, 8, 8, 0.05)
 

@@ -1,4 +1,4 @@
-"""CoverageParams.from_config: defaults, key-path errors, consensus warning, fingerprint."""
+"""parse_coverage: defaults, key-path errors, consensus warning, fingerprint."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import yaml
 
 from adacov.runtime.config import ConfigError
 from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.coverage_config import parse_coverage
 
 BRIEF_YAML = """
 coverage:
@@ -28,7 +29,7 @@ coverage:
 def load(cfg: dict, **kw: object) -> CoverageParams:
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no warning unless a test asks for one
-        return CoverageParams.from_config(cfg, **kw)  # type: ignore[arg-type]
+        return parse_coverage(cfg, **kw)  # type: ignore[arg-type]
 
 
 def brief() -> dict:
@@ -160,12 +161,12 @@ def test_bad_config_names_the_key(edit, path: str, words: str) -> None:
 
 def test_consensus_gain_warning_at_load() -> None:
     with pytest.warns(RuntimeWarning, match=r"coverage\.estimator\.zeta"):
-        CoverageParams.from_config(brief(), n_robots=20)  # lambda_max bound 2*19: 3.8 >= 2
+        parse_coverage(brief(), n_robots=20)  # lambda_max bound 2*19: 3.8 >= 2
     load(brief(), n_robots=6)  # 2 * 5 * 0.1 = 1.0: quiet
     cfg = brief()
     cfg["estimator"]["zeta"] = 2.0
     with pytest.warns(RuntimeWarning, match="consensus"):
-        CoverageParams.from_config(cfg)  # default degree 8: 2 * 2 * 0.1 * 8 = 3.2
+        parse_coverage(cfg)  # default degree 8: 2 * 2 * 0.1 * 8 = 3.2
 
 
 def test_fingerprint() -> None:

@@ -10,7 +10,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.coverage_config import parse_coverage
 from adacov.runtime.messages import StateMsg, encode_state, state_key
 from adacov.tools.cli import main
 from adacov.tools.plots.recorded import estimate_figure, fig4_figure, lowpass
@@ -59,7 +59,7 @@ def synthetic_states(m: int, seconds: float = 12.0) -> list[tuple[float, StateMs
 
 
 def record_run(path: Path, with_config: bool = True) -> None:
-    params = CoverageParams.from_config(COVERAGE)
+    params = parse_coverage(COVERAGE)
     meta = {"fleet": FLEET}
     if with_config:
         meta |= {"coverage": json.dumps(COVERAGE), "truth": json.dumps(TRUTH)}
@@ -97,7 +97,7 @@ def test_a_recording_without_coverage_config_needs_one(tmp_path: Path, capsys) -
 
 
 def test_plot_a_trace_folder(tmp_path: Path) -> None:
-    params = CoverageParams.from_config(COVERAGE)
+    params = parse_coverage(COVERAGE)
     trace = RunTrace.from_states(
         synthetic_states(params.basis.m, 6.0),
         region=params.region.vertices,
@@ -115,7 +115,7 @@ def test_plot_a_trace_folder(tmp_path: Path) -> None:
 
 
 def test_figure_panels() -> None:
-    params = CoverageParams.from_config(COVERAGE)
+    params = parse_coverage(COVERAGE)
     kw = dict(region=params.region.vertices, means=params.basis.means, sigma2=params.basis.sigma2)
     states = synthetic_states(params.basis.m, 6.0)
     with_truth = RunTrace.from_states(
@@ -156,7 +156,7 @@ def test_lowpass_on_short_series_does_not_fail(n: int) -> None:
 
 
 def test_samples_before_the_whole_fleet_reported_are_trimmed() -> None:
-    params = CoverageParams.from_config(COVERAGE)
+    params = parse_coverage(COVERAGE)
     kw = dict(region=params.region.vertices, means=params.basis.means, sigma2=params.basis.sigma2)
     states = synthetic_states(params.basis.m, 3.0)
     late = [(t + 0.25, m) if m.robot == "r4" else (t, m) for t, m in states]  # r4 heard later
@@ -173,7 +173,7 @@ def test_truth_switches_move_onto_the_recording_clock() -> None:
     from adacov.runtime.truth import TrueDensity
     from adacov.tools.plots.command import shifted_switches
 
-    params = CoverageParams.from_config(COVERAGE)
+    params = parse_coverage(COVERAGE)
     truth = TrueDensity.from_config(TRUTH, params.basis)  # switches at 0 and 6 s after the epoch
     times, values = shifted_switches(truth, -2.0)  # recording began 2 s after the epoch
     assert times == [0.0, 4.0]

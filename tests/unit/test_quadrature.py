@@ -14,15 +14,16 @@ from scipy import integrate
 from shapely.geometry import MultiPoint, Polygon
 
 from adacov.runtime.coverage.basis import GaussianBasis
-from adacov.runtime.coverage.geometry import Region, voronoi_cell, voronoi_partition
+from adacov.runtime.coverage.geometry import voronoi_cell, voronoi_partition
 from adacov.runtime.coverage.quadrature import (
     DEFAULT_ORDER,
     integrate_cell,
     polar_moment,
     polygon_integral,
 )
+from adacov.runtime.coverage_config import parse_region
 
-SQUARE = Region.from_points([[0, 0], [1, 0], [1, 1], [0, 1]])
+SQUARE = parse_region([[0, 0], [1, 0], [1, 1], [0, 1]])
 PAPER_BASIS = GaussianBasis.grid(SQUARE, 8, 8, 0.05)
 
 

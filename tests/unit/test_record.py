@@ -12,7 +12,9 @@ from typing import Any
 
 import pytest
 from mcap.reader import make_reader
+from shapely.geometry import Polygon
 
+from adacov.runtime.coverage_config import parse_region
 from adacov.runtime.messages import StateMsg, encode_state, state_key
 from adacov.runtime.schema import STATE_SCHEMA
 from adacov.tools.record.mcap_io import (
@@ -258,16 +260,10 @@ def test_encoded_states_conform_to_the_registered_schema() -> None:
         assert not conforms({**good, field: bad}, STATE_SCHEMA), field
 
 
-def _shoelace(points: tuple[tuple[float, float], ...]) -> float:
-    xs, ys = zip(*points, strict=True)
-    return 0.5 * sum(xs[i] * ys[i + 1] - xs[i + 1] * ys[i] for i in range(len(xs) - 1))
-
-
 def test_foxglove_scene_has_region_cells_robots_and_centroids() -> None:
-    from adacov.runtime.coverage.geometry import Region
     from adacov.tools.record.foxglove import LOST, scene_entities
 
-    region = Region.from_points([[0, 0], [4, 0], [4, 3], [0, 3]])
+    region = parse_region([[0, 0], [4, 0], [4, 3], [0, 3]])
     states = {
         "r1": replace(make_state("r1", 1), pose=(1.0, 1.0, 0.5), centroid=(1.2, 1.1)),
         "r2": replace(make_state("r2", 1), pose=(3.0, 2.0, -1.0), mode="estop"),
@@ -284,9 +280,9 @@ def test_foxglove_scene_has_region_cells_robots_and_centroids() -> None:
         "robot/r2",
         "robot/r3",
     ]
-    assert _shoelace(ents["cell/r1"].points) + _shoelace(ents["cell/r2"].points) == pytest.approx(
-        12.0
-    )  # the live robots' cells tile the region; the lost one has none
+    cells = [Polygon(ents[f"cell/{r}"].points) for r in ("r1", "r2")]
+    assert sum(c.area for c in cells) == pytest.approx(12.0)  # the live robots' cells tile the
+    # region (shapely as the oracle); the lost one has none
     assert ents["cell/r1"].points[0] == ents["cell/r1"].points[-1]  # closed outline
     assert ents["robot/r1"].pose == (1.0, 1.0, 0.5) and ents["centroid/r1"].pose[:2] == (1.2, 1.1)
     assert ents["robot/r2"].color[0] > 0.8 and "estop" in ents["robot/r2"].text
@@ -305,10 +301,9 @@ def test_heading_quaternion_turns_the_x_axis_to_the_heading(psi: float) -> None:
 
 def test_foxglove_scene_update_encodes_every_entity() -> None:
     pytest.importorskip("foxglove")
-    from adacov.runtime.coverage.geometry import Region
     from adacov.tools.record.foxglove import scene_entities, to_scene_update
 
-    region = Region.from_points([[0, 0], [4, 0], [4, 3], [0, 3]])
+    region = parse_region([[0, 0], [4, 0], [4, 3], [0, 3]])
     states = {r: replace(make_state(r, 1), pose=(1.0 + i, 2.0, 1.2)) for i, r in enumerate("ab")}
     ents = scene_entities(states, region)
     update = to_scene_update(ents, 1700000000.25)

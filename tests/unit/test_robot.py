@@ -11,6 +11,7 @@ import pytest
 from adacov.drivers.loopback import LoopbackBase, LoopbackLight
 from adacov.runtime.bus import LocalBus, LocalHub
 from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.coverage_config import parse_coverage
 from adacov.runtime.messages import StateValidator, state_key
 from adacov.runtime.robot import Robot, RobotFault
 
@@ -32,7 +33,7 @@ def params(**steering: float) -> CoverageParams:
         "steering": {"gamma": 3.0, **steering},
         "limits": {"v_m_s": 2.0, "omega_rad_s": 10.0},
     }
-    return CoverageParams.from_config(cfg)
+    return parse_coverage(cfg)
 
 
 def field(x: float, y: float, t: float) -> float:

@@ -13,13 +13,13 @@ from hypothesis import strategies as st
 from shapely.geometry import MultiPoint, Point, Polygon
 
 from adacov.runtime.coverage.estimator import EstimatorState
-from adacov.runtime.coverage.params import CoverageParams
 from adacov.runtime.coverage.quadrature import polygon_integral
-from adacov.runtime.coverage.tick import Peer, TickInput, coverage_tick
+from adacov.runtime.coverage.tick import CellCache, Peer, TickInput, coverage_tick
+from adacov.runtime.coverage_config import parse_coverage
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
-    P = CoverageParams.from_config(
+    P = parse_coverage(
         {
             "region": [[0, 0], [1, 0], [1, 1], [0, 1]],
             "basis": {"grid": [8, 8], "sigma2": 0.05},
@@ -44,7 +44,7 @@ def state_with(a: np.ndarray) -> EstimatorState:
 
 def tick(x: float, y: float, heading: float, a: np.ndarray, peers: dict, **kw: object):
     inp = TickInput(x, y, heading, kw.pop("phi", 1.0), peers, kw.pop("parked", False))  # type: ignore[arg-type]
-    return coverage_tick(P, state_with(a), inp)
+    return coverage_tick(P, state_with(a), inp, kw.pop("cache", None))  # type: ignore[arg-type]
 
 
 def test_no_peers_cell_is_the_region_and_centroid_is_the_centre() -> None:
@@ -190,27 +190,36 @@ def test_tick_against_independent_pieces(seed: int, n_peers: int) -> None:
 
 
 def test_geometry_cache_hit_is_the_computation() -> None:
-    from adacov.runtime.coverage import tick as tick_module
-
     rng = np.random.default_rng(4)
     a = rng.uniform(0.1, 4, M)
     peers = {f"p{i}": Peer(rng.uniform(0, 1, 2), a) for i in range(7)}
-    tick_module._cell_geometry.cache_clear()
-    first = tick(0.4, 0.6, 0.2, a, peers)
-    hits = tick_module._cell_geometry.cache_info().hits
+    cache = CellCache(P.region, P.basis)
+    uncached = tick(0.4, 0.6, 0.2, a, peers)
+    first = tick(0.4, 0.6, 0.2, a, peers, cache=cache)
+    assert (cache.hits, cache.misses) == (0, 1)
+    assert np.array_equal(first.cell, uncached.cell)
+    assert np.array_equal(first.state.a_hat, uncached.state.a_hat)
     # the same positions in new arrays (as a new message brings them): a hit, same result
     again = {n: Peer(np.array(p.position), p.a_hat) for n, p in peers.items()}
-    second = tick(0.4, 0.6, 0.2, a, again)
-    assert tick_module._cell_geometry.cache_info().hits == hits + 1
+    second = tick(0.4, 0.6, 0.2, a, again, cache=cache)
+    assert (cache.hits, cache.misses) == (1, 1)
     assert np.array_equal(first.cell, second.cell) and first.neighbours == second.neighbours
     assert np.array_equal(first.state.a_hat, second.state.a_hat)
     assert not second.cell.flags.writeable and not second.integrals.g.flags.writeable
     # a peer that moved by one ulp is a miss, and its cell is the shapely one
     moved = dict(again, p0=Peer(np.nextafter(again["p0"].position, 2.0), a))
-    third = tick(0.4, 0.6, 0.2, a, moved)
-    assert tick_module._cell_geometry.cache_info().misses >= 2
+    third = tick(0.4, 0.6, 0.2, a, moved, cache=cache)
+    assert (cache.hits, cache.misses) == (1, 2)
     pts = [(0.4, 0.6)] + [tuple(p.position) for p in moved.values()]
     ref = shapely.voronoi_polygons(MultiPoint(pts), extend_to=Polygon(P.region.vertices))
     mine = next(g for g in ref.geoms if g.contains(Point(0.4, 0.6)))
     mine = mine.intersection(Polygon(P.region.vertices))
     assert Polygon(third.cell).symmetric_difference(mine).area < 1e-12
+
+
+def test_a_cache_belongs_to_one_region_and_basis() -> None:
+    other = parse_coverage(
+        {"region": [[0, 0], [2, 0], [2, 2], [0, 2]], "basis": {"grid": [8, 8], "sigma2": 0.05}}
+    )
+    with pytest.raises(ValueError, match="another region"):
+        tick(0.4, 0.6, 0.2, np.ones(M), {}, cache=CellCache(other.region, P.basis))

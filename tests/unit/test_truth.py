@@ -9,13 +9,13 @@ import pytest
 
 from adacov.runtime.config import ConfigError
 from adacov.runtime.coverage.basis import GaussianBasis
-from adacov.runtime.coverage.geometry import Region
+from adacov.runtime.coverage_config import parse_region
 from adacov.runtime.truth import TrueDensity, circle_radius
 
 
 @pytest.fixture
 def unit_basis() -> GaussianBasis:
-    return GaussianBasis.grid(Region.from_points([[0, 0], [1, 0], [1, 1], [0, 1]]), 8, 8, 0.05)
+    return GaussianBasis.grid(parse_region([[0, 0], [1, 0], [1, 1], [0, 1]]), 8, 8, 0.05)
 
 
 def test_radius_solves_the_ode() -> None:
@@ -64,7 +64,7 @@ def test_peaks(unit_basis: GaussianBasis) -> None:
 
 
 def test_light_sources_switch() -> None:
-    region = Region.from_points([[0, 0], [4.7, 0], [4.7, 6.6], [0, 6.6]])
+    region = parse_region([[0, 0], [4.7, 0], [4.7, 6.6], [0, 6.6]])
     basis = GaussianBasis.grid(region, 8, 8, 0.7)
     cfg = {
         "kind": "light_sources",

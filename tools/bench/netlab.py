@@ -183,9 +183,9 @@ class LabFleet:
 
     def params(self) -> Any:
         from adacov.runtime.config import load_yaml
-        from adacov.runtime.coverage.params import CoverageParams
+        from adacov.runtime.coverage_config import parse_coverage
 
-        return CoverageParams.from_config(load_yaml(self.config)["coverage"], path="coverage")
+        return parse_coverage(load_yaml(self.config)["coverage"], path="coverage")
 
     def stop(self) -> None:
         names = [n for n in self.procs.procs if n != "recorder"]

@@ -96,9 +96,9 @@ class OpsConfig:
         """CoverageParams from the config's ``coverage`` section, or None without one."""
         if self.coverage is None:
             return None
-        from adacov.runtime.coverage.params import CoverageParams
+        from adacov.runtime.coverage_config import parse_coverage
 
-        return CoverageParams.from_config(self.coverage, path="coverage")
+        return parse_coverage(self.coverage, path="coverage")
 
 
 def _reachable(endpoint: str) -> str:

@@ -57,7 +57,7 @@ def _config_sections(args: argparse.Namespace, metadata: Mapping[str, str]) -> d
 
 def trace_from_mcap(path: Path, args: argparse.Namespace) -> Any:
     """Recording -> (receive time, StateMsg) list -> RunTrace, with H(t) filled in."""
-    from adacov.runtime.coverage.params import CoverageParams
+    from adacov.runtime.coverage_config import parse_coverage
     from adacov.runtime.truth import TrueDensity
     from adacov.tools.record.mcap_io import CONFIG_METADATA, read_mcap, recorded_states
     from adacov.tools.sim.trace import RunTrace
@@ -71,7 +71,7 @@ def trace_from_mcap(path: Path, args: argparse.Namespace) -> Any:
         raise RunError(
             f"{path}: the recording holds no coverage config (region, basis): pass --config YAML"
         )
-    params = CoverageParams.from_config(sections["coverage"], path="coverage")
+    params = parse_coverage(sections["coverage"], path="coverage")
     switch_times: list[float] = []
     true_a = None
     if sections["truth"]:

@@ -113,7 +113,7 @@ def load_scenario(
     name: str, *, robots: int | None = None, duration_s: float | None = None
 ) -> Scenario:
     """Parse and validate a scenario file; ConfigError names the key."""
-    from adacov.runtime.coverage.params import CoverageParams
+    from adacov.runtime.coverage_config import parse_coverage
     from adacov.runtime.truth import TrueDensity
 
     path = scenario_path(name)
@@ -122,7 +122,7 @@ def load_scenario(
     for key in TOP_KEYS:
         if key not in data:
             raise ConfigError(key, "missing")
-    params = CoverageParams.from_config(section(data, "coverage", "", required=True), "coverage")
+    params = parse_coverage(section(data, "coverage", "", required=True), "coverage")
     truth = TrueDensity.from_config(section(data, "truth", "", required=True), params.basis)
     robot_spec = _robots(section(data, "robots", "", required=True), robots, "robots")
     sensor = section(data, "sensor", "")
