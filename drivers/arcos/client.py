@@ -39,6 +39,9 @@ _PULSE_BYTES = encode_command(Cmd.PULSE)
 class ArcosBase(BaseDriver):
     """P3-AT base over ARCOS (docs/arcos.md). ``port`` is a pyserial URL.
 
+    ``open`` returns once the first SIP is in (odometry is there for the first tick), or raises
+    DriverTimeout after ``connect_timeout_s``.
+
     Keep-alive and dead-man: ``drive`` sends VEL and RVEL on every call. The reader thread sends
     PULSE whenever nothing went out for 200 ms, so ARCOS's watchdog never fires on an idle but
     healthy client; but a non-zero command not refreshed within ``command_timeout_s`` is replaced
@@ -100,6 +103,7 @@ class ArcosBase(BaseDriver):
         self._stop_event = threading.Event()
         self._thread: threading.Thread | None = None
         self._odom: WrapSafeOdometry | None = None
+        self._first_sip = threading.Event()
         self._tx_lock = threading.Lock()  # makes the dead-man check and drive() mutually exclusive
         self._link_error: str | None = None
         self._last_tx = 0.0  # time.monotonic of the last write
@@ -118,6 +122,10 @@ class ArcosBase(BaseDriver):
         self._is_open = True
         self._thread = threading.Thread(target=self._run, name=f"arcos:{self.port}", daemon=True)
         self._thread.start()
+        # usable means odometry: a first tick must not find "no SIP yet" (a start-up race)
+        if not self._first_sip.wait(self.connect_timeout_s):
+            self.close()
+            raise DriverTimeout(f"no SIP from {self.port!r} within {self.connect_timeout_s} s")
 
     def _connect(self) -> None:
         """Open the port and handshake; on failure leave nothing open and re-raise."""
@@ -303,6 +311,7 @@ class ArcosBase(BaseDriver):
             self.status.last_sip = sip
             self.status.sonar = sonar
             self.status.latest = odo
+        self._first_sip.set()
         self.stats["sips"] += 1
 
     def _on_config(self, packet: Packet) -> None:

@@ -10,6 +10,8 @@ trace and the plots. Ctrl-C stops every robot (SIGTERM to each daemon) and still
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import signal
 import threading
 import time
@@ -30,6 +32,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=None, help="default runs/demo-<timestamp>")
     parser.add_argument("--no-tui", action="store_true", help="print a line every 5 s instead")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument(
+        "--base",
+        choices=("loopback", "emulator"),
+        default="loopback",
+        help="loopback drivers, or each daemon on its own adacov arcos-emulator over TCP with "
+        "the field light (the ARCOS path; safety layer on)",
+    )
+    parser.add_argument(
+        "--no-safety", action="store_true", help="with --base emulator: safety layer off"
+    )
     parser.add_argument(
         "--insecure",
         action="store_true",
@@ -82,6 +94,15 @@ def _run(args: argparse.Namespace, out: Path, switch_at: float, procs: Any, stop
         omega_max_rad_s=DEMO_OMEGA_MAX_RAD_S,
         security={"dir": "certs"} if secure else None,
     )
+    if args.base == "emulator":
+        from adacov.tools.demo import emulated
+
+        emu_ports = df.free_ports(args.robots)
+        if not emulated.start_emulators(procs, cfg, emu_ports, out, stop):
+            print(f"the ARCOS emulators did not start: see {out / 'logs'}")
+            return 3
+        safety = {"enabled": False} if args.no_safety else None
+        cfg = emulated.over_emulators(cfg, emu_ports, safety)
     config = df.write_config(out / "fleet.yaml", cfg)
     daemon_cfg = load_daemon_config(config, ids[0])  # validates the generated file once
     procs.start("router", df.adacov_cmd("router", "--listen", router, "--config", str(config)))
@@ -112,18 +133,28 @@ def _run(args: argparse.Namespace, out: Path, switch_at: float, procs: Any, stop
     summary = write_results(
         out, daemon_cfg, states, t_epoch, wall_s, rejected, nan, plots=not args.no_plots
     )
+    if summary is not None:
+        summary["base"] = args.base
+        summary["safety"] = fleet_counts(states, "safety")
+        summary["safety_layer"] = daemon_cfg.safety is not None
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print_summary(out, summary, codes)
     return 0
 
 
 def fleet_rejected(states: list[tuple[float, float, Any]]) -> dict[str, int]:
     """Sum over robots of the rejected-message counts in each one's last state."""
+    return fleet_counts(states, "rejected")
+
+
+def fleet_counts(states: list[tuple[float, float, Any]], name: str) -> dict[str, int]:
+    """Sum over robots of a counter field (``rejected``, ``safety``) of each one's last state."""
     last: dict[str, Any] = {}
     for _, _, msg in states:
         last[msg.robot] = msg
     total: dict[str, int] = {}
     for msg in last.values():
-        for reason, count in msg.rejected.items():
+        for reason, count in getattr(msg, name).items():
             total[reason] = total.get(reason, 0) + count
     return total
 
@@ -139,7 +170,8 @@ def print_summary(out: Path, summary: dict[str, Any] | None, codes: dict[str, in
         f"{summary['robots']} robots, {summary['duration_s']:.1f} s: rho_bar "
         f"{summary['rho_bar_final']:.3f} m, H/H_lloyd {ratio:.3f}, c_a {summary['c_a_final']:.2e}, "
         f"prediction error {summary['prediction_error_final']:.2e}, settled after each switch in "
-        f"{settle or 'n/a'}"
+        f"{settle or 'n/a'}, closest two robots {summary.get('min_separation_m', math.nan):.2f} m"
+        + (f", safety {summary['safety']}" if summary.get("safety") else "")
     )
     print(f"wrote {out}/summary.json, trace.npz, *.png, logs/")
 

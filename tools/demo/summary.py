@@ -75,7 +75,21 @@ def summarize(
     summary["realtime_factor"] = summary["duration_s"] / wall_s if wall_s > 0 else math.nan
     summary["nan_count"] = nan
     summary["robot_ids"] = trace.robot_ids
+    summary["min_separation_m"] = min_separation(trace.positions)
     return summary
+
+
+def min_separation(positions: Any) -> float:
+    """The smallest centre distance between any two robots over the run (NaN: fewer than 2)."""
+    import numpy as np
+
+    pos = np.asarray(positions, dtype=float)  # (T, n, 2)
+    if pos.ndim != 3 or pos.shape[1] < 2:
+        return math.nan
+    gaps = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
+    i, j = np.triu_indices(pos.shape[1], k=1)
+    pairs = gaps[:, i, j]
+    return float(np.nanmin(pairs)) if np.isfinite(pairs).any() else math.nan
 
 
 def write_results(
