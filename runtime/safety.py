@@ -17,6 +17,8 @@ from shapely import Point, Polygon
 
 #: the bumper bits of ARCOS STALL_BUMPERS (docs/arcos.md §10): front 9-15, rear 1-7
 FRONT_BUMPERS, REAR_BUMPERS = 0xFE00, 0x00FE
+#: interventions of one contact with something, counted once per contact
+EPISODE_KINDS = frozenset(("stall", "bumper", "backoff"))
 #: P3-AT sonar axes (deg, docs/arcos.md §9), transducers 0-15
 SONAR_AXES_DEG = (90, 50, 30, 10, -10, -30, -50, -90, -90, -130, -150, -170, 170, 150, 130, 90)
 
@@ -102,12 +104,18 @@ class SafetyLayer:
         self._last_v = 0.0
         # back-off in progress: (start x, start y, direction, start time)
         self._backoff: tuple[float, float, int, float] | None = None
+        # the kinds already counted in this contact: it ends when the robot is free again (the
+        # back-off done or given up; without one, the first tick without a flag)
+        self._episode: set[str] = set()
 
     def apply(self, v: float, omega: float, s: Surroundings, now: float) -> Verdict:
         verdict = self._judge(v, omega, s, now)
-        if verdict.intervention is not None and verdict.intervention != self._last:
-            self.counts[verdict.intervention] += 1
-        self._last = verdict.intervention
+        kind = verdict.intervention
+        if kind is not None and kind != self._last and kind not in self._episode:
+            self.counts[kind] += 1
+            if kind in EPISODE_KINDS:  # one contact is one stall, however the flag flickers
+                self._episode.add(kind)
+        self._last = kind
         self._last_v = verdict.v_m_s if verdict.v_m_s else self._last_v
         return verdict
 
@@ -119,20 +127,21 @@ class SafetyLayer:
             backing = self._backing_off(s, now)
             if backing is not None:
                 return backing
+        self._episode.clear()
         if p.geofence and v and not self._inside(s, v):
             return Verdict(0.0, omega, "geofence")
         return self._scaled(v, omega, s)
 
     def _stopped(self, s: Surroundings, now: float) -> Verdict:
+        """STOP; arm the back-off once per contact (it is retried while the flag flickers, and
+        measured from where and when the contact began)."""
         kind = "bumper" if s.bumpers else "stall"
-        if self._backoff is None and self.params.backoff_m > 0:
+        if self._backoff is None and self.params.backoff_m > 0 and not self._episode:
             if s.bumpers & FRONT_BUMPERS or (not s.bumpers & REAR_BUMPERS and self._last_v > 0):
                 direction = -1
             else:
                 direction = 1
             self._backoff = (s.pose[0], s.pose[1], direction, now)
-        elif self._backoff is not None and self._last == "backoff":
-            self._backoff = None  # it hit something backing off too: stay stopped
         return Verdict(0.0, 0.0, kind)
 
     def _backing_off(self, s: Surroundings, now: float) -> Verdict | None:

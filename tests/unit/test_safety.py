@@ -100,3 +100,15 @@ def test_back_off_gives_up_after_its_timeout_and_off_switches_work() -> None:
     quiet = layer(stall=False, sonar=False, separation=False, geofence=False)
     s = at(5.5, 3.0, stall=True, sonar_m={3: 0.1}, peers=[(5.8, 3.0)])
     assert quiet.apply(0.3, 0.1, s, 0.0).intervention is None
+
+
+def test_a_flickering_stall_is_one_contact_and_the_back_off_is_retried() -> None:
+    """A firmware reports a stall only while the motors push: stop, try backing off, stall
+    again... one contact, one count, until the back-off gets its distance."""
+    safety = layer(backoff_m=0.1)
+    safety.apply(0.3, 0.0, at(2.0), 0.0)
+    for k in range(4):  # jammed: every back-off attempt stalls at once
+        assert safety.apply(0.3, 0.0, at(2.0, stall=True), 0.1 + 0.2 * k).v_m_s == 0.0
+        assert safety.apply(0.3, 0.0, at(2.0), 0.2 + 0.2 * k).intervention == "backoff"
+    assert safety.apply(0.3, 0.0, at(1.89), 1.0).intervention is None  # free, and 0.11 m back
+    assert safety.counts == {"stall": 1, "backoff": 1}
