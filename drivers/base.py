@@ -114,7 +114,8 @@ class BaseDriver(Driver):
 
     @abc.abstractmethod
     def read(self) -> Odometry:
-        """The newest odometry; raises DriverTimeout when it is stale."""
+        """The newest odometry, with the stamp of its arrival; the caller judges its age (the
+        daemon in one place, ``daemon.odom_max_age_s``). DriverTimeout when there is none yet."""
 
 
 class LightSensor(Driver):

@@ -15,7 +15,6 @@ from collections.abc import Callable
 from adacov.drivers.base import (
     BaseDriver,
     DriverError,
-    DriverTimeout,
     LightReading,
     LightSensor,
     Odometry,
@@ -83,7 +82,6 @@ class LoopbackBase(BaseDriver):
         drift_rad_m: float = 0.0,
         seed: int = 0,
         battery_v: float = 13.0,
-        stale_after_s: float = 0.5,
     ) -> None:
         if len(start_pose) != 3:
             raise ValueError("start_pose must be (x_m, y_m, heading_rad)")
@@ -93,7 +91,6 @@ class LoopbackBase(BaseDriver):
             ("accel_m_s2", accel_m_s2),
             ("decel_m_s2", decel_m_s2),
             ("alpha_rad_s2", alpha_rad_s2),
-            ("stale_after_s", stale_after_s),
         ):
             if not value > 0:
                 raise ValueError(f"{name} must be > 0, got {value}")
@@ -105,7 +102,6 @@ class LoopbackBase(BaseDriver):
         self.noise_v, self.noise_omega = float(noise_v), float(noise_omega)
         self.drift_rad_m = float(drift_rad_m)
         self.battery_v = float(battery_v)
-        self.stale_after_s = float(stale_after_s)
         self._rng = random.Random(seed)
         x, y, psi = (float(c) for c in start_pose)
         self._true: tuple[float, float, float] = (x, y, psi)
@@ -138,7 +134,7 @@ class LoopbackBase(BaseDriver):
         return self._v_cmd, self._w_cmd
 
     def freeze(self, frozen: bool = True) -> None:
-        """Stop producing odometry (a silent link): ``read()`` goes stale after stale_after_s."""
+        """Stop producing odometry (a silent link): ``read()`` keeps returning the last stamp."""
         self.step()
         self.frozen = frozen
 
@@ -186,8 +182,6 @@ class LoopbackBase(BaseDriver):
             raise DriverError("loopback base is not open")
         self.step()
         stamp = self._stamp
-        if self.frozen and self.clock() - stamp > self.stale_after_s:
-            raise DriverTimeout(f"no odometry for {self.clock() - stamp:.2f} s")
         x, y, psi = self._odom
         return Odometry(
             stamp=stamp,

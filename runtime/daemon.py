@@ -3,7 +3,8 @@
 Start-up order: validate the whole config (exit 2 before any port is touched), open the drivers
 (exit 3), open zenoh (exit 3), then ``READY=1``. Safety rules of docs/safety.md (modes and the motor
 interlock: runtime/modes.py). Exit codes: 0 clean stop (SIGTERM/SIGINT), 2 config error, 3
-hardware or network unavailable, 4 unrecoverable fault (ticks kept failing; systemd restarts us).
+hardware or network unavailable, 4 unrecoverable fault (ticks kept failing, or the base's link
+stayed down; systemd restarts us).
 
 On SIGTERM/SIGINT the base is stopped first, a last state (mode ``stopped``) is published, then
 the liveliness token and the session go. Commands act within 200 ms: the loop applies them at its
@@ -24,21 +25,32 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from adacov.drivers.base import BaseDriver, Driver, LightSensor
+    from adacov.runtime.commands import CommandMsg
     from adacov.runtime.daemon_config import DaemonConfig
+    from adacov.runtime.daemon_loop import ControlLoop
+    from adacov.runtime.modes import MotorGuard
+    from adacov.runtime.robot import Robot
+    from adacov.runtime.supervisor import Supervisor
+    from adacov.runtime.zenoh_bus import ZenohBus
 
 EXIT_OK, EXIT_CONFIG, EXIT_HARDWARE, EXIT_FAULT = 0, 2, 3, 4
 EPILOG = """\
 exit codes:
   0  clean stop (SIGTERM or SIGINT; the base was stopped first)
   2  config error (printed as 'config error: <key path>: ...'; no port was opened)
-  3  hardware or network unavailable (a driver or the zenoh session failed to open, or a
-     certificate of bus.security is missing, expired or not signed by the fleet's CA)
-  4  unrecoverable fault (ticks kept failing for daemon.fault_exit_s; systemd restarts it)
+  3  hardware or network unavailable (a driver or the zenoh session failed to open, the
+     base sent no odometry within daemon.first_odom_timeout_s, or a certificate of
+     bus.security is missing, expired or not signed by the fleet's CA)
+  4  unrecoverable fault (ticks kept failing for daemon.fault_exit_s, or the base's link was
+     down for daemon.link_exit_s; systemd restarts it)
 """
 log = logging.getLogger("adacov.daemon")
+FIRST_ODOM_POLL_S = 0.02  # how often the start-up wait asks the base (a SIP period is 0.1 s)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -100,26 +112,25 @@ class Daemon:
     """Owns drivers, bus and robot for one process lifetime; ``main()`` returns the exit code."""
 
     def __init__(self, cfg: DaemonConfig, *, epoch_unix: float | None = None) -> None:
-        from adacov.runtime.modes import ModeMachine
+        from adacov.runtime.commands import CommandValidator
         from adacov.runtime.notify import Notifier
 
         self.cfg = cfg
-        self.clock = time.monotonic
-        self.wall_clock = time.time  # only to place the loop's phase (daemon.phase_ms)
+        self.clock: Callable[[], float] = time.monotonic
+        self.wall_clock: Callable[[], float] = time.time  # only to place the loop's phase
         self.epoch = monotonic_epoch(epoch_unix)
-        self.modes = ModeMachine(autostart=cfg.options.autostart)
         self.notifier = Notifier.from_env()
         self.stop_requested = threading.Event()
-        self.sleep = self.stop_requested.wait  # the loop's sleep: a stop request wakes it
+        self.sleep: Callable[[float], object] = self.stop_requested.wait  # a stop wakes it
         self.estop_now = threading.Event()
-        self.commands: deque[Any] = deque(maxlen=64)
-        self.guard: Any = None
-        self.robot: Any = None
+        self.commands: deque[CommandMsg] = deque(maxlen=64)
+        self.cmd_validator = CommandValidator(cfg.fleet)
+        self.guard: MotorGuard | None = None
+        self.supervisor: Supervisor | None = None
+        self.robot: Robot | None = None
+        self.loop: ControlLoop | None = None
         self.exit_code = EXIT_OK
-        self._failing_since: float | None = None
         self.stop_time: float | None = None  # when SIGTERM/SIGINT arrived
-        self.holding = False  # running, but every peer seen so far is gone (partition)
-        self.peer_count = 0  # fresh peers at the last tick
         self._foreign_seen: set[str] = set()
 
     # -- start-up ---------------------------------------------------------------------------
@@ -138,26 +149,45 @@ class Daemon:
             log.exception("unexpected error: exiting %d", EXIT_FAULT)
             return EXIT_FAULT
 
+    def supervise(self, base: BaseDriver) -> tuple[MotorGuard, Supervisor]:
+        """The motor interlock around ``base`` and the Supervisor deciding over it."""
+        from adacov.runtime.modes import MotorGuard
+        from adacov.runtime.shortfall import ShortfallMonitor
+        from adacov.runtime.supervisor import Supervisor
+
+        o = self.cfg.options
+        shortfall = ShortfallMonitor(
+            ratio=o.shortfall_ratio,
+            floor_ratio=o.shortfall_floor_ratio,
+            after_s=o.shortfall_after_s,
+        )
+        self.guard = MotorGuard(base, shortfall=shortfall)
+        self.supervisor = Supervisor(self.guard, o)
+        return self.guard, self.supervisor
+
     def _main(self) -> int:
         from adacov.drivers.base import DriverError
-        from adacov.runtime.modes import MotorGuard
 
         self._install_signals()
         if not self._certificates_ok():
             return EXIT_HARDWARE
         base, light = self.build_drivers()
-        self.guard = MotorGuard(base, odom_max_age_s=self.cfg.options.odom_max_age_s)
+        guard, _ = self.supervise(base)
         try:
-            self.guard.open()
+            guard.open()
             light.open()
+            self.wait_first_odometry(guard)
         except (DriverError, OSError) as exc:
             print(f"hardware unavailable: {type(exc).__name__}: {exc}", file=sys.stderr)
-            self._close_quietly(light, self.guard)
+            self._close_quietly(light, guard)
             return EXIT_HARDWARE
+        if self.stop_requested.is_set():
+            self._close_quietly(light, guard)
+            return EXIT_OK
         try:
             return self._with_bus(light)
         finally:
-            self._close_quietly(light, self.guard)
+            self._close_quietly(light, guard)
 
     def _certificates_ok(self) -> bool:
         """Check the TLS files before any port opens: a bad one is named, not a silent fleet."""
@@ -177,7 +207,31 @@ class Daemon:
         log.info("%s: mutual TLS as %s (%s), expires %s", who.cn, who.cn, who.role, who.not_after)
         return True
 
-    def _with_bus(self, light: Any) -> int:
+    def base_name(self) -> str:
+        """The base as an operator knows it: its port when it has one."""
+        port = self.cfg.base_kwargs.get("port")
+        name = self.cfg.base_cls.__name__
+        return f"{name} on port {port}" if port else name
+
+    def wait_first_odometry(self, guard: MotorGuard) -> None:
+        """Poll until the base delivers odometry; DriverTimeout naming the port after
+        ``first_odom_timeout_s`` (the first tick must not run before the first SIP)."""
+        from adacov.drivers.base import DriverTimeout
+
+        limit = self.cfg.options.first_odom_timeout_s
+        deadline = self.clock() + limit
+        while not self.stop_requested.is_set():
+            try:
+                guard.read()
+                return
+            except DriverTimeout as exc:
+                if self.clock() >= deadline:
+                    raise DriverTimeout(
+                        f"no odometry from {self.base_name()} within {limit:g} s ({exc})"
+                    ) from exc
+            self.sleep(FIRST_ODOM_POLL_S)
+
+    def _with_bus(self, light: LightSensor) -> int:
         from adacov.runtime.zenoh_bus import ZenohBus
 
         bus = ZenohBus(self.cfg.bus)
@@ -191,14 +245,13 @@ class Daemon:
         finally:
             bus.close()
 
-    def _with_robot(self, bus: Any, light: Any) -> int:
+    def _with_robot(self, bus: ZenohBus, light: LightSensor) -> int:
         from adacov.runtime.assembly import build_safety
-        from adacov.runtime.commands import CommandValidator
-        from adacov.runtime.daemon_loop import run_loop
         from adacov.runtime.messages import cmd_expr
         from adacov.runtime.robot import Robot
 
         cfg = self.cfg
+        assert self.guard is not None
         self.robot = Robot(
             robot_id=cfg.robot_id,
             fleet=cfg.fleet,
@@ -209,12 +262,11 @@ class Daemon:
             clock=self.clock,
             lux_per_unit=cfg.lux_per_unit,
             stale_after_s=cfg.options.stale_after_s,
-            reading_max_age_s=cfg.options.odom_max_age_s,  # the same limit as the motor guard's
+            reading_max_age_s=cfg.options.odom_max_age_s,  # the one place odometry age is judged
             odom_origin=cfg.odom_origin,
             deferred=True,  # the loop drains its peers: no zenoh thread takes the GIL per state
             safety=build_safety(cfg),
         )
-        self.cmd_validator = CommandValidator(cfg.fleet)
         self.robot.open()
         bus.subscribe(cmd_expr(cfg.fleet), self._on_command)
         safety = threading.Thread(target=self._safety_worker, name="estop", daemon=True)
@@ -223,17 +275,37 @@ class Daemon:
             # start-up objects (numpy, zenoh, config) need no more collecting: keep them out of
             # the cyclic GC's generations so a full collection in the loop stays short
             gc.freeze()
-            self.notifier.ready(self.status_text())
-            log.info("%s ready: mode %s, fleet %s", cfg.robot_id, self.modes.mode, cfg.fleet)
-            return run_loop(self)
+            loop = self.control_loop(self.robot)
+            self.notifier.ready(loop.status_text())
+            log.info("%s ready: %s, fleet %s", cfg.robot_id, loop.status_text(), cfg.fleet)
+            phase = cfg.options.phase_ms
+            self.exit_code = loop.run(None if phase is None else phase / 1000.0)
+            return self.exit_code
         finally:
             self._shutdown()
+
+    def control_loop(self, robot: Robot) -> ControlLoop:
+        """The loop over ``robot`` with this daemon's supervisor, clock and commands."""
+        from adacov.runtime.daemon_loop import ControlLoop
+        from adacov.runtime.loop import Scheduler
+
+        assert self.supervisor is not None
+        sched = Scheduler(
+            self.cfg.params.dt, clock=self.clock, sleep=self.sleep, wall_clock=self.wall_clock
+        )
+        self.loop = ControlLoop(
+            robot=robot, supervisor=self.supervisor, scheduler=sched, notifier=self.notifier,
+            commands=self.commands, stop_requested=self.stop_requested,
+            overrun_limit_s=self.cfg.options.overrun_limit_s, on_foreign=self.report_foreign,
+        )  # fmt: skip
+        return self.loop
 
     def _shutdown(self) -> None:
         """Stop the base first, then withdraw from the fleet; never raises."""
         self.notifier.stopping("stopping")
         self.stop_requested.set()
         self.estop_now.set()  # lets the safety thread return
+        assert self.guard is not None and self.robot is not None
         try:
             self.guard.inhibit()
             log.info("%s: base stopped (interlock latched)", self.cfg.robot_id)
@@ -282,7 +354,7 @@ class Daemon:
         while True:
             self.estop_now.wait()
             self.estop_now.clear()
-            if self.stop_requested.is_set():
+            if self.stop_requested.is_set() or self.guard is None:
                 return
             try:
                 self.guard.stop()
@@ -291,19 +363,16 @@ class Daemon:
 
     # -- helpers -----------------------------------------------------------------------------
 
-    def status_text(self) -> str:
-        text = f"{self.modes.mode}, {self.peer_count} peers"
-        if self.holding and self.modes.drives:
-            text += ", holding (every peer lost)"
-        foreign = len(self.robot.validator.foreign) if self.robot is not None else 0
-        if foreign:
-            text += f", {foreign} ignored (foreign config fingerprint)"
-        if self.modes.fault_reason:
-            text += f" ({self.modes.fault_reason})"
-        return text
+    def report_foreign(self) -> None:
+        """Log, once per robot, peers whose coverage config fingerprint differs from ours."""
+        assert self.robot is not None
+        for robot, fp in self.robot.validator.foreign.items():
+            if robot not in self._foreign_seen:
+                self._foreign_seen.add(robot)
+                log.warning("ignoring %s: config fingerprint %s is not ours", robot, fp)
 
     @staticmethod
-    def _close_quietly(*drivers: Any) -> None:
+    def _close_quietly(*drivers: Driver) -> None:
         for d in drivers:
             try:
                 d.close()

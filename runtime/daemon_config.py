@@ -28,6 +28,7 @@ from adacov.runtime.config import (
     section,
     string,
 )
+from adacov.runtime.config import integer as config_integer
 from adacov.runtime.coverage.params import CoverageParams
 from adacov.runtime.coverage_config import parse_coverage
 from adacov.runtime.messages import valid_id
@@ -40,6 +41,7 @@ TOP_KEYS = (
     "fleet", "robot", "coverage", "truth", "base", "light", "bus", "daemon", "safety", "robots",
 )  # fmt: skip
 ROBOT_KEYS = ("id", "odom_origin", "lux_per_unit", "radius_m")
+MAX_QUORUM = 1000  # far above any fleet this runtime is meant for
 DAEMON_KEYS = (
     "autostart",
     "stale_after_s",
@@ -48,6 +50,14 @@ DAEMON_KEYS = (
     "peer_loss_hold",
     "fault_exit_s",
     "phase_ms",
+    "first_odom_timeout_s",
+    "resume_after_s",
+    "hold_limit_s",
+    "link_exit_s",
+    "quorum",
+    "shortfall_ratio",
+    "shortfall_floor_ratio",
+    "shortfall_after_s",
 )
 
 
@@ -70,13 +80,23 @@ class DaemonOptions:
 
     autostart: bool = False  # drive without waiting for the operator's ``start``
     stale_after_s: float = 1.0  # a peer whose last state is older is not used
-    odom_max_age_s: float = 0.5  # older odometry is a fault: motors stop
-    overrun_limit_s: float = 0.5  # a tick starting this much later than due is a fault
+    odom_max_age_s: float = 0.5  # older odometry holds the motors (judged only in Robot)
+    overrun_limit_s: float = 0.5  # a tick starting this much later than due holds
     peer_loss_hold: bool = True  # hold position when every peer seen so far is gone
     fault_exit_s: float = 5.0  # ticks failing this long: exit 4 so systemd restarts us
     # where in the control period this robot ticks, on the wall clock (None: when it started);
     # a fleet file gives robot k of n the slot k * period / n unless the file sets it
     phase_ms: float | None = None
+    # supervision (docs/safety.md "Holds and faults")
+    first_odom_timeout_s: float = 10.0  # no odometry this long after open: exit 3
+    resume_after_s: float = 1.0  # a transient hold ends after this long of fresh data
+    hold_limit_s: float = 10.0  # a transient hold lasting this long latches a fault
+    link_exit_s: float = 30.0  # the base's link down this long: exit 4
+    quorum: int = 0  # distinct peers seen before the first motion (fleet file: 1 by default)
+    # commanded vs achieved velocity (runtime/shortfall.py)
+    shortfall_ratio: float = 0.8  # achieved below this fraction of the command is short
+    shortfall_floor_ratio: float = 0.25  # ... but below this it is a stall, not a limit
+    shortfall_after_s: float = 2.0  # short this long: the steering adopts the achieved limit
 
     @classmethod
     def from_config(
@@ -86,6 +106,7 @@ class DaemonOptions:
         *,
         period_ms: float = 100.0,
         default_phase_ms: float | None = None,
+        default_quorum: int = 0,
     ) -> DaemonOptions:
         check_keys(mapping, DAEMON_KEYS, path)
         phase = mapping.get("phase_ms", default_phase_ms)
@@ -107,7 +128,37 @@ class DaemonOptions:
             overrun_limit_s=_seconds(mapping, "overrun_limit_s", path, 0.5),
             peer_loss_hold=boolean(mapping, "peer_loss_hold", path, True),
             fault_exit_s=_seconds(mapping, "fault_exit_s", path, 5.0, hi=MAX_FAULT_EXIT_S),
+            **_supervision(mapping, path, default_quorum),
         )
+
+
+def _supervision(mapping: Mapping[str, Any], path: str, default_quorum: int) -> dict[str, Any]:
+    """The hold, exit, quorum and shortfall settings, each range-checked."""
+
+    def seconds(key: str, default: float, hi: float) -> float:
+        return number(mapping, key, path, default, lo=0.0, strict_lo=True, hi=hi)
+
+    def ratio(key: str, default: float) -> float:
+        return number(mapping, key, path, default, lo=0.0, strict_lo=True, hi=1.0)
+
+    out: dict[str, Any] = {
+        "first_odom_timeout_s": seconds("first_odom_timeout_s", 10.0, 600.0),
+        "resume_after_s": seconds("resume_after_s", 1.0, 60.0),
+        "hold_limit_s": seconds("hold_limit_s", 10.0, 3600.0),
+        "link_exit_s": seconds("link_exit_s", 30.0, 3600.0),
+        "quorum": config_integer(mapping, "quorum", path, default_quorum, lo=0),
+        "shortfall_ratio": ratio("shortfall_ratio", 0.8),
+        "shortfall_floor_ratio": ratio("shortfall_floor_ratio", 0.25),
+        "shortfall_after_s": seconds("shortfall_after_s", 2.0, 600.0),
+    }
+    if out["quorum"] > MAX_QUORUM:
+        raise ConfigError(join(path, "quorum"), f"must be <= {MAX_QUORUM}, got {out['quorum']}")
+    if out["shortfall_floor_ratio"] >= out["shortfall_ratio"]:
+        raise ConfigError(
+            join(path, "shortfall_floor_ratio"),
+            f"must be below shortfall_ratio ({out['shortfall_ratio']})",
+        )
+    return out
 
 
 @dataclass(frozen=True)
@@ -219,6 +270,7 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
         "daemon",
         period_ms=1000.0 * params.dt,
         default_phase_ms=fleet_slot_ms(raw, robot, 1000.0 * params.dt),
+        default_quorum=1 if fleet_peers(raw, robot) else 0,
     )
     truth = _truth(data, light_cls, params)
     cfg = DaemonConfig(
@@ -262,7 +314,15 @@ def fleet_slot_ms(raw: Mapping[str, Any], robot: str | None, period_ms: float) -
     return list(robots).index(robot) * period_ms / len(robots)
 
 
-def _truth(data: Mapping[str, Any], light_cls: type, params: CoverageParams) -> dict | None:
+def fleet_peers(raw: Mapping[str, Any], robot: str | None) -> list[str]:
+    """The other robots a fleet file lists (a robot file lists none)."""
+    robots = raw.get("robots")
+    return [str(r) for r in robots if r != robot] if isinstance(robots, Mapping) else []
+
+
+def _truth(
+    data: Mapping[str, Any], light_cls: type, params: CoverageParams
+) -> dict[str, Any] | None:
     """``truth:`` is required by a simulated light sensor and meaningless for a real one."""
     needs = "field" in getattr(light_cls, "INJECTED", ())
     truth = section(data, "truth", "")

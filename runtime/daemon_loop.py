@@ -1,109 +1,128 @@
-"""The daemon's 10 Hz control loop: commands, faults, the peer-loss hold, one Robot tick.
+"""The daemon's 10 Hz control loop: timing, the order of one period, and what a failed tick means.
 
-Every path that is not "running, healthy, with peers (or never had any)" ticks with
-``drive=False``, which stops the base; faults and estops also latch the motor interlock.
+Per period: wait for the deadline (a late one is an ``overrun`` hold), apply queued operator
+commands, drain the peers' states, let the Supervisor decide, tick the Robot (driving or not),
+report to systemd. The decisions are the Supervisor's; the I/O is the Robot's.
 """
 
 from __future__ import annotations
 
 import logging
-from typing import Any
+import threading
+from collections import deque
+from collections.abc import Callable
 
+from adacov.drivers.base import DriverLinkLost
+from adacov.runtime.commands import CommandMsg
 from adacov.runtime.loop import Scheduler, Tick
+from adacov.runtime.notify import Notifier
+from adacov.runtime.robot import Robot, RobotFault
+from adacov.runtime.supervisor import TRANSIENT, Supervisor
 
 log = logging.getLogger("adacov.daemon")
-EXIT_FAULT = 4
+EXIT_OK, EXIT_FAULT = 0, 4
 
 
-def run_loop(d: Any) -> int:
-    """Run until a stop is requested (returns 0) or ticks fail for too long (returns 4)."""
-    sched = Scheduler(d.cfg.params.dt, clock=d.clock, sleep=d.sleep, wall_clock=d.wall_clock)
-    phase = d.cfg.options.phase_ms
-    sched.start(phase_s=None if phase is None else phase / 1000.0)
-    last: Tick | None = None
-    while not d.stop_requested.is_set():
-        tick = sched.wait()
-        if d.stop_requested.is_set():
-            break
-        check_overrun(d, sched, last, tick)
-        last = tick
-        apply_commands(d)
-        if not one_tick(d, sched, tick):
-            d.exit_code = EXIT_FAULT
-            return EXIT_FAULT
-        d.notifier.watchdog(tick.actual)  # from the loop itself: a hung loop stops the pings
-        d.notifier.status(d.status_text())
-        sched.done(tick)
-    return d.exit_code
+def hold_reason(exc: BaseException) -> str | None:
+    """The transient condition behind a failed tick, or None when it is a fault."""
+    if isinstance(exc, RobotFault) and exc.reason in TRANSIENT:
+        return exc.reason
+    return "link" if isinstance(exc, DriverLinkLost) else None
 
 
-def check_overrun(d: Any, sched: Scheduler, last: Tick | None, tick: Tick) -> None:
-    """A tick starting ``overrun_limit_s`` later than one period after the last is a fault."""
-    if last is None:
-        return
-    gap = tick.actual - last.actual
-    if gap > sched.period_s + d.cfg.options.overrun_limit_s:
-        enter_fault(d, f"loop overrun: {gap * 1000:.0f} ms between ticks")
+class ControlLoop:
+    """Runs until ``stop_requested`` (returns 0) or the Supervisor gives up (returns 4)."""
 
+    def __init__(
+        self,
+        *,
+        robot: Robot,
+        supervisor: Supervisor,
+        scheduler: Scheduler,
+        notifier: Notifier,
+        commands: deque[CommandMsg],
+        stop_requested: threading.Event,
+        overrun_limit_s: float,
+        on_foreign: Callable[[], None] = lambda: None,
+    ) -> None:
+        self.robot, self.supervisor, self.scheduler = robot, supervisor, scheduler
+        self.notifier, self.commands = notifier, commands
+        self.stop_requested = stop_requested
+        self.overrun_limit_s = overrun_limit_s
+        self.on_foreign = on_foreign
+        self.peer_count = 0  # fresh peers at the last tick
+        self._last: Tick | None = None
 
-def apply_commands(d: Any) -> None:
-    while d.commands:
-        cmd = d.commands.popleft()
-        before = d.modes.mode
-        if not d.modes.command(cmd.command):
-            log.warning("command %s refused in mode %s (from %s)", cmd.command, before, cmd.sender)
-            continue
-        if cmd.command == "estop":
-            d.guard.inhibit()
-        elif cmd.command == "clear":
-            d.guard.release()
-        if d.modes.mode != before:
-            log.info("mode %s -> %s (%s from %s)", before, d.modes.mode, cmd.command, cmd.sender)
+    def run(self, phase_s: float | None = None) -> int:
+        self.scheduler.start(phase_s=phase_s)
+        while not self.stop_requested.is_set():
+            tick = self.scheduler.wait()
+            if self.stop_requested.is_set():
+                break
+            self.period(tick)
+            why = self.supervisor.exit_reason(tick.actual)
+            if why is not None:
+                log.error("giving up: %s; exiting %d", why, EXIT_FAULT)
+                return EXIT_FAULT
+            self.notifier.watchdog(tick.actual)  # from the loop itself: a hung loop stops pinging
+            self.notifier.status(self.status_text())
+            self.scheduler.done(tick)
+        return EXIT_OK
 
+    def period(self, tick: Tick) -> None:
+        """One period: overrun check, commands, peers, the decision and the Robot's tick."""
+        self.check_overrun(tick)
+        self.apply_commands()
+        sup, now = self.supervisor, tick.actual
+        try:
+            self.robot.receive()  # the states that arrived since the last tick
+            peers = self.robot.fresh_peers()  # once per period: holds, tick and STATUS share it
+            self.peer_count = len(peers)
+            sup.observe_peers(peers, now)
+            self.robot.tick(
+                drive=sup.may_drive(), mode=sup.modes.mode,
+                loop_stats=self.scheduler.stats(), peers=peers, supervision=sup.report(),
+            )  # fmt: skip
+        except Exception as exc:
+            self.tick_failed(now, exc)
+            return
+        sup.link_up(now)
+        sup.tick_ran()
+        self.on_foreign()
 
-def enter_fault(d: Any, reason: str) -> None:
-    d.guard.inhibit()
-    if d.modes.mode not in ("fault", "estop"):
-        log.error("fault: %s; motors stopped, send 'clear' to resume", reason)
-    d.modes.fault(reason)
+    def tick_failed(self, now: float, exc: Exception) -> None:
+        """A transient failure holds (and the fleet still hears from us); anything else faults."""
+        sup = self.supervisor
+        reason = hold_reason(exc)
+        if reason is not None:
+            sup.observe(reason, True, now, str(exc))
+            sup.tick_ran()  # a hold is not a failing tick: its own limits apply
+        elif sup.tick_failed(now, f"{type(exc).__name__}: {exc}"):
+            log.error("tick failed", exc_info=exc)
+        try:
+            self.robot.publish_held(
+                mode=sup.modes.mode, supervision=sup.report(), loop_stats=self.scheduler.stats()
+            )
+        except Exception:
+            log.exception("publishing the held state failed")
 
+    def check_overrun(self, tick: Tick) -> None:
+        """A tick starting ``overrun_limit_s`` later than one period after the last: a hold."""
+        last, self._last = self._last, tick
+        if last is None:
+            return
+        gap = tick.actual - last.actual
+        late = gap > self.scheduler.period_s + self.overrun_limit_s
+        self.supervisor.observe("overrun", late, tick.actual, f"{gap * 1000:.0f} ms between ticks")
 
-def should_drive(d: Any, peers: dict) -> bool:
-    """Running, interlock released, and not holding for lost peers (docs/safety.md)."""
-    if not d.modes.drives or d.guard.inhibited:
-        return False
-    holding = d.cfg.options.peer_loss_hold and d.robot.peers_seen and not peers
-    if holding != d.holding:  # log the edges only: a partition may last minutes
-        d.holding = holding
-        if holding:
-            log.warning("every peer is gone: holding position until one returns")
-        else:
-            log.info("peers are back: driving again")
-    return not holding
+    def apply_commands(self) -> None:
+        while self.commands:
+            cmd = self.commands.popleft()
+            self.supervisor.command(cmd.command, cmd.sender)
 
-
-def one_tick(d: Any, sched: Scheduler, tick: Tick) -> bool:
-    """One Robot tick; an exception is a fault. False when failures outlasted fault_exit_s."""
-    try:
-        d.robot.receive()  # the states that arrived since the last tick
-        peers = d.robot.fresh_peers()  # once per period: the hold, the tick and STATUS share it
-        d.peer_count = len(peers)
-        drive = should_drive(d, peers)
-        d.robot.tick(drive=drive, mode=d.modes.mode, loop_stats=sched.stats(), peers=peers)
-    except Exception as exc:
-        enter_fault(d, f"{type(exc).__name__}: {exc}")
-        if d._failing_since is None:
-            d._failing_since = tick.actual
-            log.exception("tick failed")
-        return tick.actual - d._failing_since <= d.cfg.options.fault_exit_s
-    d._failing_since = None
-    report_foreign(d)
-    return True
-
-
-def report_foreign(d: Any) -> None:
-    """Log, once per robot, peers whose coverage config fingerprint differs from ours."""
-    for robot, fp in d.robot.validator.foreign.items():
-        if robot not in d._foreign_seen:
-            d._foreign_seen.add(robot)
-            log.warning("ignoring %s: config fingerprint %s is not ours", robot, fp)
+    def status_text(self) -> str:
+        text = self.supervisor.status_text(self.peer_count)
+        foreign = len(self.robot.validator.foreign)
+        if foreign:
+            text += f", {foreign} ignored (foreign config fingerprint)"
+        return text

@@ -47,7 +47,7 @@ class Scheduler:
         self,
         period_s: float = 0.1,
         clock: Callable[[], float] = time.monotonic,
-        sleep: Callable[[float], None] = time.sleep,
+        sleep: Callable[[float], object] = time.sleep,
         window: int = 100,
         wall_clock: Callable[[], float] = time.time,
     ) -> None:

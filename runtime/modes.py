@@ -7,12 +7,13 @@ drives the base, and only while the interlock is released.
 
 from __future__ import annotations
 
+import logging
 import threading
-import time
-from collections.abc import Callable
 
-from adacov.drivers.base import BaseDriver, DriverTimeout, Odometry
+from adacov.drivers.base import BaseDriver, DriverError, Odometry
+from adacov.runtime.shortfall import ShortfallMonitor
 
+log = logging.getLogger("adacov.daemon")
 MODES = ("paused", "running", "stopped", "estop", "fault")
 
 
@@ -54,34 +55,36 @@ class ModeMachine:
 
 class MotorGuard(BaseDriver):
     """Wraps the real base: serialises calls from the loop and the safety path under one lock,
-    turns every ``drive`` into ``stop`` while ``inhibited``, and rejects stale odometry.
+    turns every ``drive`` into ``stop`` while ``inhibited``, and compares commanded with achieved
+    velocities (``shortfall``): its speed limits are the base's, lowered to what it achieves.
 
-    ``inhibit()`` may be called from any thread (command callback, signal handler's thread): it
-    stops the motors at once instead of waiting for the next tick.
+    ``stop()`` never raises: with the link gone there is nothing to send to, and the firmware
+    watchdog stops the robot; failures are counted in ``stop_failures``. Odometry age is not
+    judged here but in ``Robot`` (one place, ``daemon.odom_max_age_s``).
     """
 
-    def __init__(
-        self,
-        base: BaseDriver,
-        *,
-        odom_max_age_s: float,
-        clock: Callable[[], float] = time.monotonic,
-    ) -> None:
+    def __init__(self, base: BaseDriver, *, shortfall: ShortfallMonitor | None = None) -> None:
         self.base = base
-        self.odom_max_age_s = odom_max_age_s
-        self.clock = clock
+        self.shortfall = shortfall or ShortfallMonitor(ratio=0.8, floor_ratio=0.25, after_s=2.0)
         self._lock = threading.RLock()
         self._inhibited = threading.Event()
         self.stops = 0
+        self.stop_failures = 0
+        self._reported: set[str] = set()
         self.last_command: tuple[float, float] = (0.0, 0.0)
 
     @property
     def v_max_m_s(self) -> float:  # type: ignore[override]
-        return self.base.v_max_m_s
+        return min(self.base.v_max_m_s, self.shortfall.limit(0))
 
     @property
     def omega_max_rad_s(self) -> float:  # type: ignore[override]
-        return self.base.omega_max_rad_s
+        return min(self.base.omega_max_rad_s, self.shortfall.limit(1))
+
+    @property
+    def achieved_limits(self) -> tuple[float, float] | None:
+        """The limits in force once a shortfall was found (None before)."""
+        return (self.v_max_m_s, self.omega_max_rad_s) if self.shortfall.detected else None
 
     @property
     def inhibited(self) -> bool:
@@ -123,14 +126,31 @@ class MotorGuard(BaseDriver):
             self._stop_locked()
 
     def _stop_locked(self) -> None:
-        self.base.stop()
-        self.stops += 1
         self.last_command = (0.0, 0.0)
+        try:
+            self.base.stop()
+        except DriverError as exc:  # link gone: the firmware watchdog is the backstop
+            self.stop_failures += 1
+            log.debug("stop not sent: %s", exc)
+        else:
+            self.stops += 1
 
     def read(self) -> Odometry:
         with self._lock:
-            odom = self.base.read()
-        age = self.clock() - odom.stamp
-        if age > self.odom_max_age_s:
-            raise DriverTimeout(f"odometry is {age:.2f} s old (limit {self.odom_max_age_s} s)")
-        return odom
+            odo = self.base.read()
+            command = self.last_command
+        axis = self.shortfall.observe(command, odo)
+        if axis is not None:
+            self._report_shortfall(axis, command)
+        return odo
+
+    def _report_shortfall(self, axis: str, command: tuple[float, float]) -> None:
+        # a warning the first time per axis; a further lowering is only information
+        level = logging.INFO if axis in self._reported else logging.WARNING
+        self._reported.add(axis)
+        log.log(
+            level,
+            "base falls short on %s (commanded %.2f, %.2f): steering limits now "
+            "v %.2f m/s, omega %.2f rad/s",
+            axis, *command, self.v_max_m_s, self.omega_max_rad_s,
+        )  # fmt: skip

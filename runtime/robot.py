@@ -15,14 +15,22 @@ import struct
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from adacov.drivers.base import BaseDriver, DriverError, LightSensor, Odometry, world_pose
+from adacov.drivers.base import (
+    BaseDriver,
+    DriverError,
+    DriverLinkLost,
+    LightSensor,
+    Odometry,
+    world_pose,
+)
 from adacov.runtime.bus import Bus, Subscription
 from adacov.runtime.coverage.estimator import EstimatorState
 from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.coverage.steering import saturate
 from adacov.runtime.coverage.tick import CellCache, Peer, TickInput, TickResult, coverage_tick
 from adacov.runtime.messages import (
     StateMsg,
@@ -35,6 +43,7 @@ from adacov.runtime.messages import (
     state_key,
 )
 from adacov.runtime.safety import SafetyLayer, Surroundings
+from adacov.runtime.supervisor import Supervision
 
 Clock = Callable[[], float]
 #: a received pose may lie this far (relative to the region's size) outside the region
@@ -51,7 +60,7 @@ def peer_of(msg: StateMsg) -> Peer:
 class RobotFault(RuntimeError):
     """The tick could not run safely (stale or failed driver, non-finite command); base stopped.
 
-    ``reason`` is one of "odometry", "light", "command".
+    ``reason`` is one of "odometry", "light", "link" (the base's link is down), "command".
     """
 
     def __init__(self, reason: str, message: str) -> None:
@@ -126,6 +135,7 @@ class Robot:
         self.seq = 0
         self.peers_seen = False
         self.publish_errors = 0
+        self.last_msg: StateMsg | None = None
         self.bad_light = 0
         # peers whose liveliness token went away, until it is back: a state of theirs still
         # queued (deferred delivery) must not bring them back after the token said they died
@@ -239,6 +249,8 @@ class Robot:
     def _read(self, now: float) -> tuple[Odometry, float | None]:
         try:
             odo = self.base.read()
+        except DriverLinkLost as exc:
+            raise self._fault("link", str(exc), exc) from exc
         except DriverError as exc:
             raise self._fault("odometry", str(exc), exc) from exc
         if now - odo.stamp > self.reading_max_age_s:
@@ -266,14 +278,16 @@ class Robot:
         mode: str = "running",
         loop_stats: dict | None = None,
         peers: dict[str, Peer] | None = None,
+        supervision: Supervision | None = None,
     ) -> TickReport:
         """One control period. Raises RobotFault (base stopped) when it must not drive.
 
         ``peers`` is this period's ``fresh_peers()`` when the caller already took it (the daemon
         decides the peer-loss hold from it), so the peer table is scanned once per period.
+        ``supervision`` goes into the state message as it is.
         """
         try:
-            return self._tick(drive, mode, loop_stats, peers)
+            return self._tick(drive, mode, loop_stats, peers, supervision)
         except RobotFault:
             raise
         except Exception:
@@ -281,7 +295,12 @@ class Robot:
             raise
 
     def _tick(
-        self, drive: bool, mode: str, loop_stats: dict | None, peers: dict[str, Peer] | None
+        self,
+        drive: bool,
+        mode: str,
+        loop_stats: dict | None,
+        peers: dict[str, Peer] | None,
+        supervision: Supervision | None,
     ) -> TickReport:
         now = self.clock()
         odo, phi = self._read(now)
@@ -296,19 +315,45 @@ class Robot:
         self.park_switches += st.parked != self.parked
         self.state, self.parked = result.state, st.parked
         self.theta_prev = None if st.parked else st.theta
-        u, omega = self._safe(st.u, st.omega, odo, (x, y, heading), peers, now)
+        u, omega = self._safe(*self.command(st.u, st.omega), odo, (x, y, heading), peers, now)
         if drive and (u or omega or self.intervention is None):
             self.base.drive(u, omega)
         else:
             self.base.stop()
-        msg = self._message(
-            result, (x, y, heading), (u, omega), phi, odo, peers, drive, mode, loop_stats
-        )
+        command = (u, omega) if drive else (0.0, 0.0)
+        pose = (x, y, heading)
+        msg = self._message(result, pose, command, phi, odo, peers, mode, loop_stats, supervision)
+        self._publish(msg)
+        return TickReport(result, msg, (x, y, heading), peers, phi, odo, drive)
+
+    def command(self, u: float, omega: float) -> tuple[float, float]:
+        """The law's command saturated to the base's limits too (its CONFIG, what it achieves),
+        by one factor so the curvature is kept; the law already applied ``coverage.limits``,
+        so the result is saturated to the minimum of both (one scale factor composes)."""
+        return saturate(u, omega, self.base.v_max_m_s, self.base.omega_max_rad_s)
+
+    def _publish(self, msg: StateMsg) -> None:
+        self.last_msg = msg
         try:
             self.bus.put(self._key, encode_state(self.fleet, msg), kind="state")
         except Exception:  # a lost network must not stop the loop; peers-lost handling does that
             self.publish_errors += 1
-        return TickReport(result, msg, (x, y, heading), peers, phi, odo, drive)
+
+    def publish_held(
+        self, *, mode: str, supervision: Supervision, loop_stats: dict | None = None
+    ) -> bool:
+        """A tick that could not read its drivers still tells the fleet: the last state again,
+        stopped, with this mode and supervision. False before any state was published."""
+        last = self.last_msg
+        if last is None:
+            return False
+        self.seq += 1
+        msg = replace(
+            last, seq=self.seq, stamp=self.wall_clock(), velocity=(0.0, 0.0), mode=mode,
+            loop=dict(loop_stats or last.loop), **vars(supervision),
+        )  # fmt: skip
+        self._publish(msg)
+        return True
 
     def _safe(
         self,
@@ -342,9 +387,9 @@ class Robot:
         phi: float | None,
         odo: Odometry,
         peers: dict[str, Peer],
-        drove: bool,
         mode: str,
         loop_stats: dict | None,
+        supervision: Supervision | None,
     ) -> StateMsg:
         self.seq += 1
         st = result.steering
@@ -356,7 +401,7 @@ class Robot:
             seq=self.seq,
             stamp=self.wall_clock(),
             pose=pose,
-            velocity=command if drove else (0.0, 0.0),
+            velocity=command,
             a_hat=tuple(result.state.a_hat.tolist()),
             centroid=(float(centroid[0]), float(centroid[1])),
             rho=st.rho,
@@ -374,4 +419,5 @@ class Robot:
             bumpers=odo.bumpers,
             intervention=self.intervention,
             safety=dict(self.safety.counts) if self.safety is not None else {},
+            **({} if supervision is None else vars(supervision)),
         )

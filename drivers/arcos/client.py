@@ -65,7 +65,6 @@ class ArcosBase(BaseDriver):
         *,
         port: str,
         baudrate: int = 9600,
-        stale_after_s: float = 0.5,
         connect_timeout_s: float = 10.0,
         reconnect: bool = True,
         v_max_m_s: float = 0.75,
@@ -78,7 +77,7 @@ class ArcosBase(BaseDriver):
     ) -> None:
         if not port:
             raise ValueError("port must be a pyserial URL such as /dev/ttyUSB0 or socket://h:8101")
-        for name, value in (("stale_after_s", stale_after_s), ("v_max_m_s", v_max_m_s),
+        for name, value in (("v_max_m_s", v_max_m_s),
                             ("omega_max_rad_s", omega_max_rad_s),
                             ("connect_timeout_s", connect_timeout_s),
                             ("command_timeout_s", command_timeout_s),
@@ -87,7 +86,6 @@ class ArcosBase(BaseDriver):
                 raise ValueError(f"{name} must be > 0, got {value}")
         self.port = port
         self.baudrate = baudrate
-        self.stale_after_s = stale_after_s
         self.connect_timeout_s = connect_timeout_s
         self.auto_reconnect = reconnect
         self._v_cfg = v_max_m_s
@@ -208,7 +206,12 @@ class ArcosBase(BaseDriver):
         self._send(data, moving=vel != 0 or rvel != 0)
 
     def stop(self) -> None:
-        self._send(_STOP_BYTES, moving=False)
+        """STOP now; with the link down there is nothing to send it to (the firmware watchdog
+        stops the robot), so a stop never raises out of a fault path: it is counted."""
+        try:
+            self._send(_STOP_BYTES, moving=False)
+        except DriverLinkLost:
+            self.stats["stop_unsent"] += 1
 
     def _send(self, data: bytes, *, moving: bool) -> None:
         link = self._require_link()
@@ -234,13 +237,12 @@ class ArcosBase(BaseDriver):
 
     # --- state ------------------------------------------------------------------------------
     def read(self) -> Odometry:
+        """The newest SIP's odometry, stamped on arrival; its age is the caller's to judge.
+        DriverLinkLost while the link is down, DriverTimeout before the first SIP."""
         self._require_link()
         latest = self.status.latest
         if latest is None:
             raise DriverTimeout(f"no SIP from {self.port!r} yet")
-        age = self._clock() - latest.stamp
-        if age > self.stale_after_s:
-            raise DriverTimeout(f"newest SIP from {self.port!r} is {age:.3f} s old")
         return latest
 
     # --- reader thread ----------------------------------------------------------------------

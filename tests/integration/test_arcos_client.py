@@ -216,18 +216,16 @@ def test_corrupt_and_dropped_packets_are_counted_not_raised() -> None:
         assert tcp.emulator.stats["corrupted_out"] > 0
 
 
-def test_stale_odometry_raises_timeout_on_the_injected_clock(pty: PtyServer) -> None:
+def test_silent_stream_keeps_the_last_arrival_stamp(pty: PtyServer) -> None:
+    # the driver stamps SIPs on arrival and leaves their age to the caller (Robot judges it)
     now = [100.0]
-    with ArcosBase(port=pty.path, stale_after_s=0.5, clock=lambda: now[0]) as base:
+    with ArcosBase(port=pty.path, clock=lambda: now[0]) as base:
         wait_for(lambda: base.status.latest is not None, 1.0, "a SIP")
         assert base.read().stamp == 100.0
         pty.silent = True
         time.sleep(0.3)  # let a SIP already on the wire land before moving the clock
-        now[0] = 100.4
-        assert base.read().stamp == 100.0
         now[0] = 100.6
-        with pytest.raises(DriverTimeout, match="old"):
-            base.read()
+        assert base.read().stamp == 100.0
 
 
 def test_deadman_and_keepalive(tcp: TcpServer) -> None:
@@ -394,8 +392,8 @@ def test_constructor_validates_and_does_no_io() -> None:
     with pytest.raises(DriverError, match="before open"):
         base.read()
     base.close()  # closing a driver never opened is fine
-    with pytest.raises(ValueError, match="stale_after_s"):
-        ArcosBase(port="socket://127.0.0.1:1", stale_after_s=0)
+    with pytest.raises(ValueError, match="command_timeout_s"):
+        ArcosBase(port="socket://127.0.0.1:1", command_timeout_s=0)
     with pytest.raises(ValueError, match="pyserial URL"):
         ArcosBase(port="")
 

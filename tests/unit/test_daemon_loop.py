@@ -1,5 +1,6 @@
-"""The daemon's loop logic on a fake clock with a scripted robot: faults, overruns, the peer-loss
-hold, commands and the estop fast path (docs/safety.md). No process, no network, no sleeping."""
+"""The daemon's loop on a fake clock with a scripted robot: commands, faults, holds for
+transient conditions (stale odometry, a late tick, a lost link), the peer-loss hold and the quorum
+(docs/safety.md). No process, no network, no sleeping."""
 
 from __future__ import annotations
 
@@ -11,26 +12,25 @@ from typing import Any
 import pytest
 from helpers.fakes import RecordingBase
 
-from adacov.drivers.base import DriverTimeout
 from adacov.runtime.commands import CommandMsg, encode_command
 from adacov.runtime.config import CONFIG_DIR
 from adacov.runtime.daemon import Daemon
 from adacov.runtime.daemon_config import DaemonConfig, DaemonOptions, load_daemon_config
-from adacov.runtime.daemon_loop import run_loop
 from adacov.runtime.messages import cmd_key
-from adacov.runtime.modes import MotorGuard
+from adacov.runtime.robot import RobotFault
+from adacov.runtime.supervisor import Supervision
 
 
 @dataclass
 class ScriptedRobot:
-    """Stands in for runtime.robot.Robot: records each tick, can raise or lose its peers."""
+    """Stands in for runtime.robot.Robot: records each tick and each held publication; its
+    script may raise (a failed tick) or change its peers."""
 
     d: Any
-    clock: Any
     script: Callable[[int], None] = lambda k: None
     peers: dict = field(default_factory=lambda: {"r2": object()})
-    peers_seen: bool = True
     ticks: list[tuple[bool, str]] = field(default_factory=list)
+    published: list[Supervision] = field(default_factory=list)  # every state sent, in order
     stop_after: int = 50
     validator: Any = field(default_factory=lambda: type("V", (), {"foreign": {}})())
     received: int = 0
@@ -43,13 +43,18 @@ class ScriptedRobot:
         assert self.received == len(self.ticks) + 1  # drained once, before this period's peers
         return self.peers
 
-    def tick(self, *, drive: bool, mode: str, loop_stats: dict, peers: dict) -> None:
+    def tick(self, *, drive: bool, mode: str, loop_stats: dict, peers: dict, supervision: Any):
         assert peers is self.peers  # the loop took this period's peers once and handed them on
         k = len(self.ticks)
         self.ticks.append((drive, mode))
         if k + 1 >= self.stop_after:
             self.d.stop_requested.set()
-        self.script(k)
+        self.script(k)  # raising here is a tick that failed after its decision
+        self.published.append(supervision)
+
+    def publish_held(self, *, mode: str, supervision: Supervision, loop_stats: dict) -> bool:
+        self.published.append(supervision)
+        return True
 
 
 class FakeClock:
@@ -72,12 +77,10 @@ def make(script: Callable[[int], None] = lambda k: None, **options: Any) -> tupl
     clock = FakeClock()
     d.clock, d.sleep, d.wall_clock = clock, clock.sleep, clock
     base = RecordingBase()
-    d.guard = MotorGuard(base, odom_max_age_s=opts.odom_max_age_s, clock=clock)
-    d.robot = ScriptedRobot(d, clock, script)
-    from adacov.runtime.commands import CommandValidator
-
-    d.cmd_validator = CommandValidator(cfg.fleet)
-    return d, base, clock
+    d.supervise(base)
+    d.robot = ScriptedRobot(d, script)
+    loop = d.control_loop(d.robot)
+    return d, loop, base, clock
 
 
 def command(d: Any, name: str, target: str | None = None) -> None:
@@ -85,12 +88,16 @@ def command(d: Any, name: str, target: str | None = None) -> None:
     d._on_command(cmd_key(d.cfg.fleet, target), payload)
 
 
+def drives(d: Any) -> list[bool]:
+    return [drive for drive, _ in d.robot.ticks]
+
+
 def test_autostart_drives_and_never_without_it() -> None:
-    d, _, _ = make(autostart=True)
-    assert run_loop(d) == 0
+    d, loop, _, _ = make(autostart=True)
+    assert loop.run() == 0
     assert all(t == (True, "running") for t in d.robot.ticks)
-    d, _, _ = make(autostart=False)
-    run_loop(d)
+    d, loop, _, _ = make(autostart=False)
+    loop.run()
     assert all(t == (False, "paused") for t in d.robot.ticks)
 
 
@@ -99,20 +106,20 @@ def test_start_command_is_applied_at_the_next_tick() -> None:
         if k == 4:
             command(d, "start")
 
-    d, _, _ = make(script, autostart=False)
-    run_loop(d)
+    d, loop, _, _ = make(script, autostart=False)
+    loop.run()
     assert d.robot.ticks[4] == (False, "paused") and d.robot.ticks[5] == (True, "running")
 
 
 def test_commands_for_other_robots_are_ignored() -> None:
-    d, _, _ = make(autostart=False)
+    d, loop, _, _ = make(autostart=False)
     command(d, "start", "loop-2")
-    run_loop(d)
-    assert d.modes.mode == "paused" and not d.commands
+    loop.run()
+    assert d.supervisor.modes.mode == "paused" and not d.commands
 
 
 def test_estop_stops_the_base_from_the_command_path() -> None:
-    d, base, _ = make(autostart=True)
+    d, loop, base, _ = make(autostart=True)
     d.guard.drive(0.3, 0.0)
     command(d, "estop")
     # latched before any tick ran; the safety worker (not started here) would stop the base,
@@ -120,51 +127,59 @@ def test_estop_stops_the_base_from_the_command_path() -> None:
     assert d.guard.inhibited and d.estop_now.is_set()
     d.guard.drive(0.3, 0.0)
     assert base.calls[-1] == ("stop", 0.0, 0.0)
-    run_loop(d)
-    assert d.modes.mode == "estop" and all(not drive for drive, _ in d.robot.ticks)
+    loop.run()
+    assert d.supervisor.modes.mode == "estop" and not any(drives(d))
     assert all(mode == "estop" for _, mode in d.robot.ticks)
 
 
 def test_exception_in_tick_faults_until_clear() -> None:
     def script(k: int) -> None:
         if k == 3:
-            raise DriverTimeout("odometry is 0.80 s old")
+            raise ZeroDivisionError("a bug")
         if k == 10:
             command(d, "start")  # refused while faulted
+            reasons.append(d.supervisor.modes.fault_reason)
         if k == 20:
             command(d, "clear")
         if k == 25:
             command(d, "start")
 
-    d, base, _ = make(script, autostart=True)
-    assert run_loop(d) == 0
-    drives = [drive for drive, _ in d.robot.ticks]
-    assert drives[:4] == [True] * 4 and not any(drives[4:26]) and all(drives[26:])
+    reasons: list[str] = []
+    d, loop, base, _ = make(script, autostart=True)
+    assert loop.run() == 0
+    assert drives(d)[:4] == [True] * 4 and not any(drives(d)[4:26]) and all(drives(d)[26:])
     assert d.robot.ticks[5][1] == "fault" and d.robot.ticks[22][1] == "paused"
-    assert ("stop", 0.0, 0.0) in base.calls and d.modes.refused == {"start": 1}
+    assert ("stop", 0.0, 0.0) in base.calls and d.supervisor.modes.refused == {"start": 1}
+    assert reasons == ["ZeroDivisionError: a bug"]
 
 
 def test_persistent_failure_exits_4() -> None:
     def script(k: int) -> None:
         if k >= 5:
-            raise DriverTimeout("link lost")
+            raise ValueError("non-finite command")
 
-    d, _, _ = make(script, autostart=True, fault_exit_s=2.0)
+    d, loop, _, _ = make(script, autostart=True, fault_exit_s=2.0)
     d.robot.stop_after = 10_000
-    assert run_loop(d) == 4
+    assert loop.run() == 4
     # failing since tick 5, gave up after 2 s of failures: about 20 more ticks at 10 Hz
     assert len(d.robot.ticks) == pytest.approx(5 + 21, abs=1)
 
 
-def test_overrun_beyond_limit_is_a_fault() -> None:
+def test_a_late_tick_holds_then_resumes_by_itself() -> None:
+    """SIGSTOP for 0.8 s: the tick after it is late; a hold, not a latched fault."""
+
     def script(k: int) -> None:
         if k == 7:
-            clock.t += 0.7  # the loop hung for 700 ms (limit 0.5 s)
+            clock.t += 0.8
 
-    d, _, clock = make(script, autostart=True, overrun_limit_s=0.5)
-    run_loop(d)
-    assert d.modes.mode == "fault" and "overrun" in d.modes.fault_reason
-    assert d.robot.ticks[7] == (True, "running") and d.robot.ticks[8] == (False, "fault")
+    d, loop, base, clock = make(script, autostart=True, overrun_limit_s=0.5, resume_after_s=0.95)
+    assert loop.run() == 0
+    held = [i for i, drive in enumerate(drives(d)) if not drive]
+    # tick 8 is the late one; the 10 on-time ticks after it (1 s) are held, then it drives
+    assert held == list(range(8, 18))
+    assert d.supervisor.modes.mode == "running" and d.supervisor.counts == {"overrun": 1}
+    assert d.robot.published[8].hold == "overrun" and d.robot.published[8].holds == {"overrun": 1}
+    assert d.robot.published[-1].hold is None
 
 
 def test_small_overrun_is_tolerated() -> None:
@@ -172,9 +187,53 @@ def test_small_overrun_is_tolerated() -> None:
         if k == 7:
             clock.t += 0.3
 
-    d, _, clock = make(script, autostart=True, overrun_limit_s=0.5)
-    run_loop(d)
-    assert d.modes.mode == "running" and all(drive for drive, _ in d.robot.ticks)
+    d, loop, _, clock = make(script, autostart=True, overrun_limit_s=0.5)
+    loop.run()
+    assert all(drives(d)) and not d.supervisor.counts
+
+
+def stale_between(first: int, last: int, reason: str = "odometry") -> Callable[[int], None]:
+    def script(k: int) -> None:
+        if first <= k <= last:
+            raise RobotFault(reason, f"{reason} is 0.53 s old")
+
+    return script
+
+
+def test_stale_odometry_holds_publishes_the_reason_and_resumes() -> None:
+    d, loop, _, _ = make(stale_between(5, 9), autostart=True, resume_after_s=0.95)
+    assert loop.run() == 0
+    # failing at 5..9; the robot drives again 1 s (10 ticks) after the last stale read (9)
+    assert drives(d)[:6] == [True] * 6 and not any(drives(d)[6:20]) and all(drives(d)[20:])
+    assert d.supervisor.modes.mode == "running" and d.supervisor.counts == {"odometry": 1}
+    held = d.robot.published[5]  # the state sent while the tick could not read
+    assert held.hold == "odometry" and held.link == "up" and held.holds == {"odometry": 1}
+
+
+def test_stale_odometry_persisting_past_the_limit_latches_a_fault() -> None:
+    d, loop, _, _ = make(stale_between(5, 60), autostart=True, hold_limit_s=3.0)
+    d.robot.stop_after = 80
+    assert loop.run() == 0
+    assert d.supervisor.modes.mode == "fault" and "odometry held 3.0 s" in (
+        d.supervisor.modes.fault_reason
+    )
+    assert not any(drives(d)[6:])  # latched: fresh data again at 61 does not resume
+
+
+def test_link_loss_holds_reports_down_and_exits_only_past_its_limit() -> None:
+    d, loop, _, _ = make(
+        stale_between(5, 34, "link"), autostart=True, hold_limit_s=10.0, link_exit_s=5.0
+    )
+    d.robot.stop_after = 60
+    assert loop.run() == 0  # 3 s down: survived
+    assert d.robot.published[20].link == "down" and d.robot.published[20].hold == "link"
+    assert d.robot.published[-1].link == "up" and all(drives(d)[45:])
+    d, loop, _, _ = make(
+        stale_between(5, 10_000, "link"), autostart=True, hold_limit_s=10.0, link_exit_s=5.0
+    )
+    d.robot.stop_after = 10_000
+    assert loop.run() == 4
+    assert len(d.robot.ticks) == pytest.approx(5 + 51, abs=1)
 
 
 def test_hold_when_every_peer_is_lost_and_resume_when_back() -> None:
@@ -185,22 +244,41 @@ def test_hold_when_every_peer_is_lost_and_resume_when_back() -> None:
             d.robot.peers = {}
         if k == 15:
             d.robot.peers = {"r3": object()}
-        status[k] = d.status_text()
+        status[k] = loop.status_text()
 
-    d, _, _ = make(script, autostart=True)
-    run_loop(d)
-    drives = [drive for drive, _ in d.robot.ticks]
-    assert drives[:6] == [True] * 6 and not any(drives[6:16]) and all(drives[16:])
+    d, loop, _, _ = make(script, autostart=True)
+    loop.run()
+    assert drives(d)[:6] == [True] * 6 and not any(drives(d)[6:16]) and all(drives(d)[16:])
     assert all(mode == "running" for _, mode in d.robot.ticks)  # a hold is not a fault
-    assert status[10] == "running, 0 peers, holding (every peer lost)"
+    assert status[10] == "running, 0 peers, holding: peers (every peer seen so far is gone)"
     assert status[20] == "running, 1 peers"
+    assert d.supervisor.counts == {"peers": 1}
 
 
-def test_alone_from_the_start_drives() -> None:
-    d, _, _ = make(autostart=True)
-    d.robot.peers, d.robot.peers_seen = {}, False
-    run_loop(d)
-    assert all(drive for drive, _ in d.robot.ticks)
+def test_alone_from_the_start_drives_without_a_quorum() -> None:
+    d, loop, _, _ = make(autostart=True, quorum=0)
+    d.robot.peers = {}
+    loop.run()
+    assert all(drives(d))
+
+
+def test_quorum_keeps_a_lone_robot_still_until_peers_were_seen() -> None:
+    status: dict[int, str] = {}
+
+    def script(k: int) -> None:
+        if k == 10:
+            d.robot.peers = {"r2": object()}
+        if k == 20:
+            d.robot.peers = {"r2": object(), "r3": object()}
+        status[k] = loop.status_text()
+
+    d, loop, _, _ = make(script, autostart=True, quorum=2)
+    d.robot.peers = {}
+    loop.run()
+    assert not any(drives(d)[:21]) and all(drives(d)[21:])
+    assert status[5] == "running, 0 peers, holding: quorum (0 of 2 seen)"
+    assert status[15] == "running, 1 peers, holding: quorum (1 of 2 seen)"
+    assert d.robot.published[5].hold == "quorum" and d.robot.published[5].quorum == 2
 
 
 def test_epoch_converts_wall_time_to_the_monotonic_clock() -> None:

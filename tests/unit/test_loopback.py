@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from adacov.drivers.base import DriverError, DriverTimeout
+from adacov.drivers.base import DriverError
 from adacov.drivers.loopback import LoopbackBase, LoopbackLight
 from adacov.runtime.config import driver_spec
 
@@ -84,13 +84,11 @@ def test_noise_is_seeded() -> None:
 
 def test_frozen_base_goes_stale() -> None:
     clock = Clock()
-    with LoopbackBase(clock=clock, stale_after_s=0.5) as base:
+    with LoopbackBase(clock=clock) as base:
         base.freeze()
-        clock.run(0.4)
-        base.read()
-        clock.run(0.2)
-        with pytest.raises(DriverTimeout):
-            base.read()
+        frozen_at = clock.t
+        clock.run(0.6)
+        assert base.read().stamp == pytest.approx(frozen_at)  # the age is the caller's to judge
         base.freeze(False)
         clock.run(0.1)
         assert base.read().stamp == pytest.approx(clock.t)

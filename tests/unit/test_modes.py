@@ -7,7 +7,7 @@ import threading
 import pytest
 from helpers.fakes import RecordingBase
 
-from adacov.drivers.base import DriverTimeout
+from adacov.drivers.base import DriverLinkLost
 from adacov.runtime.modes import ModeMachine, MotorGuard
 
 
@@ -51,7 +51,7 @@ def test_fault_latches_until_clear_and_estop_wins() -> None:
 
 def test_guard_inhibit_turns_drive_into_stop() -> None:
     base = RecordingBase()
-    guard = MotorGuard(base, odom_max_age_s=0.5, clock=lambda: 0.0)
+    guard = MotorGuard(base)
     guard.open()
     guard.drive(0.3, 0.1)
     guard.inhibit()
@@ -63,15 +63,23 @@ def test_guard_inhibit_turns_drive_into_stop() -> None:
     assert base.calls[-1] == ("drive", 0.2, 0.0)
 
 
-def test_guard_rejects_stale_odometry() -> None:
+def test_guard_passes_odometry_through_with_its_stamp() -> None:
+    # the age is judged in one place, Robot._read: the guard must not hide an old stamp
     base = RecordingBase()
-    now = [10.0]
-    guard = MotorGuard(base, odom_max_age_s=0.5, clock=lambda: now[0])
     base.stamp = 9.6
-    assert guard.read().x_m == 1.0
-    now[0] = 10.2  # 0.6 s old
-    with pytest.raises(DriverTimeout, match="0.60 s old"):
-        guard.read()
+    odo = MotorGuard(base).read()
+    assert (odo.stamp, odo.x_m) == (9.6, 1.0)
+
+
+def test_guard_stop_never_raises_when_the_link_is_gone() -> None:
+    class GoneBase(RecordingBase):
+        def stop(self) -> None:
+            raise DriverLinkLost("ARCOS link 'socket://127.0.0.1:1' is down")
+
+    guard = MotorGuard(GoneBase())
+    guard.inhibit()  # the fault path: latches and stops, and must not raise
+    guard.stop()
+    assert guard.inhibited and guard.stop_failures == 2 and guard.stops == 0
 
 
 def test_guard_serialises_threads() -> None:
@@ -86,7 +94,7 @@ def test_guard_serialises_threads() -> None:
             super().drive(v_m_s, omega_rad_s)
 
     base = SlowBase()
-    guard = MotorGuard(base, odom_max_age_s=1.0)
+    guard = MotorGuard(base)
     t = threading.Thread(target=guard.drive, args=(0.4, 0.0))
     t.start()
     assert inside.wait(5.0)

@@ -175,13 +175,15 @@ def test_no_drive_stops_the_base(world) -> None:  # type: ignore[no-untyped-def]
 
 def test_stale_odometry_faults_and_stops(world) -> None:  # type: ignore[no-untyped-def]
     hub, clock = world
-    b = make(hub, clock, "b", (0.3, 0.6, 0.0))
+    b = make(hub, clock, "b", (0.3, 0.6, 0.0), reading_max_age_s=0.5)
     b.tick()
     b.base.freeze()
+    clock.t = 0.4
+    b.tick()  # 0.4 s old: still usable
     clock.t = 0.6
     with pytest.raises(RobotFault) as err:
         b.tick()
-    assert err.value.reason == "odometry"
+    assert err.value.reason == "odometry" and "0.60 s old" in str(err.value)
     assert b.base.command == (0.0, 0.0)
     b.close()
 
@@ -274,3 +276,35 @@ def test_deferred_peers_wait_for_receive_and_a_dead_peers_queued_state_stays_dea
     a2.tick()
     assert b.receive() == 1 and set(b.fresh_peers()) == {"a"}
     assert sum(b.validator.rejected.values()) == 0
+
+
+def test_command_is_saturated_to_the_bases_limits_keeping_the_curvature(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    b = make(hub, clock, "b", (0.3, 0.6, math.pi / 2))  # facing away from most of the region
+    b.base.v_max_m_s, b.base.omega_max_rad_s = 0.05, 0.2  # what its CONFIG says, say
+    report = b.tick()
+    st = report.result.steering  # the law saturated to coverage.limits only (2, 10)
+    u, omega = report.msg.velocity
+    assert max(abs(u) / 0.05, abs(omega) / 0.2) == pytest.approx(1.0)  # on the tighter limit
+    assert u * st.omega == pytest.approx(omega * st.u)  # same direction: curvature kept
+    assert b.base.command == pytest.approx((u, omega))
+    b.close()
+
+
+def test_a_held_tick_republishes_the_last_state_stopped_with_its_reason(world) -> None:  # type: ignore[no-untyped-def]
+    from adacov.runtime.supervisor import Supervision
+
+    hub, clock = world
+    b = make(hub, clock, "b", (0.3, 0.6, 0.0))
+    heard = StateValidator("t", b.params.basis.m, b.params.region.bounds, 1.0, b.fingerprint)
+    got: list = []
+    hub_bus = LocalBus(hub)
+    hub_bus.open()
+    hub_bus.subscribe("adacov/t/state/*", lambda k, p: got.append(heard.validate(k, p)))
+    first = b.tick().msg
+    sup = Supervision(holds={"link": 1}, hold="link", link="down", quorum=0, shortfall=None)
+    assert b.publish_held(mode="running", supervision=sup)
+    assert got[-1] is not None and got[-1].seq == first.seq + 1
+    assert got[-1].velocity == (0.0, 0.0) and got[-1].pose == first.pose
+    assert (got[-1].hold, got[-1].link, got[-1].holds) == ("link", "down", {"link": 1})
+    b.close()
