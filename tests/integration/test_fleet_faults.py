@@ -49,10 +49,14 @@ def test_peer_loss_holds_position_until_peers_return(
     assert poll(lambda: len(held()) >= 5, 10.0)
     assert all(m.mode == "running" and m.velocity == (0.0, 0.0) for m in held())
     # zero velocity because of the hold, not because it happened to be parked
-    assert poll(lambda: "holding position" in procs.log_text(ids[0]), 5.0)
+    assert poll(lambda: any(m.hold == "peers" and m.holds["peers"] == 1 for m in held()), 5.0)
+    assert "hold: peers" in procs.log_text(ids[0])
+    t_back = time.monotonic()
     procs.start(ids[1], daemon_cmd(config, ids[1]))
     wait_peers(observer, ids, 1)
-    assert poll(lambda: "peers are back" in procs.log_text(ids[0]), 5.0)
+    back = [m for _, _, m in observer.since(t_back) if m.robot == ids[0] and m.peers == 1]
+    assert poll(lambda: "hold over: peers" in procs.log_text(ids[0]), 5.0)
+    assert back and back[-1].hold is None
 
 
 @pytest.fixture(scope="module")
@@ -178,7 +182,7 @@ def test_foreign_fingerprint_is_ignored_and_reported(
         assert procs.wait("loop-9", 10.0) == 0
 
 
-def test_frozen_daemon_is_dropped_as_stale_and_faults_when_thawed(
+def test_frozen_daemon_is_dropped_as_stale_and_holds_when_thawed(
     fleet4: tuple[Processes, Observer, Path],
 ) -> None:
     procs, obs, _ = fleet4
@@ -194,13 +198,16 @@ def test_frozen_daemon_is_dropped_as_stale_and_faults_when_thawed(
         assert time.monotonic() - t_stop < 2.5
     finally:
         procs.signal(frozen, signal.SIGCONT)
-    # thawed, it finds its loop was stalled far beyond the overrun limit: fault, motors held
-    faulted = obs.wait_for(lambda s: frozen in s and s[frozen].mode == "fault", 10.0)
-    assert faulted is not None and faulted[frozen].velocity == (0.0, 0.0)
-    send(obs, "clear", frozen)
-    send(obs, "start", frozen)
+    # thawed, it finds its loop was stalled beyond the overrun limit: a hold, motors stopped,
+    # counted; then it resumes by itself (no operator clear), still in mode running
+    held = obs.wait_for(lambda s: frozen in s and s[frozen].hold == "overrun", 10.0)
+    assert held is not None and held[frozen].velocity == (0.0, 0.0)
+    assert held[frozen].mode == "running"
+    resumed = obs.wait_for(
+        lambda s: s[frozen].hold is None and s[frozen].holds.get("overrun", 0) >= 1, 10.0
+    )
+    assert resumed is not None and resumed[frozen].mode == "running"
     wait_peers(obs, ids, 3)
-    assert obs.wait_for(lambda s: all(s[r].mode == "running" for r in ids), 10.0)
 
 
 def send(obs: Observer, command: str, target: str | None = None) -> float:
