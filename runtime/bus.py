@@ -107,7 +107,7 @@ class Bus(abc.ABC):
 class _Sub(Subscription):
     owner: LocalBus
     key_expr: str
-    callback: Callable
+    callback: Callable[..., None]
     liveliness: bool = False
     active: bool = True
 

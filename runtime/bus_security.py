@@ -161,7 +161,9 @@ def _path(mapping: Mapping[str, Any], key: str, path: str, base_dir: Path | None
     return p if p.is_absolute() or base_dir is None else base_dir / p
 
 
-def _names(mapping: Mapping[str, Any], key: str, path: str, default: tuple[str, ...]) -> tuple:
+def _names(
+    mapping: Mapping[str, Any], key: str, path: str, default: tuple[str, ...]
+) -> tuple[str, ...]:
     from adacov.runtime.messages import valid_id
 
     value = mapping.get(key)

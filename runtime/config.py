@@ -82,7 +82,9 @@ def check_keys(mapping: Mapping[str, Any], allowed: Iterable[str], path: str) ->
             raise ConfigError(join(path, str(key)), f"unknown option{hint}")
 
 
-def section(mapping: Mapping[str, Any], key: str, path: str, *, required: bool = False) -> dict:
+def section(
+    mapping: Mapping[str, Any], key: str, path: str, *, required: bool = False
+) -> dict[str, Any]:
     """A nested mapping (empty when absent and not required)."""
     value = mapping.get(key)
     if value is None:
@@ -124,14 +126,14 @@ def real(
         raise ConfigError(where, f"must be a number, got {value!r}")
     if isinstance(value, int) and abs(value) > 1e300:  # float() of a 400-digit int overflows
         raise ConfigError(where, "must be finite, got a number too large for a float")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ConfigError(where, f"must be finite, got {value!r}")
-    if lo is not None and (value <= lo if strict_lo else value < lo):
-        raise ConfigError(where, f"must be {'>' if strict_lo else '>='} {lo:g}, got {value:g}")
-    if hi is not None and value > hi:
-        raise ConfigError(where, f"must be <= {hi:g}, got {value:g}")
-    return value
+    out = float(value)
+    if not math.isfinite(out):
+        raise ConfigError(where, f"must be finite, got {out!r}")
+    if lo is not None and (out <= lo if strict_lo else out < lo):
+        raise ConfigError(where, f"must be {'>' if strict_lo else '>='} {lo:g}, got {out:g}")
+    if hi is not None and out > hi:
+        raise ConfigError(where, f"must be <= {hi:g}, got {out:g}")
+    return out
 
 
 def integer(

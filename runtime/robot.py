@@ -276,7 +276,7 @@ class Robot:
         *,
         drive: bool = True,
         mode: str = "running",
-        loop_stats: dict | None = None,
+        loop_stats: dict[str, float] | None = None,
         peers: dict[str, Peer] | None = None,
         supervision: Supervision | None = None,
     ) -> TickReport:
@@ -298,7 +298,7 @@ class Robot:
         self,
         drive: bool,
         mode: str,
-        loop_stats: dict | None,
+        loop_stats: dict[str, float] | None,
         peers: dict[str, Peer] | None,
         supervision: Supervision | None,
     ) -> TickReport:
@@ -340,7 +340,7 @@ class Robot:
             self.publish_errors += 1
 
     def publish_held(
-        self, *, mode: str, supervision: Supervision, loop_stats: dict | None = None
+        self, *, mode: str, supervision: Supervision, loop_stats: dict[str, float] | None = None
     ) -> bool:
         """A tick that could not read its drivers still tells the fleet: the last state again,
         stopped, with this mode and supervision. False before any state was published."""
@@ -388,7 +388,7 @@ class Robot:
         odo: Odometry,
         peers: dict[str, Peer],
         mode: str,
-        loop_stats: dict | None,
+        loop_stats: dict[str, float] | None,
         supervision: Supervision | None,
     ) -> StateMsg:
         self.seq += 1

@@ -162,10 +162,8 @@ class SafetyLayer:
         if self._fence.contains(Point(x, y)):
             return True
         near = self._region.exterior.interpolate(self._region.exterior.project(Point(x, y)))
-        return (
-            math.copysign(1.0, v) * (math.cos(psi) * (near.x - x) + math.sin(psi) * (near.y - y))
-            > 0
-        )
+        toward = math.cos(psi) * (float(near.x) - x) + math.sin(psi) * (float(near.y) - y)
+        return math.copysign(1.0, v) * toward > 0
 
     def _scaled(self, v: float, omega: float, s: Surroundings) -> Verdict:
         p = self.params

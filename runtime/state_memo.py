@@ -82,4 +82,4 @@ def recall(payload: object) -> tuple[str, Any, str] | None:
     ok = entry[1]
     if ok is None:  # the first receiver checks; the verdict is the same for every receiver
         ok = entry[1] = round_trips(entry[0][1], payload)  # type: ignore[arg-type]
-    return entry[0] if ok else None  # type: ignore[no-any-return]
+    return entry[0] if ok else None

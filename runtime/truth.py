@@ -10,7 +10,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -84,7 +84,7 @@ class TrueDensity:
 def _gaussian_sum(means: Array, centres: Array, sigma2: float) -> Array:
     """sum_k exp(-|mu_j - b_k|^2 / (2 sigma2)) for every basis mean mu_j."""
     d2 = ((means[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
-    return np.exp(-d2 / (2.0 * sigma2)).sum(axis=1)
+    return cast(Array, np.exp(-d2 / (2.0 * sigma2)).sum(axis=1))
 
 
 def _times(mapping: Mapping[str, Any], path: str) -> list[float]:

@@ -12,6 +12,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable
 
+from adacov.drivers.arcos import payloads
 from adacov.drivers.arcos import protocol as p
 from adacov.drivers.arcos.emulator_commands import TICKS_MM, CommandHandlers
 from adacov.drivers.arcos.emulator_motion import Motion, MotionLimits
@@ -321,7 +322,7 @@ class ArcosEmulator(CommandHandlers):
             latvel=0,
             temperature=-128,
             state_of_charge=0,
-            type=p.SIP_MOVING if m.moving else p.SIP_STOPPED,
+            type=payloads.SIP_MOVING if m.moving else payloads.SIP_STOPPED,
         )
 
     def _emit(self, packet: bytes, now: float) -> None:

@@ -28,7 +28,7 @@ def _words(n: int) -> struct.Struct:
 
 def _checksum_at(buf: bytes | bytearray, start: int, length: int) -> int:
     """The checksum of ``buf[start:start+length]`` without copying it."""
-    c = sum(_words(length >> 1).unpack_from(buf, start)) & 0xFFFF
+    c: int = sum(_words(length >> 1).unpack_from(buf, start)) & 0xFFFF
     if length & 1:
         # docs/arcos.md §2.2 step 3: the odd trailing byte is XORed, not added
         c ^= buf[start + length - 1]

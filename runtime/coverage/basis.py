@@ -144,7 +144,9 @@ class GaussianBasis:
         if not self._row_major:
             return self.K_xy(x, y) @ aa
         ex, ey = self._factors(x, y)
-        return np.einsum("nc,nc->n", ey @ aa.reshape(len(self._uy), len(self._ux)), ex)
+        return cast(
+            FloatArray, np.einsum("nc,nc->n", ey @ aa.reshape(len(self._uy), len(self._ux)), ex)
+        )
 
     def K(self, q: npt.ArrayLike) -> FloatArray:
         """K(q) (m,) at one point q = (x, y), eq. (24)."""
@@ -155,10 +157,10 @@ class GaussianBasis:
             np.square(e, out=e)
             np.multiply(e, -self._inv2s2, out=e)
             np.exp(e, out=e)
-            return (e[1][:, None] * e[0]).reshape(-1)
+            return cast(FloatArray, (e[1][:, None] * e[0]).reshape(-1))
         ex = np.exp(-self._inv2s2 * (qx - self._ux) ** 2)
         ey = np.exp(-self._inv2s2 * (qy - self._uy) ** 2)
-        return ex[self._ix] * ey[self._iy]
+        return cast(FloatArray, ex[self._ix] * ey[self._iy])
 
     def K_many(self, Q: npt.ArrayLike) -> FloatArray:
         """K at many points: Q (N, 2) -> (N, m)."""

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -91,10 +91,10 @@ class Region:
         d = np.roll(v, -1, axis=0) - v
         t = np.clip(np.einsum("ij,ij->i", q - v, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
         cand = v + t[:, None] * d
-        return cand[int(np.argmin(np.hypot(*(cand - q).T)))]
+        return cast(FloatArray, cand[int(np.argmin(np.hypot(*(cand - q).T)))])
 
     def to_json(self) -> list[list[float]]:
-        return self.vertices.tolist()
+        return cast(list[list[float]], self.vertices.tolist())
 
     def __repr__(self) -> str:
         return f"Region({self.vertices.tolist()})"
@@ -223,4 +223,4 @@ def polygon_area(vertices: Sequence[Sequence[float]] | FloatArray) -> float:
     if len(pts) < 3:
         return 0.0
     pairs = zip(pts, [*pts[1:], pts[0]], strict=True)
-    return 0.5 * sum([x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in pairs])
+    return 0.5 * float(sum([x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in pairs]))

@@ -8,6 +8,8 @@ f_i = g_i v_i of the estimator cancels. Computed by tools from the true density,
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 import numpy.typing as npt
 
@@ -17,7 +19,9 @@ FloatArray = npt.NDArray[np.float64]
 def estimation_part(a_hats: npt.ArrayLike, a: npt.ArrayLike, Gamma: npt.ArrayLike) -> FloatArray:
     """Per robot 1/2 a_tilde_i^T Gamma^-1 a_tilde_i (Gamma diagonal, given as its m entries)."""
     err = np.asarray(a_hats, dtype=np.float64) - np.asarray(a, dtype=np.float64)
-    return 0.5 * np.einsum("nm,nm->n", err / np.asarray(Gamma, dtype=np.float64), err)
+    return cast(
+        FloatArray, 0.5 * np.einsum("nm,nm->n", err / np.asarray(Gamma, dtype=np.float64), err)
+    )
 
 
 def steering_part(alpha: npt.ArrayLike, theta: npt.ArrayLike, h: float) -> FloatArray:
@@ -29,7 +33,7 @@ def steering_part(alpha: npt.ArrayLike, theta: npt.ArrayLike, h: float) -> Float
 def parameter_error(a_hats: npt.ArrayLike, a: npt.ArrayLike) -> FloatArray:
     """Per robot |a_tilde_i| = |a_hat_i - a| (need not go to 0, Theorem 2)."""
     err = np.asarray(a_hats, dtype=np.float64) - np.asarray(a, dtype=np.float64)
-    return np.sqrt(np.einsum("nm,nm->n", err, err))
+    return cast(FloatArray, np.sqrt(np.einsum("nm,nm->n", err, err)))
 
 
 class VisitedError:
