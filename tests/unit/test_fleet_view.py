@@ -198,11 +198,30 @@ def test_stalls_and_safety_interventions_are_shown() -> None:
     r1 = row(view, "r1")
     assert (r1.stall, r1.intervention, r1.safety) == (True, "stall", {"stall": 2})
     text = lines(view.snapshot()).splitlines()
-    assert text[1].endswith("safety STALL stall:2")
-    assert text[2].endswith("safety sonar sonar:1 stall:1")
+    assert "safety STALL stall:2 holds" in text[1]
+    assert "safety sonar sonar:1 stall:1 holds" in text[2]
     console = Console(record=True, width=250, color_system="truecolor", file=io.StringIO())
     console.print(render(view.snapshot()))
     assert "\x1b[1;31mSTALL" in console.export_text(styles=True, clear=False)
+
+
+def test_holds_link_quorum_and_shortfall_are_shown() -> None:
+    from rich.console import Console
+
+    clock = FakeClock()
+    view = FleetView(FLEET, clock=clock)
+    feed(view, clock, state("r1", 1, hold="link", link="down", holds={"link": 2, "odometry": 1}))
+    feed(view, clock, state("r2", 1, hold="quorum", holds={"quorum": 1}, quorum=2, peers=1))
+    feed(view, clock, state("r3", 1, holds={"overrun": 1}, shortfall=(0.4, 0.75)))
+    r1 = row(view, "r1")
+    assert (r1.hold, r1.link, r1.holds) == ("link", "down", {"link": 2, "odometry": 1})
+    text = lines(view.snapshot()).splitlines()
+    assert text[1].endswith("holds LINK DOWN link:2 odometry:1")
+    assert text[2].endswith("holds quorum 1/2 quorum:1")
+    assert text[3].endswith("holds - overrun:1 short v0.40 w0.75")
+    console = Console(record=True, width=300, color_system="truecolor", file=io.StringIO())
+    console.print(render(view.snapshot()))
+    assert "\x1b[1;31mLINK DOWN" in console.export_text(styles=True, clear=False)
 
 
 def test_kept_history_and_freshness_follow_the_injected_clocks() -> None:

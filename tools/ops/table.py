@@ -40,6 +40,7 @@ def render(snap: FleetSnapshot, heading: str | None = None) -> Any:
     for col in ("rate Hz", "p99 ms", "age s", "battery V", "rejected"):
         table.add_column(col, justify="right")
     table.add_column("safety")
+    table.add_column("holds")
     for r in snap.robots:
         pose = r.pose or (None, None, None)
         rej = sum(r.rejected.values())
@@ -60,6 +61,7 @@ def render(snap: FleetSnapshot, heading: str | None = None) -> Any:
             _num(r.battery_v, ".1f"),
             f"{rej} ({reasons})" if rej else "0",
             safety_text(r, rich=True),
+            holds_text(r, rich=True),
         )
     table.caption = fleet_line(snap)
     return table
@@ -73,6 +75,21 @@ def safety_text(r: RobotRow, *, rich: bool = False) -> str:
     if rich and now:
         head = f"[{'bold red' if now in ('STALL', 'BUMPER') else 'yellow'}]{now}[/]"
     return f"{head} {counts}" if counts else head
+
+
+def holds_text(r: RobotRow, *, rich: bool = False) -> str:
+    """The current hold (LINK DOWN first), the counts by reason, a quorum still missing and a
+    shortfall of the base, e.g. ``link odometry:1 link:2 short v0.40 w0.75``."""
+    now = "LINK DOWN" if r.link == "down" else r.hold
+    if now == "quorum":
+        now = f"quorum {r.peers or 0}/{r.quorum}"
+    head = now or "-"
+    if rich and now:
+        head = f"[{'bold red' if r.link == 'down' else 'yellow'}]{now}[/]"
+    parts = [head] + [f"{k}:{v}" for k, v in sorted(r.holds.items())]
+    if r.shortfall is not None:
+        parts.append(f"short v{r.shortfall[0]:.2f} w{r.shortfall[1]:.2f}")
+    return " ".join(parts)
 
 
 def fleet_line(snap: FleetSnapshot) -> str:
@@ -93,7 +110,7 @@ def robot_line(r: RobotRow) -> str:
     return (
         f"  {r.robot}: {r.status:7s} {r.mode or '-':8s} ({r.pose[0]:.2f}, {r.pose[1]:.2f}) "
         f"ρ {_num(r.rho, '.3f')} nbrs {','.join(r.neighbours) or '-'} {r.rate_hz:.1f} Hz"
-        f" safety {safety_text(r)}"
+        f" safety {safety_text(r)} holds {holds_text(r)}"
     )
 
 

@@ -50,6 +50,11 @@ class RobotRow:
     bumpers: int = 0
     intervention: str | None = None  # the safety layer acting now
     safety: dict[str, int] = field(default_factory=dict)  # interventions begun, by kind
+    hold: str | None = None  # why the motors are held now (supervision)
+    holds: dict[str, int] = field(default_factory=dict)  # hold episodes so far, by reason
+    link: str = "up"  # the base's link
+    shortfall: tuple[float, float] | None = None  # achieved (v, omega) limits, once found short
+    quorum: int = 0  # peers needed before the first motion
 
 
 @dataclass
@@ -238,6 +243,8 @@ class FleetView:
         row.fingerprint = msg.fingerprint
         row.stall, row.bumpers, row.intervention = msg.stall, msg.bumpers, msg.intervention
         row.safety = dict(msg.safety)
+        row.hold, row.holds, row.link = msg.hold, dict(msg.holds), msg.link
+        row.shortfall, row.quorum = msg.shortfall, msg.quorum
         return row
 
     def snapshot(self, now: float | None = None) -> FleetSnapshot:
