@@ -32,8 +32,8 @@ class SafetyParams:
     separation_safe_m: float = 0.9  # no motion toward a peer this close
     separation_slow_m: float = 1.5  # v scales down linearly from here to the safe distance
     sonar: bool = True
-    sonar_stop_m: float = 0.3  # an echo this close in the direction of travel: v = 0
-    sonar_slow_m: float = 0.8
+    sonar_stop_m: float = 0.2  # an echo this close in the direction of travel: v = 0
+    sonar_slow_m: float = 0.5
     sonar_cone_rad: float = 0.6  # transducers within this of the direction of travel count
     geofence: bool = True
     geofence_margin_m: float = 0.3

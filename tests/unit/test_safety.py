@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from adacov.runtime.safety import SafetyLayer, SafetyParams, Surroundings
 
 ROOM = [(0.0, 0.0), (4.7, 0.0), (4.7, 6.6), (0.0, 6.6)]
-P = SafetyParams()  # safe 0.9, slow 1.5, sonar 0.3 / 0.8, cone 0.6, margin 0.3, backoff 0.1
+P = SafetyParams()  # safe 0.9, slow 1.5, sonar 0.2 / 0.5, cone 0.6, margin 0.3, backoff 0.1
 
 
 def layer(**changes: object) -> SafetyLayer:
@@ -54,11 +54,12 @@ def test_never_toward_a_peer_closer_than_safe(x, y, psi, v, px, py) -> None:  # 
 
 
 def test_sonar_echo_in_the_direction_of_travel_slows_and_stops() -> None:
+    sonar = layer(sonar_stop_m=0.3, sonar_slow_m=0.8)
     ahead = {3: 0.55, 4: 2.0, 0: 0.1}  # transducer 0 looks sideways (90 deg): not in the cone
-    assert layer().apply(0.4, 0.0, at(sonar_m=ahead), 0.0).v_m_s == pytest.approx(0.2)
-    assert layer().apply(0.4, 0.0, at(sonar_m={3: 0.25}), 0.0).v_m_s == 0.0
+    assert sonar.apply(0.4, 0.0, at(sonar_m=ahead), 0.0).v_m_s == pytest.approx(0.2)
+    assert sonar.apply(0.4, 0.0, at(sonar_m={3: 0.25}), 0.0).v_m_s == 0.0
     behind = {11: 0.4, 3: 0.25}  # 11 looks back (-170 deg)
-    out = layer().apply(-0.2, 0.0, at(sonar_m=behind), 0.0)
+    out = sonar.apply(-0.2, 0.0, at(sonar_m=behind), 0.0)
     assert out.v_m_s == pytest.approx(-0.2 * (0.4 - 0.3) / 0.5) and out.intervention == "sonar"
 
 
