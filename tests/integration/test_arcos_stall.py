@@ -13,7 +13,7 @@ from adacov.drivers.arcos.emulator import TcpServer
 from adacov.drivers.arcos.emulator_world import World
 from adacov.drivers.field import FieldLight
 from adacov.runtime.bus import LocalBus, LocalHub
-from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.coverage_config import parse_coverage
 from adacov.runtime.robot import Robot
 from adacov.runtime.safety import SafetyLayer, SafetyParams
 
@@ -22,7 +22,7 @@ ROOM = [(0.0, 0.0), (3.0, 0.0), (3.0, 3.0), (0.0, 3.0)]
 
 
 def test_an_injected_stall_stops_the_drive_and_is_reported() -> None:
-    params = CoverageParams.from_config(
+    params = parse_coverage(
         {"region": [list(p) for p in ROOM], "basis": {"grid": [4, 4], "sigma2": 0.3},
          "limits": {"v_m_s": 0.3, "omega_rad_s": 1.0}}
     )  # fmt: skip
