@@ -218,7 +218,7 @@ class LoopbackLight(LightSensor):
             raise ValueError("noise_std and noise_std_rel must be >= 0 and lux_per_unit > 0")
         if not isinstance(base, LoopbackBase):
             raise TypeError(
-                "the loopback light reads the loopback base's true pose, and the base is a "
+                "the loopback light reads the loopback base's true pose, and this base is "
                 f"{type(base).__name__}: over any other base use light: {{driver: field}}"
             )
         self.clock = clock
