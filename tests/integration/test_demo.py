@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
@@ -54,13 +53,11 @@ def test_ctrl_c_stops_every_robot_and_still_writes_the_summary(tmp_path: Path) -
         proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
         try:
             assert poll(lambda: "online 4/4" in stdout.read_text(), 60.0), stdout.read_text()
-            t0 = time.monotonic()
             proc.send_signal(signal.SIGINT)
             assert proc.wait(30.0) == 0
         finally:
             if proc.poll() is None:
                 proc.kill()
-    assert time.monotonic() - t0 < 30.0
     text = stdout.read_text()
     assert "daemons stopped cleanly" in text, text[-3000:]
     for r in ("loop-1", "loop-2", "loop-3", "loop-4"):
@@ -68,3 +65,46 @@ def test_ctrl_c_stops_every_robot_and_still_writes_the_summary(tmp_path: Path) -
         assert "base stopped" in log and "stopped (exit 0)" in log
     assert "router: stopped" in (out / "logs" / "router.log").read_text()
     assert json.loads((out / "summary.json").read_text())["robots"] == 4
+
+
+def test_the_demo_is_watched_and_stopped_with_the_tools_defaults(tmp_path: Path) -> None:
+    """A plain-TCP demo's router takes the tools' default endpoint when it is free, and
+    ``adacov monitor`` / ``adacov fleet estop`` with no flags find its fleet; otherwise the demo
+    prints the flags, which are then used exactly as printed."""
+    from adacov.tools.demo.command import DEFAULT_ROUTER_PORT
+    from adacov.tools.demo.fleet import port_is_free
+
+    default_free = port_is_free(DEFAULT_ROUTER_PORT)
+    out, stdout = tmp_path / "demo", tmp_path / "demo.out"
+    cmd = adacov_cmd("demo", "--insecure", "--no-tui", "--no-plots", "--out", str(out))
+    with stdout.open("wb") as f:
+        proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
+        try:
+            assert poll(lambda: "online 4/4" in stdout.read_text(), 60.0), stdout.read_text()
+            lines = stdout.read_text().splitlines()
+            watch = next(x for x in lines if x.startswith("watch it:")).split(":", 1)[1].split()
+            estop = next(x for x in lines if x.startswith("stop it:")).split(":", 1)[1].split()
+            if default_free:
+                assert watch == ["adacov", "monitor"] and estop == ["adacov", "fleet", "estop"]
+            mon = subprocess.run(
+                adacov_cmd(*watch[1:], "--once", "--json"),
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
+            assert mon.returncode == 0, mon.stderr
+            snap = json.loads(mon.stdout)
+            assert snap["fleet"] == "demo"
+            assert {r["robot"]: r["status"] for r in snap["robots"]} == {
+                f"loop-{i}": "ok" for i in range(1, 5)
+            }
+            stop = subprocess.run(
+                adacov_cmd(*estop[1:]), capture_output=True, text=True, timeout=60
+            )
+            assert stop.returncode == 0, stop.stdout + stop.stderr
+            assert stop.stdout.count("estop") == 4
+            proc.send_signal(signal.SIGINT)
+            assert proc.wait(30.0) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()

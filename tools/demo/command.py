@@ -21,6 +21,8 @@ from typing import Any
 #: time compression of the lab scenario (documented in the module docstring and the README)
 DEMO_V_MAX_M_S = 0.8
 DEMO_OMEGA_MAX_RAD_S = 2.5
+#: the router's port when it is free: the operator tools' default endpoint (tools/ops/bus.py)
+DEFAULT_ROUTER_PORT = 7447
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -80,6 +82,8 @@ def _run(args: argparse.Namespace, out: Path, switch_at: float, procs: Any, stop
 
     ports = df.free_ports(args.robots + 1)
     secure = not args.insecure
+    if df.port_is_free(DEFAULT_ROUTER_PORT):  # where the tools look without flags
+        ports[0] = DEFAULT_ROUTER_PORT
     router = df.endpoint(ports[0], secure=secure)
     ids = [f"loop-{i + 1}" for i in range(args.robots)]
     if secure:  # an ephemeral CA for this run: every robot, the router and our observer
@@ -113,6 +117,8 @@ def _run(args: argparse.Namespace, out: Path, switch_at: float, procs: Any, stop
     t_epoch = time.monotonic()
     for r in ids:
         procs.start(r, df.daemon_cmd(config, r, epoch=epoch))
+    for line in tool_lines(router, config, secure):
+        print(line, flush=True)
     security = df.member_security(out / "certs", "demo", "observer", ids) if secure else None
     bus = ZenohBus(BusSettings(mode="client", connect=(router,), security=security))
     print(f"bus: {'mutual TLS, access control' if secure else 'INSECURE plain TCP'}", flush=True)
@@ -140,6 +146,21 @@ def _run(args: argparse.Namespace, out: Path, switch_at: float, procs: Any, stop
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print_summary(out, summary, codes)
     return 0
+
+
+def tool_lines(router: str, config: Path, secure: bool) -> list[str]:
+    """How to watch and stop this demo from another terminal: no flags when the router is on
+    the tools' default endpoint over plain TCP (the tools find the one fleet on the bus), else
+    the flags that reach it (the fleet file carries the endpoints and the certificates)."""
+    from adacov.tools.ops.bus import DEFAULT_ENDPOINT
+
+    if secure:
+        flags = f" --config {config}"
+    elif router == DEFAULT_ENDPOINT:
+        flags = ""
+    else:
+        flags = f" --connect {router}"
+    return [f"watch it:  adacov monitor{flags}", f"stop it:   adacov fleet estop{flags}"]
 
 
 def fleet_rejected(states: list[tuple[float, float, Any]]) -> dict[str, int]:

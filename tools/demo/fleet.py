@@ -46,6 +46,16 @@ def free_ports(n: int) -> list[int]:
         return ports
 
 
+def port_is_free(port: int) -> bool:
+    """Nothing listens on 127.0.0.1:``port`` and we may bind it."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+        return True
+
+
 def endpoint(port: int, secure: bool = False) -> str:
     return f"{'tls' if secure else 'tcp'}/127.0.0.1:{port}"
 

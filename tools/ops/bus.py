@@ -9,7 +9,9 @@ it joins over mutual TLS as ``--identity`` (``DIR/NAME.pem``), under the fleet's
 from __future__ import annotations
 
 import argparse
-from collections.abc import Mapping
+import threading
+import time
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +23,9 @@ DEFAULT_FLEET = "lab"
 def add_bus_arguments(parser: argparse.ArgumentParser, identity: str = "observer") -> None:
     """``identity``: the certificate this tool presents by default (observers only watch)."""
     parser.add_argument(
-        "--fleet", help=f"fleet name (default: from --config, else {DEFAULT_FLEET})"
+        "--fleet",
+        help=f"fleet name (default: from --config, else the one fleet on the bus, else "
+        f"{DEFAULT_FLEET})",
     )
     parser.add_argument(
         "--connect",
@@ -78,6 +82,7 @@ class OpsConfig:
     zenoh_config: Path | None = None
     raw: Mapping[str, Any] = field(default_factory=dict)
     security: Any = None  # runtime.bus_security.SecuritySettings, None for plain links
+    fleet_given: bool = True  # False: no --fleet and no config fleet (discover_fleet may pick)
 
     def bus_settings(self) -> Any:
         from adacov.runtime.zenoh_bus import BusSettings, make_config
@@ -142,6 +147,7 @@ def load_ops_config(args: argparse.Namespace) -> OpsConfig:
         zenoh_config=_zenoh_file(getattr(args, "zenoh_config", None)),
         raw=raw,
         security=_security(args, raw),
+        fleet_given=bool(args.fleet or _fleet_name(raw)),
     )
 
 
@@ -218,6 +224,64 @@ def open_bus(cfg: OpsConfig) -> Any:
     bus = ZenohBus(settings)
     bus.open()
     return bus
+
+
+#: how long discovery listens for liveliness tokens: all of them, once the first is in
+DISCOVER_TIMEOUT_S, DISCOVER_SETTLE_S = 2.0, 0.3
+
+
+def discover_fleet(
+    bus: Any, default: str, clock: Callable[[], float] = time.monotonic
+) -> tuple[str, list[str]]:
+    """(the fleet to watch, every fleet seen): the one fleet whose daemons hold liveliness
+    tokens ``adacov/<fleet>/alive/<robot>`` on ``bus``, else ``default``. Several fleets are a
+    ConfigError naming them (the operator picks one with --fleet)."""
+    from adacov.runtime.config import ConfigError
+    from adacov.runtime.messages import valid_id
+
+    seen: dict[str, float] = {}
+    lock = threading.Lock()
+
+    def on_token(key: str, alive: bool) -> None:
+        parts = key.split("/")
+        if alive and len(parts) == 4 and valid_id(parts[1]):
+            with lock:
+                seen.setdefault(parts[1], clock())
+
+    handle = bus.watch_liveliness("adacov/*/alive/*", on_token)
+    try:
+        _wait_for_tokens(seen, lock, clock)
+    finally:
+        handle.undeclare()
+    fleets = sorted(seen)
+    if len(fleets) > 1:
+        raise ConfigError("--fleet", f"several fleets on the bus ({', '.join(fleets)}): pick one")
+    return (fleets[0] if fleets else default), fleets
+
+
+def _wait_for_tokens(seen: dict[str, float], lock: threading.Lock, clock: Any) -> None:
+    """Until DISCOVER_SETTLE_S after the first token (the rest arrive with it), at most
+    DISCOVER_TIMEOUT_S when none comes."""
+    start = clock()
+    while True:
+        with lock:
+            first = min(seen.values(), default=None)
+        now = clock()
+        if first is not None and now - first >= DISCOVER_SETTLE_S:
+            return
+        if now - start >= DISCOVER_TIMEOUT_S:
+            return
+        time.sleep(0.02)
+
+
+def choose_fleet(cfg: OpsConfig, bus: Any) -> str:
+    """``cfg.fleet`` as given, or the one fleet found on the bus (see ``discover_fleet``)."""
+    if cfg.fleet_given:
+        return cfg.fleet
+    from adacov.runtime.config import parse_or_exit
+
+    fleet, _ = parse_or_exit(lambda: discover_fleet(bus, cfg.fleet))
+    return fleet
 
 
 def check_tool_certificates(security: Any) -> None:

@@ -142,23 +142,22 @@ def send(bus: Any, fleet: str, command: str, target: str | None, seq: int) -> No
 
 def run(args: argparse.Namespace) -> int:
     from adacov.runtime.config import parse_or_exit
-    from adacov.runtime.zenoh_bus import ZenohBus
-    from adacov.tools.ops.bus import load_ops_config
+    from adacov.tools.ops.bus import choose_fleet, load_ops_config, open_bus
     from adacov.tools.ops.observer import Observer
 
     cfg = parse_or_exit(lambda: load_ops_config(args))
     parse_or_exit(cfg.coverage_params)  # a broken config file is reported, not half-used
     clock = time.monotonic
-    with Observer(ZenohBus(cfg.bus_settings()), cfg.fleet, keep=False) as obs:
+    bus = open_bus(cfg)
+    fleet = choose_fleet(cfg, bus)  # no --fleet: the one fleet on the bus
+    with Observer(bus, fleet, keep=False) as obs:
         view = obs.view
         discover(view, args.robot or cfg.roster, args.discover, clock)
         robots = args.robot or sorted({*cfg.roster, *view.alive_robots()})
         if not robots:
-            print(
-                f"fleet '{cfg.fleet}': no robot found at {', '.join(cfg.connect)}", file=sys.stderr
-            )
+            print(f"fleet '{fleet}': no robot found at {', '.join(cfg.connect)}", file=sys.stderr)
             return 1
-        outcomes = _command(obs.bus, view, cfg.fleet, args, robots, clock)
+        outcomes = _command(obs.bus, view, fleet, args, robots, clock)
     return _report(args, outcomes)
 
 

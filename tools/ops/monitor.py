@@ -31,23 +31,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from adacov.runtime.config import parse_or_exit
-    from adacov.runtime.zenoh_bus import ZenohBus
-    from adacov.tools.ops.bus import load_ops_config
+    from adacov.tools.ops.bus import choose_fleet, load_ops_config, open_bus
     from adacov.tools.ops.observer import Observer
     from adacov.tools.ops.view import FleetView
 
     cfg = parse_or_exit(lambda: load_ops_config(args))
     params = parse_or_exit(cfg.coverage_params)
     fingerprint = params.fingerprint() if params is not None else None
+    bus = open_bus(cfg)
+    fleet = choose_fleet(cfg, bus)  # no --fleet: the one fleet on the bus
     view = FleetView(
-        cfg.fleet,
+        fleet,
         clock=time.monotonic,
         stale_after_s=args.stale_after,
         params=params,
         fingerprint=fingerprint,
     )
     view.expect(cfg.roster)
-    with Observer(ZenohBus(cfg.bus_settings()), cfg.fleet, view=view):
+    with Observer(bus, fleet, view=view):
         if args.once:
             time.sleep(max(0.0, args.wait))  # a collection window, not a wait for a clock
             _print_once(view.snapshot(), as_json=args.json)
