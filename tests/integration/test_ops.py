@@ -144,7 +144,9 @@ def test_recorder_killed_mid_run_keeps_all_but_the_last_second(fleet: Fleet) -> 
     assert json.loads(contents.metadata[CONFIG_METADATA]["coverage"])["basis"]["grid"] == [8, 8]
     plots = adacov("plot", str(out), "--out", str(fleet.tmp / "plots"), timeout_s=120.0)
     assert plots.returncode == 0, plots.stderr  # the cut file is a run like any other
-    assert len(list((fleet.tmp / "plots").glob("*.png"))) == 5
+    names = {p.stem for p in (fleet.tmp / "plots").glob("*.png")}
+    # the recording carries the truth, so V of (17) is drawn too (lyapunov.png)
+    assert names == {"fig3", "fig4", "cost", "map", "estimate", "lyapunov"}
 
 
 def test_a_killed_robot_is_marked_lost_and_named_by_fleet_start(fleet: Fleet) -> None:
