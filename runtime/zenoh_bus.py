@@ -326,16 +326,21 @@ class ZenohBus(Bus):
 
         pub = self._publishers.get((key, kind))
         if pub is None:
+            # states are best effort: they take a best-effort link (udp/...?rel=0 beside the
+            # tcp one) when the session has one, so a lost datagram costs one state, not a stall
             if kind == "state":
                 cc, prio = zenoh.CongestionControl.DROP, zenoh.Priority.DATA
+                rel = zenoh.Reliability.BEST_EFFORT
             else:
                 cc, prio = zenoh.CongestionControl.BLOCK, zenoh.Priority.INTERACTIVE_HIGH
+                rel = zenoh.Reliability.RELIABLE
             pub = self.session.declare_publisher(
                 key,
                 encoding=zenoh.Encoding.APPLICATION_JSON,
                 congestion_control=cc,
                 priority=prio,
                 express=kind == "cmd",  # a command is not held back to be batched
+                reliability=rel,
             )
             self._publishers[(key, kind)] = pub
         return pub

@@ -31,7 +31,9 @@ light:
   driver: loopback          # reads the truth at the base's true pose
 bus:
   mode: peer
-  connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7451"]   # the router and loop-1; gossip meshes
+  # each robot dials the router and the other three (its robots: entry): a restarted robot still
+  # finds the fleet with the router or any other robot down; gossip meshes the rest
+  connect: ["tls/127.0.0.1:7447"]
   lease_ms: 3000
   security:
     dir: certs              # next to this file: ca.pem, loop-N.pem, loop-N.key (robots: the roster)
@@ -41,13 +43,21 @@ daemon:
 robots:
   loop-1:
     base: {start_pose: [0.6, 0.6, 0.0]}
-    bus: {listen: ["tls/127.0.0.1:7451"], connect: ["tls/127.0.0.1:7447"]}
+    bus:
+      listen: ["tls/127.0.0.1:7451"]
+      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7452", "tls/127.0.0.1:7453", "tls/127.0.0.1:7454"]
   loop-2:
     base: {start_pose: [1.6, 0.6, 0.0]}
-    bus: {listen: ["tls/127.0.0.1:7452"]}
+    bus:
+      listen: ["tls/127.0.0.1:7452"]
+      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7451", "tls/127.0.0.1:7453", "tls/127.0.0.1:7454"]
   loop-3:
     base: {start_pose: [0.6, 1.6, 0.0]}
-    bus: {listen: ["tls/127.0.0.1:7453"]}
+    bus:
+      listen: ["tls/127.0.0.1:7453"]
+      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7451", "tls/127.0.0.1:7452", "tls/127.0.0.1:7454"]
   loop-4:
     base: {start_pose: [1.6, 1.6, 0.0]}
-    bus: {listen: ["tls/127.0.0.1:7454"]}
+    bus:
+      listen: ["tls/127.0.0.1:7454"]
+      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7451", "tls/127.0.0.1:7452", "tls/127.0.0.1:7453"]

@@ -12,12 +12,15 @@ shared 2-core machine are pessimistic.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
+import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -42,8 +45,12 @@ class Variant:
     seeds: str = "router"  # router: the router only; all: the router and every other robot
     zenoh: dict[str, Any] = field(default_factory=dict)  # merged into every session's config
     shipped: bool = False  # start from configs/zenoh/robot.json5 and router.json5
+    sysctl: dict[str, str] = field(default_factory=dict)  # set in every namespace
 
 
+#: Linux's thin-stream rule: the first 6 retransmission timeouts of a socket with < 4 packets in
+#: flight stay linear (no doubling), which is what a 10 Hz state stream is
+THIN = {"net.ipv4.tcp_thin_linear_timeouts": "1"}
 #: the fleet files as they were before issue 12 (one seed, TCP, lease 3 s, stale 1 s)
 OLD = Variant("old")
 VARIANTS = {
@@ -56,8 +63,23 @@ VARIANTS = {
     "tls": replace(OLD, name="tls", proto="tls"),
     "quic": replace(OLD, name="quic", proto="quic"),
     "multilink": replace(OLD, name="multilink", proto="tcp+udp", seeds="all"),
+    "multilink4": replace(
+        OLD,
+        name="multilink4",
+        proto="tcp+udp",
+        seeds="all",
+        zenoh={"transport": {"unicast": {"max_links": 4}}},
+    ),
     "multilink-lease10": replace(
         OLD, name="multilink-lease10", proto="tcp+udp", seeds="all", lease_ms=10000
+    ),
+    "thin": replace(OLD, name="thin", sysctl=THIN),
+    "thin-lease10-stale2": replace(
+        OLD, name="thin-lease10-stale2", sysctl=THIN, lease_ms=10000, stale_after_s=2.0
+    ),
+    "lease10-stale5": replace(OLD, name="lease10-stale5", lease_ms=10000, stale_after_s=5.0),
+    "thin-lease10-stale5": replace(
+        OLD, name="thin-lease10-stale5", sysctl=THIN, lease_ms=10000, stale_after_s=5.0
     ),
     "shipped": Variant("shipped", shipped=True),
 }
@@ -156,6 +178,12 @@ class LabFleet:
         self.procs = df.Processes(tmp / "logs")
         self.mcap = tmp / "run.mcap"
 
+    def sysctl(self) -> None:
+        for side in SIDES:
+            for key, value in self.v.sysctl.items():
+                cmd = [*self.lab.prefix(side), "sysctl", "-q", "-w", f"{key}={value}"]
+                subprocess.run(cmd, check=True)
+
     def start(self, name: str, side: str, cmd: list[str]) -> None:
         self.procs.start(name, self.lab.prefix(side) + cmd)
 
@@ -193,14 +221,17 @@ class LabFleet:
         self.procs.stop_all(timeout_s=5.0, names=["recorder"])
 
 
-def converge(v: Variant, loss: float, delay_ms: float, duration_s: float) -> dict[str, Any]:
+def converge(
+    v: Variant, loss: float, delay_ms: float, duration_s: float, keep: Path | None = None
+) -> dict[str, Any]:
     """Impair a <-> b, start everything, run ``duration_s``; the table row over the run."""
     from adacov.tools.netlab.measure import table_row
 
-    with tempfile.TemporaryDirectory(prefix="adacov-netlab-") as tmp, _lab() as lab:
+    with _workdir(keep) as tmp, _lab() as lab:
         lab.impair(loss, delay_ms, src="a", dst="b")
         lab.impair(loss, delay_ms, src="b", dst="a")
         fleet = LabFleet(lab, v, Path(tmp), duration_s)
+        fleet.sysctl()
         try:
             fleet.start_recorder()
             fleet.start_router()
@@ -215,6 +246,90 @@ def converge(v: Variant, loss: float, delay_ms: float, duration_s: float) -> dic
         row = table_row(fleet.states(), list(ROBOT_SIDE), fleet.params(), t0, t1)
         row["relay"] = lab.status()["counts"]
     return {"variant": v.name, "loss": loss, "delay_ms": delay_ms, "duration_s": duration_s, **row}
+
+
+def partition(
+    v: Variant, before_s: float, cut_s: float, after_s: float, keep: Path | None
+) -> dict[str, Any]:
+    """Converge for ``before_s``, cut a from b for ``cut_s``, heal, watch ``after_s``: the times
+    each side took to see only its own and to settle, then the whole fleet after the heal."""
+    from adacov.tools.netlab.measure import table_row
+
+    with _workdir(keep) as tmp, _lab() as lab:
+        fleet = LabFleet(lab, v, Path(tmp), before_s + cut_s + after_s)
+        fleet.sysctl()
+        try:
+            fleet.start_recorder()
+            fleet.start_router()
+            time.sleep(1.0)
+            t0 = time.time()
+            for robot in ROBOT_SIDE:
+                fleet.start_robot(robot, t0)
+            time.sleep(before_s)
+            t_cut = time.time()
+            lab.partition(["a", "tools"], ["b", "tools"])
+            time.sleep(cut_s)
+            t_heal = time.time()
+            lab.heal()
+            time.sleep(after_s)
+            t_end = time.time()
+        finally:
+            fleet.stop()
+        states, params = fleet.states(), fleet.params()
+    sides = {s: [r for r, x in ROBOT_SIDE.items() if x == s] for s in ("a", "b")}
+    out: dict[str, Any] = {"variant": v.name, "before_s": before_s, "cut_s": cut_s}
+    out["before"] = table_row(states, list(ROBOT_SIDE), params, t0, t_cut)
+    for side, robots in sides.items():
+        out[f"cut_{side}"] = table_row(states, robots, params, t_cut, t_heal)
+    out["after"] = table_row(states, list(ROBOT_SIDE), params, t_heal, t_end)
+    return out
+
+
+def router_killed(v: Variant, before_s: float, after_s: float, keep: Path | None) -> dict[str, Any]:
+    """Converge, SIGKILL the router and loop-4, restart loop-4 alone: does it find its peers?"""
+    with _workdir(keep) as tmp, _lab() as lab:
+        fleet = LabFleet(lab, v, Path(tmp), before_s + after_s)
+        fleet.sysctl()
+        try:
+            fleet.start_recorder()
+            fleet.start_router()
+            time.sleep(1.0)
+            t0 = time.time()
+            for robot in ROBOT_SIDE:
+                fleet.start_robot(robot, t0)
+            time.sleep(before_s)
+            for name in ("router", "loop-4"):
+                fleet.procs.signal(name, signal.SIGKILL)
+                fleet.procs.wait(name, 5.0)
+            time.sleep(1.0)
+            t_restart = time.time()
+            fleet.start_robot("loop-4", t0)
+            time.sleep(after_s)
+        finally:
+            fleet.stop()
+        states = fleet.states()
+    mine = [(t, m) for t, m in states if m.robot == "loop-4" and t >= t_restart]
+    found = next((t - t_restart for t, m in mine if m.peers == 3), None)
+    moved = max((m.velocity[0] ** 2 + m.velocity[1] ** 2) ** 0.5 for _, m in mine) if mine else 0.0
+    return {
+        "variant": v.name,
+        "restart_sees_3_after_s": found,
+        "restart_max_peers": max((m.peers for _, m in mine), default=None),
+        "restart_max_speed_m_s": moved,
+        "others_keep_3": all(
+            m.peers >= 2 for t, m in states if m.robot != "loop-4" and t >= t_restart + 5
+        ),
+    }
+
+
+@contextlib.contextmanager
+def _workdir(keep: Path | None) -> Iterator[str]:
+    if keep is not None:
+        keep.mkdir(parents=True, exist_ok=True)
+        yield str(keep)
+        return
+    with tempfile.TemporaryDirectory(prefix="adacov-netlab-") as tmp:
+        yield tmp
 
 
 def _lab() -> NetLab:
@@ -241,16 +356,40 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--impair", action="append", help="LOSS:DELAY_MS, e.g. 0.3:50 (repeatable)")
     p.add_argument("--duration", type=float, default=60.0)
     p.add_argument("--json", help="append the rows (JSON lines) to this file")
+    p.add_argument("--keep", type=Path, help="keep the fleet file, logs and recording here")
+    p.add_argument("--partition", nargs=3, type=float, metavar=("BEFORE", "CUT", "AFTER"))
+    p.add_argument("--router-killed", nargs=2, type=float, metavar=("BEFORE", "AFTER"))
     args = p.parse_args(argv)
+    if args.router_killed:
+        for name in args.variant or ["old"]:
+            res = router_killed(VARIANTS[name], *args.router_killed, args.keep)
+            print(json.dumps(res), flush=True)
+            _append(args.json, res)
+        return 0
+    if args.partition:
+        for name in args.variant or ["old"]:
+            res = partition(VARIANTS[name], *args.partition, args.keep)
+            for part in ("before", "cut_a", "cut_b", "after"):
+                print(
+                    f"{name} {part}: "
+                    + format_row({"variant": name, "loss": 0.0, "delay_ms": 0.0, **res[part]}),
+                    flush=True,
+                )
+            _append(args.json, res)
+        return 0
     for name in args.variant or ["old"]:
         for spec in args.impair or ["0:0", "0.3:0", "0.3:50"]:
             loss, _, delay = spec.partition(":")
-            row = converge(VARIANTS[name], float(loss), float(delay or 0), args.duration)
+            row = converge(VARIANTS[name], float(loss), float(delay or 0), args.duration, args.keep)
             print(format_row(row), flush=True)
-            if args.json:
-                with open(args.json, "a") as f:
-                    f.write(json.dumps(row) + "\n")
+            _append(args.json, row)
     return 0
+
+
+def _append(path: str | None, row: dict[str, Any]) -> None:
+    if path:
+        with open(path, "a") as f:
+            f.write(json.dumps(row) + "\n")
 
 
 if __name__ == "__main__":

@@ -91,11 +91,12 @@ def fleet_config(
 ) -> dict[str, Any]:
     """The loopback fleet file for ``n`` robots ``loop-1..n`` listening on ``ports``.
 
-    ``seeds``: endpoints every robot connects to (a router, or the observer's session); gossip
-    meshes the rest. ``security``: the ``bus.security`` section (robots then listen on ``tls/``);
-    None writes ``insecure: true`` (plain TCP). ``switch_at_s`` moves the light's second source
-    earlier (time compression); the speed limits, when given, replace both the coverage limits
-    and the loopback base's.
+    ``seeds``: endpoints every robot connects to (a router, or the observer's session), and each
+    robot also to the next ``RING_SEEDS`` robots (``ring_seeds``), so that losing the router or
+    one robot does not isolate a restarted one; gossip meshes the rest. ``security``: the
+    ``bus.security`` section (robots then listen on ``tls/``); None writes ``insecure: true``
+    (plain TCP). ``switch_at_s`` moves the light's second source earlier (time compression); the
+    speed limits, when given, replace both the coverage limits and the loopback base's.
     """
     cfg = load_yaml(TEMPLATE)
     cfg["fleet"] = fleet
@@ -114,14 +115,26 @@ def fleet_config(
         "security": security or {"insecure": True},
     }
     cfg["daemon"] = {**cfg.get("daemon", {}), **(daemon or {})}
+    listen = [endpoint(p, secure=security is not None) for p in ports[:n]]
     cfg["robots"] = {
         f"loop-{i + 1}": {
             "base": {"start_pose": list(pose), "seed": i},
-            "bus": {"listen": [endpoint(ports[i], secure=security is not None)]},
+            "bus": {"listen": [listen[i]], "connect": [*seeds, *ring_seeds(i, listen)]},
         }
         for i, pose in enumerate(start_poses(n))
     }
     return cfg
+
+
+#: how many other robots each robot of a fleet file dials besides the shared seeds
+RING_SEEDS = 3
+
+
+def ring_seeds(i: int, endpoints: Sequence[str], k: int = RING_SEEDS) -> list[str]:
+    """Robot i's seeds among the others: the next ``k`` in a ring (each robot is dialled by k
+    and dials k, whatever robot or router is down)."""
+    n = len(endpoints)
+    return [endpoints[(i + j) % n] for j in range(1, min(k, n - 1) + 1)]
 
 
 def seeded_fleet(

@@ -50,7 +50,8 @@ def settled_time(tl: Timeline, ok: Any) -> float | None:
 
 
 def all_see(robots: Sequence[str], peers: int) -> Any:
-    return lambda snap: all(r in snap and snap[r].peers >= peers for r in robots)
+    """Every robot reports exactly ``peers`` (on one side of a partition: only its own side)."""
+    return lambda snap: all(r in snap and snap[r].peers == peers for r in robots)
 
 
 def rho_below(robots: Sequence[str], tol_m: float) -> Any:
@@ -70,12 +71,12 @@ def peer_flaps(
     states after that with fewer, seconds of that window)."""
     counts = [(t, m.peers) for t, m in states if m.robot == robot and t0 <= t <= t1]
     counts.sort()
-    start = next((i for i, (_, p) in enumerate(counts) if p >= full), None)
+    start = next((i for i, (_, p) in enumerate(counts) if p == full), None)
     if start is None:
         return 0, 1.0, 0.0
     window = counts[start:]
     changes = sum(1 for a, b in zip(window, window[1:], strict=False) if a[1] != b[1])
-    short = sum(1 for _, p in window if p < full) / len(window)
+    short = sum(1 for _, p in window if p != full) / len(window)
     return changes, short, window[-1][0] - window[0][0]
 
 
