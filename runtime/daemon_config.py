@@ -79,7 +79,9 @@ class DaemonOptions:
     """``daemon:`` — safety limits and start-up behaviour (docs/safety.md)."""
 
     autostart: bool = False  # drive without waiting for the operator's ``start``
-    stale_after_s: float = 1.0  # a peer whose last state is older is not used
+    # a peer whose last state is older is not used; 5 s rides out most stalls of TCP on a lossy
+    # radio (docs/protocol.md, "Lossy links")
+    stale_after_s: float = 5.0
     odom_max_age_s: float = 0.5  # older odometry holds the motors (judged only in Robot)
     overrun_limit_s: float = 0.5  # a tick starting this much later than due holds
     peer_loss_hold: bool = True  # hold position when every peer seen so far is gone
@@ -123,7 +125,7 @@ class DaemonOptions:
         return cls(
             phase_ms=phase,
             autostart=boolean(mapping, "autostart", path, False),
-            stale_after_s=_seconds(mapping, "stale_after_s", path, 1.0),
+            stale_after_s=_seconds(mapping, "stale_after_s", path, 5.0),
             odom_max_age_s=_seconds(mapping, "odom_max_age_s", path, 0.5),
             overrun_limit_s=_seconds(mapping, "overrun_limit_s", path, 0.5),
             peer_loss_hold=boolean(mapping, "peer_loss_hold", path, True),

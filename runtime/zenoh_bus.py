@@ -63,7 +63,7 @@ class BusSettings:
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     zenoh_config: Path | None = None
-    lease_ms: int = 3000
+    lease_ms: int = 10000
     multicast_scouting: bool = False
     security: SecuritySettings | None = None  # None: plain links, anyone on the network joins
 
@@ -98,7 +98,7 @@ class BusSettings:
             zpath = next((c for c in candidates if c.is_file()), candidates[0])
             if not zpath.is_file():
                 raise ConfigError(join(path, "zenoh_config"), f"no such file: {zpath}")
-        lease_ms = integer(mapping, "lease_ms", path, 3000, lo=100, hi=MAX_LEASE_MS)
+        lease_ms = integer(mapping, "lease_ms", path, 10000, lo=100, hi=MAX_LEASE_MS)
         scouting = mapping.get("multicast_scouting", False)
         if not isinstance(scouting, bool):
             raise ConfigError(join(path, "multicast_scouting"), "must be true or false")
@@ -326,21 +326,16 @@ class ZenohBus(Bus):
 
         pub = self._publishers.get((key, kind))
         if pub is None:
-            # states are best effort: they take a best-effort link (udp/...?rel=0 beside the
-            # tcp one) when the session has one, so a lost datagram costs one state, not a stall
             if kind == "state":
                 cc, prio = zenoh.CongestionControl.DROP, zenoh.Priority.DATA
-                rel = zenoh.Reliability.BEST_EFFORT
             else:
                 cc, prio = zenoh.CongestionControl.BLOCK, zenoh.Priority.INTERACTIVE_HIGH
-                rel = zenoh.Reliability.RELIABLE
             pub = self.session.declare_publisher(
                 key,
                 encoding=zenoh.Encoding.APPLICATION_JSON,
                 congestion_control=cc,
                 priority=prio,
                 express=kind == "cmd",  # a command is not held back to be batched
-                reliability=rel,
             )
             self._publishers[(key, kind)] = pub
         return pub

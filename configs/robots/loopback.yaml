@@ -34,12 +34,12 @@ bus:
   # each robot dials the router and the other three (its robots: entry): a restarted robot still
   # finds the fleet with the router or any other robot down; gossip meshes the rest
   connect: ["tls/127.0.0.1:7447"]
-  lease_ms: 3000
+  lease_ms: 10000
   security:
     dir: certs              # next to this file: ca.pem, loop-N.pem, loop-N.key (robots: the roster)
 daemon:
   autostart: true
-  stale_after_s: 1.0
+  stale_after_s: 5.0
 robots:
   loop-1:
     base: {start_pose: [0.6, 0.6, 0.0]}

@@ -31,7 +31,7 @@ bus:
   listen: ["tls/0.0.0.0:7450"]
   # the base station's router and the three other robots: any one of them is enough to join
   connect: ["tls/192.168.1.10:7447", "tls/192.168.1.102:7450", "tls/192.168.1.103:7450", "tls/192.168.1.104:7450"]
-  lease_ms: 3000
+  lease_ms: 10000          # see docs/protocol.md, lossy links
   # mutual TLS and the fleet's access control (docs/operations.md, "Certificates"): the folder
   # holds ca.pem, p3at-1.pem, p3at-1.key from `adacov certs robot p3at-1 --host 192.168.1.101`
   # (the SAN must match the address the others reach this robot at); plain TCP only with
@@ -43,7 +43,7 @@ bus:
     routers: [base]          # the base station's router (192.168.1.10)
 daemon:
   autostart: false        # wait for `adacov fleet start`
-  stale_after_s: 1.0
+  stale_after_s: 5.0     # a silent peer leaves the partition; see docs/protocol.md
   odom_max_age_s: 0.5
   overrun_limit_s: 0.5
   peer_loss_hold: true

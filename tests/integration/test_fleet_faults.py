@@ -191,11 +191,9 @@ def test_frozen_daemon_is_dropped_as_stale_and_holds_when_thawed(
     wait_peers(obs, ids, 3)
     procs.signal(frozen, signal.SIGSTOP)  # a hung host: its token stays until the lease ends
     try:
-        t_stop = time.monotonic()
         dropped = obs.wait_for(lambda s: all(r in s and s[r].peers == 2 for r in others), 10.0)
+        # by staleness (stale_after_s), while its token still lives (the 10 s lease)
         assert dropped is not None and obs.alive.get(frozen) is not False
-        # by staleness (stale_after_s = 1 s), long before the 3 s zenoh lease
-        assert time.monotonic() - t_stop < 2.5
     finally:
         procs.signal(frozen, signal.SIGCONT)
     # thawed, it finds its loop was stalled beyond the overrun limit: a hold, motors stopped,

@@ -1,5 +1,7 @@
 """The network lab: datagrams through the relay between namespaces (loss against the binomial
-law counted at the receiver, delay, partition and heal)."""
+law counted at the receiver, delay, partition and heal), then daemons on both sides of a
+partition: each side keeps its own peers and goes on covering, and after the heal every robot
+sees all the others again."""
 
 from __future__ import annotations
 
@@ -7,9 +9,17 @@ import json
 import math
 import subprocess
 import sys
+import time
+from pathlib import Path
 from typing import Any
 
 import pytest
+import yaml
+
+from adacov.runtime.messages import StateMsg
+from adacov.tools.demo import fleet as df
+from adacov.tools.ops.observer import poll
+from adacov.tools.record.mcap_io import read_mcap, recorded_states
 
 pytestmark = pytest.mark.integration
 
@@ -78,3 +88,75 @@ def test_relay_loses_delays_partitions_and_heals(netlab: Any) -> None:
     finally:
         server.kill()
         server.wait()
+
+
+def _fleet(tmp: Path, lab: Any) -> tuple[Path, dict[str, str]]:
+    """Four robots, two per side, each seeded with every other robot's endpoint."""
+    sides = {"loop-1": "a", "loop-2": "a", "loop-3": "b", "loop-4": "b"}
+    eps = {r: f"tcp/{lab.address(s)}:{7451 + i}" for i, (r, s) in enumerate(sides.items())}
+    cfg = df.fleet_config(n=4, ports=[0] * 4, seeds=[], fleet="itest", switch_at_s=None)
+    for r, over in cfg["robots"].items():
+        over["bus"] = {"listen": [eps[r]], "connect": [e for o, e in eps.items() if o != r]}
+    return df.write_config(tmp / "fleet.yaml", cfg), sides
+
+
+class Recording:
+    """``adacov record`` in the tools namespace; the test reads the file as it grows."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def states(self, since: float = 0.0) -> list[tuple[float, StateMsg]]:
+        if not self.path.exists():
+            return []
+        return [s for s in recorded_states(read_mcap(self.path)) if s[0] >= since]
+
+    def latest(self, since: float = 0.0) -> dict[str, StateMsg]:
+        return {m.robot: m for _, m in self.states(since)}
+
+
+def peers_are(rec: Recording, want: dict[str, int], since: float) -> bool:
+    latest = rec.latest(since)
+    return all(r in latest and latest[r].peers == n for r, n in want.items())
+
+
+def test_partitioned_fleet_keeps_each_side_and_remeshes_after_heal(
+    tmp_path: Path, netlab: Any
+) -> None:
+    config, sides = _fleet(tmp_path, netlab)
+    procs = df.Processes(tmp_path / "logs")
+    rec = Recording(tmp_path / "run.mcap")
+    eps = [
+        e
+        for over in yaml.safe_load(config.read_text())["robots"].values()
+        for e in over["bus"]["listen"]
+    ]
+    record = df.adacov_cmd("record", "--out", str(rec.path), "--config", str(config))
+    try:
+        procs.start("recorder", netlab.prefix("tools") + record + [f"--connect={e}" for e in eps])
+        for r, side in sides.items():
+            procs.start(r, netlab.prefix(side) + df.daemon_cmd(config, r))
+        assert poll(lambda: peers_are(rec, dict.fromkeys(sides, 3), 0.0), 60.0, 0.5)
+        t_part = time.time()
+        netlab.partition(["a", "tools"], ["b", "tools"])
+        assert poll(lambda: peers_are(rec, dict.fromkeys(sides, 1), t_part), 60.0, 0.5)
+        at_split = rec.latest(t_part)
+        # each pair now splits the whole region between the two of them: everyone moves on
+        t_cut = time.time()
+        assert poll(lambda: all_moved(rec, at_split, t_cut, 0.2), 60.0, 0.5)
+        assert all(m.mode == "running" for m in rec.latest(t_cut).values())
+        t_heal = time.time()
+        netlab.heal()
+        assert poll(lambda: peers_are(rec, dict.fromkeys(sides, 3), t_heal), 60.0, 0.5)
+    finally:
+        procs.stop_all(timeout_s=5.0)
+
+
+def all_moved(rec: Recording, ref: dict[str, StateMsg], since: float, d_m: float) -> bool:
+    """Every robot's newest state since ``since`` is ``d_m`` or more away from its ``ref``."""
+    now = rec.latest(since)
+    return len(now) == len(ref) and all(
+        math.hypot(now[r].pose[0] - m.pose[0], now[r].pose[1] - m.pose[1]) >= d_m
+        for r, m in ref.items()
+        if r in now
+    )

@@ -165,7 +165,7 @@ def test_robot_override_and_defaults(tmp_path: Path) -> None:
     cfg = load_daemon_config(write(tmp_path, data), "other-7")
     assert cfg.robot_id == "other-7"
     assert cfg.options == DaemonOptions()
-    assert cfg.options.stale_after_s == 1.0 and not cfg.options.autostart
+    assert cfg.options.stale_after_s == 5.0 and not cfg.options.autostart
     assert cfg.lux_per_unit == 1.0 and cfg.odom_origin == (0.0, 0.0, 0.0)
 
 

@@ -19,6 +19,7 @@ SECTIONS: dict[str, str] = {
     "core": "adacov.tools.bench.command:run_core",
     "arcos": "adacov.tools.bench.arcos:run",
     "fleet": "adacov.tools.bench.fleet:run",
+    "netlab": "adacov.tools.bench.netlab:run",
 }
 DEFAULT_SECTIONS = ("core", "arcos")
 FLEET_SIZES = (4, 20, 100)

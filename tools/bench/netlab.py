@@ -16,9 +16,11 @@ import contextlib
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
@@ -81,7 +83,15 @@ VARIANTS = {
     "thin-lease10-stale5": replace(
         OLD, name="thin-lease10-stale5", sysctl=THIN, lease_ms=10000, stale_after_s=5.0
     ),
-    "shipped": Variant("shipped", shipped=True),
+    # what configs/ ship since issue 12: robot.json5 and router.json5, lease 10 s, the daemon's
+    # stale_after_s 5 s, every robot seeded with the router and the three others, and the
+    # thin-stream sysctl of configs/systemd/90-adacov-tcp.conf
+    "new": Variant(
+        "new", shipped=True, lease_ms=10000, stale_after_s=5.0, seeds="all", sysctl=THIN
+    ),
+    "new-stale3": Variant(
+        "new-stale3", shipped=True, lease_ms=10000, stale_after_s=3.0, seeds="all"
+    ),
 }
 
 
@@ -184,8 +194,10 @@ class LabFleet:
                 cmd = [*self.lab.prefix(side), "sysctl", "-q", "-w", f"{key}={value}"]
                 subprocess.run(cmd, check=True)
 
-    def start(self, name: str, side: str, cmd: list[str]) -> None:
-        self.procs.start(name, self.lab.prefix(side) + cmd)
+    def start(
+        self, name: str, side: str, cmd: list[str], env: dict[str, str] | None = None
+    ) -> None:
+        self.procs.start(name, self.lab.prefix(side) + cmd, env=env)
 
     def start_router(self) -> None:
         cmd = df.adacov_cmd("router")
@@ -193,8 +205,8 @@ class LabFleet:
         cmd += ["--zenoh-config", str(zenoh_file(self.tmp, self.v, "router"))]
         self.start("router", "a", cmd)
 
-    def start_robot(self, robot: str, epoch: float) -> None:
-        self.start(robot, ROBOT_SIDE[robot], df.daemon_cmd(self.config, robot, epoch))
+    def start_robot(self, robot: str, epoch: float, env: dict[str, str] | None = None) -> None:
+        self.start(robot, ROBOT_SIDE[robot], df.daemon_cmd(self.config, robot, epoch), env)
 
     def start_recorder(self) -> None:
         seeds = router_endpoints(self.v.proto)
@@ -285,8 +297,11 @@ def partition(
     return out
 
 
-def router_killed(v: Variant, before_s: float, after_s: float, keep: Path | None) -> dict[str, Any]:
-    """Converge, SIGKILL the router and loop-4, restart loop-4 alone: does it find its peers?"""
+def router_killed(
+    v: Variant, before_s: float, down_s: float, after_s: float, keep: Path | None
+) -> dict[str, Any]:
+    """Converge, SIGKILL the router and loop-4, restart loop-4 ``down_s`` later (the router
+    stays dead): does it find its peers, and does it drive before it does?"""
     with _workdir(keep) as tmp, _lab() as lab:
         fleet = LabFleet(lab, v, Path(tmp), before_s + after_s)
         fleet.sysctl()
@@ -301,25 +316,60 @@ def router_killed(v: Variant, before_s: float, after_s: float, keep: Path | None
             for name in ("router", "loop-4"):
                 fleet.procs.signal(name, signal.SIGKILL)
                 fleet.procs.wait(name, 5.0)
-            time.sleep(1.0)
-            t_restart = time.time()
-            fleet.start_robot("loop-4", t0)
-            time.sleep(after_s)
+            time.sleep(down_s)
+            with StatusListener(Path(tmp) / "notify.sock") as status:
+                t_restart = time.time()
+                fleet.start_robot("loop-4", t0, {"NOTIFY_SOCKET": str(status.path)})
+                time.sleep(after_s)
         finally:
             fleet.stop()
         states = fleet.states()
     mine = [(t, m) for t, m in states if m.robot == "loop-4" and t >= t_restart]
-    found = next((t - t_restart for t, m in mine if m.peers == 3), None)
-    moved = max((m.velocity[0] ** 2 + m.velocity[1] ** 2) ** 0.5 for _, m in mine) if mine else 0.0
+    # what the restarted daemon itself reports to systemd (STATUS=...), not what a recorder,
+    # itself reconnecting, happens to hear
+    found = next((t - t_restart for t, text in status.lines if ", 3 peers" in text), None)
+    first = next((t - t_restart for t, text in status.lines if "READY=1" in text), None)
     return {
         "variant": v.name,
+        "down_s": down_s,
+        "restart_ready_after_s": first,
         "restart_sees_3_after_s": found,
-        "restart_max_peers": max((m.peers for _, m in mine), default=None),
-        "restart_max_speed_m_s": moved,
+        "restart_status": [text for _, text in status.lines][-1:],
+        "restart_max_speed_m_s": max((abs(m.velocity[0]) for _, m in mine), default=0.0),
         "others_keep_3": all(
             m.peers >= 2 for t, m in states if m.robot != "loop-4" and t >= t_restart + 5
         ),
     }
+
+
+class StatusListener:
+    """A NOTIFY_SOCKET of our own: the sd_notify datagrams of one daemon with their times."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.lines: list[tuple[float, str]] = []
+        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> StatusListener:
+        self._sock.bind(str(self.path))
+        self._sock.settimeout(0.2)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        while self._sock.fileno() >= 0:
+            try:
+                data = self._sock.recv(4096)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            self.lines.append((time.time(), data.decode(errors="replace")))
+
+    def __exit__(self, *exc: object) -> None:
+        self._sock.close()
+        self._thread.join(1.0)
 
 
 @contextlib.contextmanager
@@ -350,6 +400,39 @@ def format_row(r: dict[str, Any]) -> str:
     )
 
 
+#: ``adacov bench netlab``: the configuration before and after issue 12 under its impairments
+BENCH_IMPAIRMENTS = ((0.0, 0.0), (0.3, 0.0), (0.3, 50.0))
+
+
+def run(quick: bool) -> dict[str, Any]:
+    """Rows of the issue's table for ``old`` and ``new`` (60 s runs; 20 s with ``quick``)."""
+    from adacov.tools.netlab.lab import unavailable
+
+    why = unavailable()
+    if why is not None:
+        raise ImportError(f"netlab: {why}")  # the bench prints the section as unavailable
+    duration = 20.0 if quick else 60.0
+    rows: list[tuple[str, Any, str, str]] = []
+    results = []
+    for name in ("old", "new"):
+        for loss, delay in BENCH_IMPAIRMENTS:
+            r = converge(VARIANTS[name], loss, delay, duration)
+            results.append(r)
+            label = f"{name}, {loss:.0%} loss, {delay:g} ms"
+            rows += [
+                (f"{label}: all see 3 peers after", _num(r["all_peers_s"]), "s", ""),
+                (f"{label}: rho_bar < 0.01 from", _num(r["rho_settled_s"]), "s", ""),
+                (f"{label}: end rho_bar", _num(r["end_rho_bar_m"]), "m", "<= 0.01"),
+                (f"{label}: end H", _num(r["end_H"]), "", "within 1 % of 0 % loss"),
+                (f"{label}: peer-count changes (max)", r["changes_per_min"], "/min", "<= 1"),
+            ]
+    return {"rows": rows, "json": {"duration_s": duration, "runs": results}}
+
+
+def _num(x: float | None) -> float:
+    return float("nan") if x is None else float(x)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m adacov.tools.bench.netlab")
     p.add_argument("--variant", action="append", choices=sorted(VARIANTS))
@@ -358,7 +441,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", help="append the rows (JSON lines) to this file")
     p.add_argument("--keep", type=Path, help="keep the fleet file, logs and recording here")
     p.add_argument("--partition", nargs=3, type=float, metavar=("BEFORE", "CUT", "AFTER"))
-    p.add_argument("--router-killed", nargs=2, type=float, metavar=("BEFORE", "AFTER"))
+    p.add_argument("--router-killed", nargs=3, type=float, metavar=("BEFORE", "DOWN", "AFTER"))
     args = p.parse_args(argv)
     if args.router_killed:
         for name in args.variant or ["old"]:

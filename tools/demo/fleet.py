@@ -111,7 +111,7 @@ def fleet_config(
     cfg["bus"] = {
         "mode": "peer",
         "connect": list(seeds),
-        "lease_ms": 3000,
+        "lease_ms": 10000,
         "security": security or {"insecure": True},
     }
     cfg["daemon"] = {**cfg.get("daemon", {}), **(daemon or {})}
@@ -184,7 +184,7 @@ def observer_bus(
 
     security = None if certs is None else member_security(certs, fleet, identity, robots)
     listen = (endpoint(port, secure=security is not None),)
-    return ZenohBus(BusSettings(mode="peer", listen=listen, lease_ms=3000, security=security))
+    return ZenohBus(BusSettings(mode="peer", listen=listen, lease_ms=10000, security=security))
 
 
 def write_config(path: Path, cfg: dict[str, Any]) -> Path:
