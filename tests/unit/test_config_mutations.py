@@ -154,7 +154,7 @@ LOOP3_BASE = "    base: {start_pose: [0.6, 1.6, 0.0]}"
         (P3AT, "beta: 0.1", "beta: 1.0e+308", "coverage.estimator.beta"),
         (P3AT, "v_m_s: 0.4", "v_m_s: 1.0e+9", "coverage.limits.v_m_s"),
         (P3AT, "rho_min: null", "rho_min: 1.0e+9", "coverage.steering.rho_min"),
-        (P3AT, "  lease_ms: 3000", "  lease_ms: 3000\n  lease_ms: 1", "bus.lease_ms"),
+        (P3AT, "  lease_ms: 10000", "  lease_ms: 10000\n  lease_ms: 1", "bus.lease_ms"),
         (P3AT, "fleet: lab", "fleet: lab\x01", None),
     ],
 )

@@ -34,10 +34,11 @@ def test_generated_fleet_dials_router_and_others() -> None:
 
 def test_shipped_loopback_fleet_dials_router_and_every_other_robot() -> None:
     cfg = load_yaml(CONFIG_DIR / "robots" / "loopback.yaml")
+    (router,) = cfg["bus"]["connect"]  # the shared part: the router only
     listen = {r: over["bus"]["listen"][0] for r, over in cfg["robots"].items()}
     for r, over in cfg["robots"].items():
         others = {e for o, e in listen.items() if o != r}
-        assert set(over["bus"]["connect"]) == {"tcp/127.0.0.1:7447"} | others
+        assert set(over["bus"]["connect"]) == {router} | others
 
 
 def test_shipped_lab_robots_dial_the_router_and_the_three_others() -> None:

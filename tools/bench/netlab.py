@@ -89,6 +89,9 @@ VARIANTS = {
     "new": Variant(
         "new", shipped=True, lease_ms=10000, stale_after_s=5.0, seeds="all", sysctl=THIN
     ),
+    "new-tls": Variant(
+        "new-tls", "tls", shipped=True, lease_ms=10000, stale_after_s=5.0, seeds="all", sysctl=THIN
+    ),
     "new-stale3": Variant(
         "new-stale3", shipped=True, lease_ms=10000, stale_after_s=3.0, seeds="all"
     ),
