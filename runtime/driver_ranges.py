@@ -86,6 +86,7 @@ RULES: dict[str, Any] = {
     "connect_timeout_s": SECONDS,
     "command_timeout_s": AGE_S,
     "link_lost_after_s": AGE_S,
+    "reconnect_backoff_max_s": AGE_S,
     "attach_timeout_s": SECONDS,
     "v_max_m_s": Range(0.0, 10.0, strict_lo=True),  # coverage.limits has the same ceiling
     "omega_max_rad_s": Range(0.0, 50.0, strict_lo=True),

@@ -31,7 +31,7 @@ from adacov.drivers.base import BaseDriver, DriverError, DriverLinkLost, DriverT
 
 KEEPALIVE_S = 0.2  # PULSE when nothing went out for this long (ARIA's limit is 500 ms)
 READ_WAIT_S = 0.02  # reader thread's poll period
-BACKOFF_S = (0.2, 5.0)  # reconnect backoff: first wait, cap (doubling in between)
+RECONNECT_FIRST_S = 0.2  # the first wait before a reconnect attempt (doubling up to the cap)
 _STOP_BYTES = encode_command(Cmd.STOP)
 _PULSE_BYTES = encode_command(Cmd.PULSE)
 
@@ -49,7 +49,8 @@ class ArcosBase(BaseDriver):
 
     Link loss (an I/O error, a controller reset packet, or no packet for ``link_lost_after_s``):
     ``read``/``drive`` raise DriverLinkLost. With ``reconnect=True`` the reader thread reopens the
-    port and repeats the handshake with backoff (0.2 s doubling to 5 s); the first SIP of the new
+    port and repeats the handshake with backoff (0.2 s doubling to ``reconnect_backoff_max_s``,
+    5 s); the first SIP of the new
     session re-bases the counters, so the pose continues. With ``reconnect=False`` call
     ``reconnect()``. Stamps use the injected ``clock``; I/O timeouts use ``time.monotonic``.
 
@@ -71,6 +72,7 @@ class ArcosBase(BaseDriver):
         omega_max_rad_s: float = 1.74,
         command_timeout_s: float = 0.5,
         link_lost_after_s: float = 2.0,
+        reconnect_backoff_max_s: float = 5.0,
         enable_motors: bool = True,
         switch_baud: bool = True,
         clock: Callable[[], float] = time.monotonic,
@@ -81,7 +83,8 @@ class ArcosBase(BaseDriver):
                             ("omega_max_rad_s", omega_max_rad_s),
                             ("connect_timeout_s", connect_timeout_s),
                             ("command_timeout_s", command_timeout_s),
-                            ("link_lost_after_s", link_lost_after_s)):  # fmt: skip
+                            ("link_lost_after_s", link_lost_after_s),
+                            ("reconnect_backoff_max_s", reconnect_backoff_max_s)):  # fmt: skip
             if not value > 0:
                 raise ValueError(f"{name} must be > 0, got {value}")
         self.port = port
@@ -94,6 +97,7 @@ class ArcosBase(BaseDriver):
         self.omega_max_rad_s = omega_max_rad_s
         self.command_timeout_s = command_timeout_s
         self.link_lost_after_s = link_lost_after_s
+        self.reconnect_backoff_max_s = reconnect_backoff_max_s
         self.enable_motors = enable_motors
         self.switch_baud = switch_baud
         self._clock = clock
@@ -247,16 +251,16 @@ class ArcosBase(BaseDriver):
 
     # --- reader thread ----------------------------------------------------------------------
     def _run(self) -> None:
-        backoff = BACKOFF_S[0]
+        backoff = RECONNECT_FIRST_S
         while not self._stop_event.is_set():
             link = self.status.link
             if link is None or self._link_error is not None:
                 if not self.auto_reconnect or self._stop_event.wait(backoff):
                     return
-                backoff = min(backoff * 2.0, BACKOFF_S[1])
+                backoff = min(backoff * 2.0, self.reconnect_backoff_max_s)
                 self._try_reconnect()
                 continue
-            backoff = BACKOFF_S[0]
+            backoff = RECONNECT_FIRST_S
             try:
                 for stamp, packet in link.read_packets(READ_WAIT_S):
                     self._on_packet(stamp, packet)

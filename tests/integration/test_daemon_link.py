@@ -24,11 +24,14 @@ pytestmark = pytest.mark.integration
 ROBOT = "loop-1"
 
 
-def arcos_fleet(fleet_file: Any, emu_port: int, **daemon: Any) -> tuple[Path, dict[str, Any]]:
+def arcos_fleet(
+    fleet_file: Any, emu_port: int, base: dict[str, Any] | None = None, **daemon: Any
+) -> tuple[Path, dict[str, Any]]:
     """A one-robot fleet file on the emulator at ``emu_port`` with the field light."""
     path, _ = fleet_file(1)
     loopback = load_yaml(path)
     cfg = over_emulators(loopback, [emu_port], {"enabled": False})
+    cfg["base"] = {**cfg["base"], **(base or {})}
     cfg["daemon"] = {**cfg.get("daemon", {}), "autostart": True, **daemon}
     path.write_text(yaml.safe_dump(cfg))
     return path, loopback
@@ -62,7 +65,9 @@ def test_emulator_killed_and_restarted_is_a_link_hold_the_daemon_survives(
     tmp_path: Path, procs: Processes, observer: Observer, fleet_file: Any
 ) -> None:
     port = free_ports(1)[0]
-    path, loopback = arcos_fleet(fleet_file, port, hold_limit_s=60.0, link_exit_s=60.0)
+    path, loopback = arcos_fleet(
+        fleet_file, port, {"reconnect_backoff_max_s": 1.0}, hold_limit_s=60.0, link_exit_s=60.0
+    )
     start_emulator(procs, loopback, port, tmp_path)
     procs.start(ROBOT, daemon_cmd(path, ROBOT))
     moving = observer.wait_for(lambda s: ROBOT in s and s[ROBOT].velocity != (0.0, 0.0), 30.0)
