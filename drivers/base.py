@@ -46,6 +46,16 @@ class Odometry:
     extra: dict[str, object] = field(default_factory=dict, compare=False)
 
 
+def wrap_angle(angle_rad: float) -> float:
+    """``angle_rad`` wrapped into (-pi, pi]: the one convention of headings and angle
+    differences in drivers, runtime and tools. (The pure core keeps its own copy,
+    ``coverage.steering.wrap_angle``, since it imports nothing else; a test holds them equal.)"""
+    w = math.fmod(angle_rad + math.pi, 2.0 * math.pi)
+    if w <= 0.0:
+        w += 2.0 * math.pi
+    return w - math.pi
+
+
 def world_pose(origin: tuple[float, float, float], odo: Odometry) -> tuple[float, float, float]:
     """The odometry pose composed with ``origin``, the world pose of the odometry frame's origin
     (a robot's ``odom_origin``); heading wrapped to (-pi, pi]."""
@@ -55,7 +65,7 @@ def world_pose(origin: tuple[float, float, float], odo: Odometry) -> tuple[float
     return (
         ox + c * odo.x_m - s * odo.y_m,
         oy + s * odo.x_m + c * odo.y_m,
-        math.atan2(math.sin(psi), math.cos(psi)),
+        wrap_angle(psi),
     )
 
 

@@ -18,6 +18,7 @@ from adacov.drivers.base import (
     LightReading,
     LightSensor,
     Odometry,
+    wrap_angle,
 )
 
 Clock = Callable[[], float]
@@ -51,10 +52,6 @@ def _arc(
     psi2 = psi + w * dt
     r = v / w
     return x + r * (math.sin(psi2) - math.sin(psi)), y - r * (math.cos(psi2) - math.cos(psi)), psi2
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 class LoopbackBase(BaseDriver):
@@ -126,7 +123,7 @@ class LoopbackBase(BaseDriver):
     def true_pose(self) -> tuple[float, float, float]:
         """Where the robot really is (world frame), heading wrapped to (-pi, pi]."""
         x, y, psi = self._true
-        return x, y, _wrap(psi)
+        return x, y, wrap_angle(psi)
 
     @property
     def command(self) -> tuple[float, float]:
@@ -187,7 +184,7 @@ class LoopbackBase(BaseDriver):
             stamp=stamp,
             x_m=x,
             y_m=y,
-            heading_rad=_wrap(psi),
+            heading_rad=wrap_angle(psi),
             v_m_s=self._v,
             omega_rad_s=self._w,
             battery_v=self.battery_v,

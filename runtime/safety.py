@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 from shapely import Point, Polygon
 
+from adacov.drivers.base import wrap_angle
+
 #: the bumper bits of ARCOS STALL_BUMPERS (docs/arcos.md §10): front 9-15, rear 1-7
 FRONT_BUMPERS, REAR_BUMPERS = 0xFE00, 0x00FE
 #: interventions of one contact with something, counted once per contact
@@ -87,7 +89,7 @@ def sonar_scale(p: SafetyParams, sonar_m: Mapping[int, float], direction: int) -
     for i, r in sonar_m.items():
         if 0 <= i < len(SONAR_AXES_DEG):
             off = math.radians(SONAR_AXES_DEG[i]) - ahead
-            if abs(math.atan2(math.sin(off), math.cos(off))) <= p.sonar_cone_rad:
+            if abs(wrap_angle(off)) <= p.sonar_cone_rad:
                 near = min(near, r)
     return _ramp(near, p.sonar_stop_m, p.sonar_slow_m)
 

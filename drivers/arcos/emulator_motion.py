@@ -10,6 +10,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
+from adacov.drivers.base import wrap_angle
+
 #: effective track width of a skid-steer P3-AT, 2 / DiffConvFactor (docs/arcos.md §9: 588 mm)
 TRACK_M = 2.0 / 3.4
 SUBSTEP_S = 0.005
@@ -65,14 +67,6 @@ def ramp(v0: float, target: float, accel: float, decel: float, dt: float) -> tup
         if abs(v - target) < _SNAP:
             v = target  # no 1e-14 m/s residue that would read as "moving"
     return v, dist + v * left
-
-
-def wrap(angle: float) -> float:
-    """Angle in (-pi, pi]."""
-    a = math.fmod(angle + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
 
 
 class Motion:
@@ -183,7 +177,7 @@ class Motion:
         d = self._unless_blocked(d, mid)
         self.x_m += d * math.cos(mid)
         self.y_m += d * math.sin(mid)
-        self.heading_rad = wrap(self.heading_rad + dth)
+        self.heading_rad = wrap_angle(self.heading_rad + dth)
         self.left_m += d - 0.5 * TRACK_M * dth
         self.right_m += d + 0.5 * TRACK_M * dth
         if self.move_left_m is not None:
@@ -219,7 +213,7 @@ class Motion:
                 speed = max(min(lim.v_max_m_s, speed), _CRAWL_M_S)
                 self.v_target = math.copysign(speed, rest)
         if self.heading_goal is not None:
-            err = wrap(self.heading_goal - self.heading_rad)
+            err = wrap_angle(self.heading_goal - self.heading_rad)
             if abs(err) < HEAD_DONE_RAD:
                 self.heading_goal, self.omega_target = None, 0.0
             else:

@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 
 from adacov.drivers.arcos.protocol import ConvFactors, Sip
-from adacov.drivers.base import Odometry
+from adacov.drivers.base import Odometry, wrap_angle
 
 _XY_MOD = 0x8000  # only the low 15 bits of XPOS/YPOS are valid
 _XY_HALF = 0x4000
@@ -26,11 +26,6 @@ def wrap_delta_xy(new: int, last: int) -> int:
 def wrap_delta_th(new: int, last: int) -> int:
     """Step of the heading counter (4096 units per turn), taking the shorter way round."""
     return ((new - last + _TH_HALF) % _TH_MOD) - _TH_HALF
-
-
-def wrap_angle(theta_rad: float) -> float:
-    """Angle in [-pi, pi)."""
-    return (theta_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass(frozen=True, slots=True)

@@ -21,8 +21,13 @@ import pytest
 
 from adacov.drivers.arcos.client import ArcosBase
 from adacov.drivers.arcos.emulator import PtyServer, TcpServer
-from adacov.drivers.arcos.odometry import wrap_angle
-from adacov.drivers.base import DriverLinkLost, DriverTimeout, DriverUnavailable, Odometry
+from adacov.drivers.base import (
+    DriverLinkLost,
+    DriverTimeout,
+    DriverUnavailable,
+    Odometry,
+    wrap_angle,
+)
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[1]

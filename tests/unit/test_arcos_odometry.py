@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from adacov.drivers.arcos.odometry import wrap_angle
+from adacov.drivers.base import wrap_angle
 
 
 @pytest.mark.parametrize("subclass", ["p3at-sh", "p3at"])

@@ -51,6 +51,11 @@ def test_wrap_angle_range(angle: float) -> None:
     assert math.isclose(math.cos(w), math.cos(angle), abs_tol=1e-9)
     assert math.isclose(math.sin(w), math.sin(angle), abs_tol=1e-9)
     assert wrap_angle(math.pi) == math.pi and wrap_angle(-math.pi) == math.pi
+    # the drivers' copy (the core imports no driver code) is the same function, bit for bit
+    from adacov.drivers.base import wrap_angle as drivers_wrap
+
+    assert drivers_wrap(angle) == w
+    assert drivers_wrap(-math.pi) == math.pi and drivers_wrap(3 * math.pi) == math.pi
 
 
 @pytest.mark.parametrize(

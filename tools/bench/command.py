@@ -32,9 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _percentile(values: list[float], q: float) -> float:
-    import numpy as np
+    """Nearest-rank, the one definition of the project (loop stats, bench fleet, README)."""
+    from adacov.runtime.loop import percentile
 
-    return float(np.percentile(np.asarray(values), q))
+    return percentile(values, q)
 
 
 def bench_tick(n: int, samples: int, warmup_s: float = 3.0) -> dict[str, float]:

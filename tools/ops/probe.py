@@ -16,6 +16,8 @@ from collections.abc import Callable
 from types import FrameType
 from typing import Any
 
+from adacov.drivers.base import wrap_angle
+
 EXIT_CONFIG = 2
 EXIT_NO_ANSWER = 3
 FIRST_READ_S = 2.0  # how long to wait for the first odometry once open
@@ -137,7 +139,7 @@ def probe_base(
             motion = {
                 "v_m_s": v_m_s, "omega_rad_s": omega_rad_s, "seconds": seconds,
                 "distance_m": math.hypot(after.x_m - before.x_m, after.y_m - before.y_m),
-                "turned_rad": _wrap(after.heading_rad - before.heading_rad),
+                "turned_rad": wrap_angle(after.heading_rad - before.heading_rad),
                 "peak_v_m_s": peak_v, "peak_omega_rad_s": peak_w,
             }  # fmt: skip
         report.update(_base_state(base), pose_after=_pose(after), motion=motion)
@@ -255,10 +257,6 @@ def _pose(odo: Any) -> dict[str, float]:
 
 def _fmt_pose(p: dict[str, float]) -> str:
     return f"({p['x_m']:.3f} m, {p['y_m']:.3f} m, {math.degrees(p['heading_rad']):.1f} deg)"
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
