@@ -345,6 +345,58 @@ def router_killed(
     }
 
 
+def isolated_restart(v: Variant, before_s: float, alone_s: float, after_s: float) -> dict[str, Any]:
+    """Converge, kill loop-3 and loop-4, cut b off, restart loop-4 alone there for ``alone_s``
+    (it never sees a peer: the quorum must hold it), heal, watch ``after_s``."""
+    with _workdir(None) as tmp, _lab() as lab:
+        fleet = LabFleet(lab, v, Path(tmp), before_s + alone_s + after_s)
+        fleet.sysctl()
+        try:
+            fleet.start_recorder()
+            fleet.start_router()
+            time.sleep(1.0)
+            t0 = time.time()
+            for robot in ROBOT_SIDE:
+                fleet.start_robot(robot, t0)
+            time.sleep(before_s)
+            for name in ("loop-3", "loop-4"):
+                fleet.procs.signal(name, signal.SIGKILL)
+                fleet.procs.wait(name, 5.0)
+            lab.partition(["a", "tools"], ["b", "tools"])
+            with StatusListener(Path(tmp) / "notify.sock") as status:
+                t_restart = time.time()
+                fleet.start_robot("loop-4", t0, {"NOTIFY_SOCKET": str(status.path)})
+                time.sleep(alone_s)
+                t_heal = time.time()
+                lab.heal()
+                time.sleep(after_s)
+        finally:
+            fleet.stop()
+        states = fleet.states()
+    mine = [(t, m) for t, m in states if m.robot == "loop-4" and t >= t_restart]
+    alone = [m for t, m in mine if t < t_heal]
+    start_pose = alone[0].pose if alone else None
+    moved = max((_dist(m.pose, start_pose) for m in alone), default=0.0) if start_pose else 0.0
+    return {
+        "variant": v.name,
+        "alone_states": len(alone),
+        "alone_max_speed_m_s": max((abs(m.velocity[0]) for m in alone), default=0.0),
+        "alone_moved_m": moved,
+        "alone_status": sorted({text for t, text in status.lines if t < t_heal}),
+        # loop-3 stays dead: the two of side a are all there is to see
+        "after_heal_sees_2_s": next(
+            (t - t_heal for t, text in status.lines if t >= t_heal and ", 2 peers" in text), None
+        ),
+        "after_heal_first_motion_s": next(
+            (t - t_heal for t, m in mine if t >= t_heal and abs(m.velocity[0]) > 0.01), None
+        ),
+    }
+
+
+def _dist(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    return float(((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2) ** 0.5)
+
+
 class StatusListener:
     """A NOTIFY_SOCKET of our own: the sd_notify datagrams of one daemon with their times."""
 
@@ -445,7 +497,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--keep", type=Path, help="keep the fleet file, logs and recording here")
     p.add_argument("--partition", nargs=3, type=float, metavar=("BEFORE", "CUT", "AFTER"))
     p.add_argument("--router-killed", nargs=3, type=float, metavar=("BEFORE", "DOWN", "AFTER"))
+    p.add_argument("--isolated", nargs=3, type=float, metavar=("BEFORE", "ALONE", "AFTER"))
     args = p.parse_args(argv)
+    if args.isolated:
+        for name in args.variant or ["old"]:
+            res = isolated_restart(VARIANTS[name], *args.isolated)
+            print(json.dumps(res), flush=True)
+            _append(args.json, res)
+        return 0
     if args.router_killed:
         for name in args.variant or ["old"]:
             res = router_killed(VARIANTS[name], *args.router_killed, args.keep)
