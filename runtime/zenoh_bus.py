@@ -313,8 +313,21 @@ class ZenohBus(Bus):
         self._subs.clear()
         self._deferred.clear()
         self._own_tokens.clear()
-        stack.close()  # leaves the session's ``with``: zenoh closes it and joins its threads
         self._session = None
+        try:
+            self._close_session(stack)
+        except Exception as exc:
+            import zenoh
+
+            if not isinstance(exc, zenoh.ZError):
+                raise
+            # e.g. "close operation timed out" under heavy loss: the session is gone either
+            # way, and whatever the tool did before closing (a command confirmed) still stands
+            self.errors["close"] += 1
+            log.warning("zenoh session closed with an error: %s", zenoh_error_text(exc))
+
+    def _close_session(self, stack: contextlib.ExitStack) -> None:
+        stack.close()  # leaves the session's ``with``: zenoh closes it and joins its threads
 
     def peer_zids(self) -> list[str]:
         """Zenoh ids of the sessions this one has a transport to (peers and routers)."""

@@ -99,15 +99,9 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "_unavailable", None):
         print(args._unavailable, file=sys.stderr)
         return 2
-    try:
-        return int(args._run(args) or 0)
-    except BrokenPipeError:
-        # `adacov ... | head`: the reader went away; say nothing more and exit like a Unix tool.
-        import os
+    from adacov.tools.guard import guarded
 
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        return 141
+    return guarded(args.command, lambda: args._run(args))
 
 
 if __name__ == "__main__":

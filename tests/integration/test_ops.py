@@ -234,3 +234,30 @@ def test_recorder_on_a_full_disk_stops_with_one_line_and_a_valid_mcap(fleet: Fle
         assert len(messages) == kept > 0
         seqs = [m.sequence for m in messages if m.channel_id == messages[0].channel_id]
         assert seqs == sorted(seqs)
+
+
+def test_fleet_exit_code_is_the_outcome_even_when_the_close_times_out(
+    fleet: Fleet,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """Issue 12: under loss, zenoh's "close operation timed out" after every robot had confirmed
+    turned exit 0 into a traceback and exit 1. The outcome decides the code, the close logs."""
+    import zenoh
+
+    from adacov.tools.cli import main
+
+    def close_then_time_out(self: ZenohBus, stack: contextlib.ExitStack) -> None:
+        stack.close()
+        raise zenoh.ZError("close operation timed out")
+
+    monkeypatch.setattr(ZenohBus, "_close_session", close_then_time_out)
+    base = ["--connect", fleet.seed, "--fleet", FLEET, "--timeout", "5"]
+    assert main(["fleet", "start", *base]) == 0  # the loopback fleet runs: start is obeyed
+    out = capsys.readouterr()
+    assert all(r in out.out for r in ROBOTS) and "Traceback" not in out.err
+    warned = [r.getMessage() for r in caplog.records if r.name == "adacov.bus"]
+    assert warned == ["zenoh session closed with an error: close operation timed out"]
+    assert main(["fleet", "start", *base, "--robot", "loop-1", "--robot", "ghost"]) == 1
+    assert "not confirmed by ghost" in capsys.readouterr().err

@@ -1,0 +1,84 @@
+"""Tools that end in one line, never a traceback: a full disk under sim, plot and demo, and a
+zenoh session whose close times out (real processes and real sessions on 127.0.0.1)."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from adacov.runtime.zenoh_bus import BusSettings, ZenohBus
+from adacov.tools.demo.fleet import adacov_cmd, endpoint, free_ports
+
+pytestmark = pytest.mark.integration
+
+
+@contextlib.contextmanager
+def tiny_filesystem(where: Path, size: str = "16k") -> Iterator[Path]:
+    """A tmpfs of ``size`` mounted at ``where`` (root only; skipped otherwise), unmounted after."""
+    where.mkdir()
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def adacov(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(adacov_cmd(*args), capture_output=True, text=True, timeout=240)
+
+
+def assert_one_failure_line(proc: subprocess.CompletedProcess[str], tool: str, what: str) -> None:
+    assert proc.returncode == 1, proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith(f"adacov {tool}:")]
+    assert len(lines) == 1 and what in lines[0], proc.stderr
+
+
+def test_sim_and_plot_on_a_full_disk(tmp_path: Path) -> None:
+    with tiny_filesystem(tmp_path / "tiny") as disk:
+        sim = adacov("sim", "paper", "--robots", "4", "--duration", "3", "--out", str(disk / "s"))
+        assert_one_failure_line(sim, "sim", "No space left on device")
+        ok = adacov("sim", "paper", "--robots", "4", "--duration", "3", "--no-plots", "--out",
+                    str(tmp_path / "run"))  # fmt: skip
+        assert ok.returncode == 0, ok.stderr
+        plot = adacov("plot", str(tmp_path / "run"), "--out", str(disk / "plots"))
+        assert_one_failure_line(plot, "plot", "No space left on device")
+
+
+def test_demo_on_a_full_disk(tmp_path: Path) -> None:
+    with tiny_filesystem(tmp_path / "tiny", "4k") as disk:
+        demo = adacov("demo", "--no-tui", "--duration", "5", "--out", str(disk / "demo"))
+        assert_one_failure_line(demo, "demo", "No space left on device")
+
+
+def test_a_close_that_times_out_is_one_warning(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    def close_then_time_out(self: ZenohBus, stack: contextlib.ExitStack) -> None:
+        stack.close()  # the session really closes; zenoh then reports the timeout
+        raise zenoh.ZError("close operation timed out")
+
+    monkeypatch.setattr(ZenohBus, "_close_session", close_then_time_out)
+    (port,) = free_ports(1)
+    bus = ZenohBus(BusSettings(mode="peer", listen=(endpoint(port),)))
+    bus.open()
+    with caplog.at_level(logging.WARNING, logger="adacov.bus"):
+        bus.close()
+    assert bus.errors["close"] == 1
+    assert [r.getMessage() for r in caplog.records] == [
+        "zenoh session closed with an error: close operation timed out"
+    ]
+    bus.close()  # idempotent
