@@ -254,9 +254,10 @@ def test_fleet_exit_code_is_the_outcome_even_when_the_close_times_out(
 
     monkeypatch.setattr(ZenohBus, "_close_session", close_then_time_out)
     base = ["--connect", fleet.seed, "--fleet", FLEET, "--timeout", "5"]
-    assert main(["fleet", "start", *base]) == 0  # the loopback fleet runs: start is obeyed
+    live = ["--robot", "loop-1", "--robot", "loop-2"]  # loop-3 may be killed by another test
+    assert main(["fleet", "start", *base, *live]) == 0  # they run (autostart): start is obeyed
     out = capsys.readouterr()
-    assert all(r in out.out for r in ROBOTS) and "Traceback" not in out.err
+    assert "loop-1  ok" in out.out and "loop-2  ok" in out.out and "Traceback" not in out.err
     warned = [r.getMessage() for r in caplog.records if r.name == "adacov.bus"]
     assert warned == ["zenoh session closed with an error: close operation timed out"]
     assert main(["fleet", "start", *base, "--robot", "loop-1", "--robot", "ghost"]) == 1
