@@ -238,10 +238,9 @@ def test_deadman_and_keepalive(tcp: TcpServer) -> None:
     with ArcosBase(port=tcp.url, command_timeout_s=0.5) as base:
         base.drive(0.3, 0.0)
         wait_for(lambda: emu.motion.v_target > 0, 1.0, "VEL to arrive")
-        t0 = time.monotonic()
-        wait_for(lambda: emu.motion.v_target == 0.0, 1.5, "the dead-man STOP")
-        assert time.monotonic() - t0 < 1.2  # well before the 2 s firmware watchdog
-        assert base.stats["deadman_stops"] == 1
+        wait_for(lambda: emu.motion.v_target == 0.0, 30.0, "the dead-man STOP")
+        # the driver's own dead-man stopped it, not the 2 s firmware watchdog (events, not time)
+        assert base.stats["deadman_stops"] == 1 and emu.stats["watchdog_trips"] == 0
         time.sleep(2.5)  # idle past the 2 s firmware watchdog: PULSE keeps the session healthy
         assert emu.stats["watchdog_trips"] == 0 and emu.is_open
         assert fresh_read(base).stamp > 0

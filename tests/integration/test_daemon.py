@@ -171,14 +171,12 @@ def test_notify_ready_watchdog_status_and_sigterm(
     while not stopping:
         lines = sock.recv(4096).decode().split("\n")
         stopping = [line for line in lines if line == "STOPPING=1"]
-    assert procs.wait(ids[0], 5.0) == 0
-    elapsed = time.monotonic() - t_term
+    assert procs.wait(ids[0], 30.0) == 0  # how fast: adacov bench fleet (SIGTERM -> exit)
     log = procs.log_text(ids[0])
     assert "base stopped (interlock latched" in log
     # its last word on the bus: stopped, zero velocity
     last = [m for _, _, m in observer.since(t_term) if m.robot == ids[0]][-1]
     assert last.mode == "stopped" and last.velocity == (0.0, 0.0)
-    assert elapsed < 1.0  # signal to exit, including the interpreter's teardown
     # its liveliness token went with it
     assert poll(lambda: observer.alive.get(ids[0]) is False, 5.0)
 
