@@ -11,13 +11,10 @@ from __future__ import annotations
 
 import contextlib
 import math
-import struct
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-
-import numpy as np
 
 from adacov.drivers.base import (
     BaseDriver,
@@ -53,8 +50,7 @@ BOUNDS_MARGIN_REL = 0.1
 def peer_of(msg: StateMsg) -> Peer:
     """A peer's accepted state as the coverage tick's ``Peer``: its position and a_hat, read-only
     (the wire types stay out of the core; this is the one place they meet)."""
-    position = np.frombuffer(struct.pack("2d", msg.pose[0], msg.pose[1]), dtype=np.float64)
-    return Peer(position, msg.a_hat_array)
+    return Peer.from_xy(msg.pose[0], msg.pose[1], msg.a_hat_array)
 
 
 class RobotFault(RuntimeError):
@@ -144,6 +140,7 @@ class Robot:
         # robot -> (local receive time, newest accepted state); freshness is judged by the
         # receiver's clock, never by the sender's stamp
         self._peers: dict[str, tuple[float, StateMsg]] = {}
+        self._as_peer: dict[str, tuple[StateMsg, Peer]] = {}  # the tick's view of each
         self._lock = threading.Lock()
         self._handles: list[Subscription] = []
         self._key = state_key(fleet, robot_id)
@@ -224,10 +221,19 @@ class Robot:
                 if now - t > limit:
                     stale.append(r)
                 else:
-                    fresh[r] = peer_of(m)
+                    fresh[r] = self._peer(r, m)
             for r in stale:
                 del self._peers[r]
+                self._as_peer.pop(r, None)
             return fresh
+
+    def _peer(self, robot: str, msg: StateMsg) -> Peer:
+        """``peer_of(msg)``, converted once per accepted message (a peer that did not send a
+        new state since the last tick costs nothing)."""
+        held = self._as_peer.get(robot)
+        if held is None or held[0] is not msg:
+            held = self._as_peer[robot] = (msg, peer_of(msg))
+        return held[1]
 
     def peer_states(self) -> dict[str, StateMsg]:
         """The newest accepted state of every peer currently held (fresh or not yet dropped)."""

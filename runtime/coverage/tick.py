@@ -7,6 +7,7 @@ gets back the command and the next estimator state.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -36,6 +37,16 @@ class Peer:
     def __post_init__(self) -> None:
         xy = np.asarray(self.position, dtype=np.float64)[:2].tobytes()
         object.__setattr__(self, "position_bytes", xy)
+
+    @classmethod
+    def from_xy(cls, x: float, y: float, a_hat: FloatArray) -> Peer:
+        """The same Peer from plain floats, without the array round trip (n - 1 per tick)."""
+        xy = struct.pack("2d", x, y)
+        peer = object.__new__(cls)
+        object.__setattr__(peer, "position", np.frombuffer(xy, dtype=np.float64))
+        object.__setattr__(peer, "a_hat", a_hat)
+        object.__setattr__(peer, "position_bytes", xy)
+        return peer
 
 
 @dataclass(frozen=True)

@@ -223,3 +223,10 @@ def test_a_cache_belongs_to_one_region_and_basis() -> None:
     )
     with pytest.raises(ValueError, match="another region"):
         tick(0.4, 0.6, 0.2, np.ones(M), {}, cache=CellCache(other.region, P.basis))
+
+
+def test_a_peer_from_plain_floats_is_the_peer_from_an_array() -> None:
+    a = np.arange(4.0)
+    direct, fast = Peer(np.array([0.25, -1.5e-300]), a), Peer.from_xy(0.25, -1.5e-300, a)
+    assert fast.position_bytes == direct.position_bytes
+    assert np.array_equal(fast.position, direct.position) and fast.a_hat is a
