@@ -57,9 +57,9 @@ def _arc(
 class LoopbackBase(BaseDriver):
     """Unicycle kinematics with speed and acceleration limits; odometry in the world frame.
 
-    The true pose moves with the ramped commanded speeds plus Gaussian noise (``noise_v`` m/s and
-    ``noise_omega`` rad/s standard deviations per step); odometry integrates the noiseless speeds
-    and its heading drifts by ``drift_rad_m`` per metre travelled, like a slipping skid-steer.
+    The true pose moves with the ramped commanded speeds plus Gaussian noise (``noise_v_m_s``
+    and ``noise_omega_rad_s``, standard deviations per step); odometry integrates the noiseless
+    speeds and its heading drifts by ``drift_rad_m`` per metre travelled (a slipping skid-steer).
     """
 
     INJECTED = ("clock",)
@@ -74,8 +74,8 @@ class LoopbackBase(BaseDriver):
         accel_m_s2: float = 0.3,
         decel_m_s2: float = 0.6,
         alpha_rad_s2: float = 1.74,
-        noise_v: float = 0.0,
-        noise_omega: float = 0.0,
+        noise_v_m_s: float = 0.0,
+        noise_omega_rad_s: float = 0.0,
         drift_rad_m: float = 0.0,
         seed: int = 0,
         battery_v: float = 13.0,
@@ -96,7 +96,7 @@ class LoopbackBase(BaseDriver):
         self.omega_max_rad_s = float(omega_max_rad_s)
         self.accel_m_s2, self.decel_m_s2 = float(accel_m_s2), float(decel_m_s2)
         self.alpha_rad_s2 = float(alpha_rad_s2)
-        self.noise_v, self.noise_omega = float(noise_v), float(noise_omega)
+        self.noise_v_m_s, self.noise_omega_rad_s = float(noise_v_m_s), float(noise_omega_rad_s)
         self.drift_rad_m = float(drift_rad_m)
         self.battery_v = float(battery_v)
         self._rng = random.Random(seed)
@@ -165,8 +165,12 @@ class LoopbackBase(BaseDriver):
         self._w, w = _approach(self._w, self._w_cmd, self.alpha_rad_s2, self.alpha_rad_s2, h)
         vt, wt = v, w
         if v or w:  # noise only while moving: a parked robot does not creep
-            vt += self.noise_v * self._rng.gauss(0.0, 1.0) if self.noise_v else 0.0
-            wt += self.noise_omega * self._rng.gauss(0.0, 1.0) if self.noise_omega else 0.0
+            vt += self.noise_v_m_s * self._rng.gauss(0.0, 1.0) if self.noise_v_m_s else 0.0
+            wt += (
+                self.noise_omega_rad_s * self._rng.gauss(0.0, 1.0)
+                if self.noise_omega_rad_s
+                else 0.0
+            )
         self._true = _arc(*self._true, vt, wt, h)
         if self.frozen:
             return

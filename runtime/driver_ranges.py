@@ -93,8 +93,8 @@ RULES: dict[str, Any] = {
     "accel_m_s2": Range(0.0, 1000.0, strict_lo=True),
     "decel_m_s2": Range(0.0, 1000.0, strict_lo=True),
     "alpha_rad_s2": Range(0.0, 1e4, strict_lo=True),
-    "noise_v": Range(0.0, 10.0),  # m/s of velocity noise
-    "noise_omega": Range(0.0, 50.0),  # rad/s
+    "noise_v_m_s": Range(0.0, 10.0),  # m/s of velocity noise
+    "noise_omega_rad_s": Range(0.0, 50.0),  # rad/s
     "drift_rad_m": Range(-10.0, 10.0),
     "battery_v": Range(0.0, 100.0),
     "noise_std": Range(0.0, 1e6),  # density units

@@ -36,5 +36,5 @@ sensor: {noise_std: 0.2, noise_std_rel: 0.05}   # absolute (density units) and r
 # plus odometry error: the true motion has velocity noise (m/s, rad/s per step) that odometry does
 # not see, and the odometry heading drifts by drift_rad_m per metre travelled
 base: {v_max_m_s: 0.4, omega_max_rad_s: 1.5, accel_m_s2: 0.3, decel_m_s2: 0.6, alpha_rad_s2: 1.74,
-       noise_v: 0.02, noise_omega: 0.05, drift_rad_m: 0.01}
+       noise_v_m_s: 0.02, noise_omega_rad_s: 0.05, drift_rad_m: 0.01}
 bus: {latency_s: 0.0, loss: 0.0}

@@ -73,7 +73,9 @@ def test_noise_is_seeded() -> None:
     poses = []
     for _ in range(2):
         clock = Clock()
-        with LoopbackBase(clock=clock, noise_v=0.05, noise_omega=0.05, seed=3, **FAST) as base:
+        with LoopbackBase(
+            clock=clock, noise_v_m_s=0.05, noise_omega_rad_s=0.05, seed=3, **FAST
+        ) as base:
             base.drive(0.3, 0.0)
             clock.run(2.0, base=base)
             poses.append(base.true_pose)

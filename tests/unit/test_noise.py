@@ -47,7 +47,7 @@ def test_light_noise_has_the_configured_spread(rel: float, absolute: float) -> N
 def test_lab_noisy_sets_sensor_and_odometry_noise() -> None:
     scen = load_scenario("lab-noisy")
     assert scen.noise_std > 0 and scen.noise_std_rel > 0
-    assert scen.base["noise_v"] > 0 and scen.base["noise_omega"] > 0
+    assert scen.base["noise_v_m_s"] > 0 and scen.base["noise_omega_rad_s"] > 0
     assert scen.base["drift_rad_m"] > 0
 
 
