@@ -26,7 +26,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from adacov.drivers.base import BaseDriver, Driver, LightSensor
@@ -135,7 +135,7 @@ class Daemon:
 
     # -- start-up ---------------------------------------------------------------------------
 
-    def build_drivers(self) -> tuple[Any, Any]:
+    def build_drivers(self) -> tuple[BaseDriver, LightSensor]:
         """Construct (no I/O) the base and light with the runtime-injected arguments."""
         from adacov.runtime.assembly import build_drivers
 
@@ -311,10 +311,12 @@ class Daemon:
             log.info("%s: base stopped (interlock latched)", self.cfg.robot_id)
         except Exception:
             log.exception("stopping the base failed (its own watchdog stops it)")
+        report = self.supervisor.report() if self.supervisor is not None else None
         try:  # a last state, so the fleet sees a deliberate halt rather than a silence
-            self.robot.tick(drive=False, mode="stopped")
-        except Exception as exc:
-            log.warning("no final state published: %s", exc)
+            self.robot.tick(drive=False, mode="stopped", supervision=report)
+        except Exception as exc:  # drivers unreadable (link down): the last state, stopped
+            if report is None or not self.robot.publish_held(mode="stopped", supervision=report):
+                log.warning("no final state published: %s", exc)
         try:
             self.robot.close()  # stops the base again, withdraws the token, closes drivers, zenoh
         except Exception:
