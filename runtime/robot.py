@@ -376,7 +376,8 @@ class Robot:
         sonar = odo.extra.get("sonar_mm")
         around = Surroundings(
             pose=pose,
-            peers=[(float(p.position[0]), float(p.position[1])) for p in peers.values()],
+            peers=self._peers_now(peers, now),
+            speed_m_s=odo.v_m_s,
             sonar_m={i: r / 1000.0 for i, r in sonar.items()} if isinstance(sonar, dict) else None,
             stall=odo.stall,
             bumpers=odo.bumpers,
@@ -384,6 +385,20 @@ class Robot:
         verdict = self.safety.apply(u, omega, around, now)
         self.intervention = verdict.intervention
         return verdict.v_m_s, verdict.omega_rad_s
+
+    def _peers_now(self, peers: dict[str, Peer], now: float) -> list[tuple[float, float]]:
+        """Fresh peers' positions moved on by their reported velocity over their age plus one
+        period: where they may be by the time this command acts (for the safety layer)."""
+        with self._lock:
+            held = {r: self._peers[r] for r in peers if r in self._peers}
+        out = []
+        for t, m in held.values():
+            lead = max(0.0, now - t) + self.params.dt
+            x, y, psi = m.pose
+            out.append(
+                (x + m.velocity[0] * math.cos(psi) * lead, y + m.velocity[0] * math.sin(psi) * lead)
+            )
+        return out
 
     def _message(
         self,

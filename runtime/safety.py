@@ -33,6 +33,7 @@ class SafetyParams:
     separation: bool = True
     separation_safe_m: float = 0.9  # no motion toward a peer this close
     separation_slow_m: float = 1.5  # v scales down linearly from here to the safe distance
+    brake_m_s2: float = 0.6  # the base's braking: distances shrink by the stopping distance
     sonar: bool = True
     sonar_stop_m: float = 0.2  # an echo this close in the direction of travel: v = 0
     sonar_slow_m: float = 0.5
@@ -50,7 +51,8 @@ class Surroundings:
     """What the layer judges a command by, in the region frame."""
 
     pose: tuple[float, float, float]
-    peers: Sequence[tuple[float, float]] = ()
+    peers: Sequence[tuple[float, float]] = ()  # where the peers are now (extrapolated)
+    speed_m_s: float = 0.0  # the base's measured forward speed
     sonar_m: Mapping[int, float] | None = None
     stall: bool = False
     bumpers: int = 0
@@ -72,13 +74,14 @@ def separation_scale(p: SafetyParams, s: Surroundings, direction: int) -> float:
     """Factor on v from the peers in front of the direction of travel (+1 forward, -1 back)."""
     x, y, psi = s.pose
     tx, ty = direction * math.cos(psi), direction * math.sin(psi)
+    stopping = s.speed_m_s**2 / (2.0 * p.brake_m_s2)  # the distance still covered braking now
     scale = 1.0
     for px, py in s.peers:
         d = math.hypot(px - x, py - y)
         if d == 0.0:
             return 0.0  # on top of us (a bad position): no direction is away from it
         if (tx * (px - x) + ty * (py - y)) > 0.0:  # moving toward it
-            scale = min(scale, _ramp(d, p.separation_safe_m, p.separation_slow_m))
+            scale = min(scale, _ramp(d - stopping, p.separation_safe_m, p.separation_slow_m))
     return scale
 
 

@@ -34,6 +34,9 @@ def safety_from_config(
         separation=boolean(mapping, "separation", path, d.separation),
         separation_safe_m=safe,
         separation_slow_m=_above(mapping, "separation_slow_m", path, d.separation_slow_m, safe),
+        brake_m_s2=number(
+            mapping, "brake_m_s2", path, d.brake_m_s2, lo=0.0, strict_lo=True, hi=10.0
+        ),  # fmt: skip
         sonar=boolean(mapping, "sonar", path, d.sonar),
         sonar_stop_m=sonar_stop,
         sonar_slow_m=_above(mapping, "sonar_slow_m", path, d.sonar_slow_m, sonar_stop),

@@ -33,6 +33,12 @@ def test_a_peer_ahead_scales_v_linearly_to_zero_at_the_safe_distance(gap, factor
     assert out.intervention == (None if factor == 1.0 else "separation")
 
 
+def test_the_stopping_distance_counts_against_the_gap() -> None:
+    # at 0.6 m/s braking at 0.6 m/s^2 the robot still covers 0.3 m: a peer 1.5 m ahead is 1.2 m
+    out = layer().apply(0.4, 0.0, at(peers=[(3.5, 3.0)], speed_m_s=0.6), 0.0)
+    assert out.v_m_s == pytest.approx(0.4 * (1.2 - 0.9) / 0.6)
+
+
 def test_motion_away_from_a_close_peer_is_free_and_reversing_toward_it_is_not() -> None:
     s = at(peers=[(1.5, 3.0)])  # 0.5 m behind
     assert layer().apply(0.4, 0.0, s, 0.0).v_m_s == 0.4
