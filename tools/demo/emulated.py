@@ -4,7 +4,8 @@ The loopback fleet file is rewritten for the ARCOS path: each robot's base is ``
 ``socket://127.0.0.1:<port>`` of an emulator started at the robot's start pose (``--pose``, the
 robot's ``odom_origin``), in the lab's walls (``--room``), seeing the other emulators through a
 shared directory (``--world``) with its sonar on; the light is the ``field`` driver. The safety
-layer is on (a real base) unless ``safety`` says otherwise.
+layer is on (a real base) unless ``safety`` says otherwise, and ``daemon.quorum`` is every other
+robot.
 """
 
 from __future__ import annotations
@@ -48,6 +49,9 @@ def over_emulators(
     out["light"] = {"driver": "field"}
     if safety is not None:
         out["safety"] = safety
+    # bodies that can touch: no robot moves before it has heard every peer it could drive into
+    # (a peer it has no state of is seen only by its sonar)
+    out["daemon"] = {**out.get("daemon", {}), "quorum": len(out["robots"]) - 1}
     for (rid, over), port in zip(out["robots"].items(), ports, strict=True):
         pose = over.pop("base")["start_pose"]
         over["base"] = {"port": f"socket://127.0.0.1:{port}"}
