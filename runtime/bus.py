@@ -1,8 +1,10 @@
 """The message bus a robot talks over: the ``Bus`` interface and ``LocalBus``, its in-process twin.
 
-``LocalBus`` has the semantics the zenoh bus has (docs/protocol.md): key expressions with ``*`` (one
-chunk) and ``**`` (any number of chunks), no delivery to the publishing session itself, liveliness
-tokens, and optionally latency and loss, all on an injected clock so a simulation stays lock-step.
+``LocalBus`` has the semantics the zenoh bus has (docs/protocol.md): key expressions with ``*``
+(one chunk) and ``**`` (any number of chunks), no delivery to the publishing session itself,
+liveliness tokens, and optionally latency and loss, all on an injected clock so a simulation stays
+lock-step. Like python-can's virtual bus, which hands ``Message`` objects between its buses,
+``LocalBus.publish`` hands the message object itself to in-process receivers: nothing is encoded.
 """
 
 from __future__ import annotations
@@ -13,18 +15,20 @@ import heapq
 import itertools
 import random
 import threading
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import Literal, Self
+from typing import Any, Literal, Self
 
-Callback = Callable[[str, bytes], None]
+Callback = Callable[[str, Any], None]
+#: a deferred subscription's callback: (key, payload or message, local arrival time s)
+DeferredCallback = Callable[[str, Any, float], None]
 LivelinessCallback = Callable[[str, bool], None]
 Kind = Literal["state", "cmd"]
-#: samples a deferred subscription holds between two ``dispatch()`` calls: 50 ticks of a
-#: 20-robot fleet, and a flood of junk cannot grow it
-DEFERRED_CAPACITY = 1024
+#: keys a deferred subscription holds between two ``dispatch()`` calls besides its pinned ones
+#: (a peer's key is pinned while its liveliness token lives): a flood on new keys takes these
+#: and never another key's slot
+DEFAULT_SPARE_KEYS = 8
 
 
 @functools.lru_cache(maxsize=8192)  # a fleet matches the same few (expr, key) pairs every tick
@@ -53,6 +57,71 @@ class Subscription(abc.ABC):
     def undeclare(self) -> None: ...
 
 
+class LatestPerKey:
+    """The newest sample per key since the last ``drain()``, with its arrival time.
+
+    Keys in ``pinned`` always have a slot; at most ``spare_keys`` other keys are held per drain
+    and samples of further keys are dropped and counted in ``overflowed``, so a flood on made-up
+    keys can never push a pinned key out. ``offer`` runs on a network thread: a clock read and a
+    dict store under a lock, nothing else. A superseded sample is counted in ``replaced``, one
+    dropped by the bus for its size in ``oversize``.
+    """
+
+    def __init__(self, clock: Callable[[], float], spare_keys: int = DEFAULT_SPARE_KEYS) -> None:
+        self.clock = clock
+        self.spare_keys = spare_keys
+        self.pinned: frozenset[str] = frozenset()
+        self.overflowed = 0
+        self.replaced = 0
+        self.oversize = 0
+        self._slots: dict[str, tuple[str, Any, float]] = {}
+        self._spare_used = 0
+        self._lock = threading.Lock()
+
+    def admits(self, key: str) -> bool:
+        """Whether a sample on ``key`` would be kept (checked before copying its payload)."""
+        return key in self.pinned or key in self._slots or self._spare_used < self.spare_keys
+
+    def offer(self, key: str, data: Any) -> None:
+        t = self.clock()
+        with self._lock:
+            if key in self._slots:
+                self.replaced += 1
+            elif key not in self.pinned:
+                if self._spare_used >= self.spare_keys:
+                    self.overflowed += 1
+                    return
+                self._spare_used += 1
+            self._slots[key] = (key, data, t)
+
+    def count_overflow(self) -> None:
+        with self._lock:
+            self.overflowed += 1
+
+    def count_oversize(self) -> None:
+        with self._lock:
+            self.oversize += 1
+
+    def drain(self) -> list[tuple[str, Any, float]]:
+        with self._lock:
+            slots, self._slots, self._spare_used = self._slots, {}, 0
+        return list(slots.values())
+
+    def pin(self, key: str) -> None:
+        with self._lock:
+            self.pinned = self.pinned | {key}
+
+    def unpin(self, key: str) -> None:
+        with self._lock:
+            self.pinned = self.pinned - {key}
+
+
+class LatestSubscription(Subscription):
+    """A deferred subscription (``Bus.subscribe_latest``): its ``slots`` and ``undeclare()``."""
+
+    slots: LatestPerKey
+
+
 class Bus(abc.ABC):
     """What a robot needs from the network. Callbacks run on the bus's threads: keep them short."""
 
@@ -66,20 +135,31 @@ class Bus(abc.ABC):
     def put(self, key: str, payload: bytes, *, kind: Kind = "state") -> None:
         """Publish. ``state`` never blocks and may be dropped; ``cmd`` is reliable."""
 
-    @abc.abstractmethod
-    def subscribe(
-        self, key_expr: str, callback: Callback, *, deferred: bool = False
-    ) -> Subscription:
-        """Receive (key, payload) of every put by *another* session matching ``key_expr``.
+    def publish(self, key: str, msg: Any, encode: Callable[[Any], bytes]) -> None:
+        """Publish a state message: ``encode(msg)`` over a network; LocalBus hands ``msg`` over."""
+        self.put(key, encode(msg), kind="state")
 
-        ``deferred``: samples wait in a ring of ``DEFERRED_CAPACITY`` (oldest dropped when full)
-        and ``callback`` runs on the thread that calls ``dispatch()`` (a control loop draining
-        its peers once per tick, with no bus thread taking the GIL per sample).
-        """
+    @abc.abstractmethod
+    def subscribe(self, key_expr: str, callback: Callback) -> Subscription:
+        """Receive (key, payload) of every put by *another* session matching ``key_expr``
+        (on LocalBus, the message object of a ``publish``)."""
+
+    @abc.abstractmethod
+    def subscribe_latest(
+        self,
+        key_expr: str,
+        callback: DeferredCallback,
+        *,
+        clock: Callable[[], float],
+        spare_keys: int = DEFAULT_SPARE_KEYS,
+    ) -> LatestSubscription:
+        """A deferred subscription: the newest sample per key waits, stamped by ``clock`` when
+        it arrives, until ``dispatch()`` runs ``callback(key, data, arrival_s)`` on the caller's
+        thread (a control loop draining its peers once per tick)."""
 
     def dispatch(self) -> int:
-        """Run the deferred subscriptions' callbacks for the samples queued so far, on this
-        thread; returns how many. At most ``DEFERRED_CAPACITY`` per subscription per call."""
+        """Run the deferred subscriptions' callbacks for the samples held so far, on this
+        thread; returns how many."""
         return 0
 
     @abc.abstractmethod
@@ -118,6 +198,11 @@ class _Sub(Subscription):
 
 
 @dataclass
+class _LatestSub(_Sub, LatestSubscription):
+    slots: LatestPerKey = field(default_factory=lambda: LatestPerKey(lambda: 0.0))
+
+
+@dataclass
 class _Token(Subscription):
     owner: LocalBus
     key: str
@@ -135,7 +220,7 @@ class _Pending:
     order: int
     target: _Sub = field(compare=False)
     key: str = field(compare=False)
-    payload: bytes = field(compare=False)
+    payload: Any = field(compare=False)  # bytes, or the message object of a publish
 
 
 class LocalHub:
@@ -202,7 +287,7 @@ class LocalHub:
             self._routes[route] = targets
             return targets
 
-    def _put(self, sender: LocalBus, key: str, payload: bytes, kind: Kind) -> None:
+    def _put(self, sender: LocalBus, key: str, payload: Any, kind: Kind) -> None:
         targets = self._targets(sender, key, liveliness=False)
         if kind != "state" or not (self.loss or self.latency_s > 0):  # the lock-step fast path
             self.sent += len(targets)
@@ -256,8 +341,7 @@ class LocalBus(Bus):
         self.hub = hub
         self._subs: list[_Sub] = []
         self._tokens: list[_Token] = []
-        self._deferred: list[tuple[_Sub, deque[tuple[str, bytes]], Callback]] = []
-        self.overflowed = 0  # deferred samples dropped because their ring was full
+        self._deferred: list[tuple[_LatestSub, DeferredCallback]] = []
         self._open = False
 
     def open(self) -> None:
@@ -281,33 +365,40 @@ class LocalBus(Bus):
         self._require_open()
         self.hub._put(self, key, payload, kind)
 
-    def subscribe(
-        self, key_expr: str, callback: Callback, *, deferred: bool = False
-    ) -> Subscription:
+    def publish(self, key: str, msg: Any, encode: Callable[[Any], bytes]) -> None:
+        """The message object itself goes to the receivers (frozen: safe to share)."""
         self._require_open()
-        if not deferred:
-            sub = _Sub(self, key_expr, callback)
-        else:
-            ring: deque[tuple[str, bytes]] = deque(maxlen=DEFERRED_CAPACITY)
+        self.hub._put(self, key, msg, "state")
 
-            def enqueue(key: str, payload: bytes) -> None:
-                if len(ring) == DEFERRED_CAPACITY:
-                    self.overflowed += 1
-                ring.append((key, payload))
-
-            sub = _Sub(self, key_expr, enqueue)
-            self._deferred.append((sub, ring, callback))
+    def subscribe(self, key_expr: str, callback: Callback) -> Subscription:
+        self._require_open()
+        sub = _Sub(self, key_expr, callback)
         self._subs.append(sub)
+        self.hub._subscriptions_changed()
+        return sub
+
+    def subscribe_latest(
+        self,
+        key_expr: str,
+        callback: DeferredCallback,
+        *,
+        clock: Callable[[], float],
+        spare_keys: int = DEFAULT_SPARE_KEYS,
+    ) -> LatestSubscription:
+        self._require_open()
+        slots = LatestPerKey(clock, spare_keys)
+        sub = _LatestSub(self, key_expr, slots.offer, slots=slots)
+        self._subs.append(sub)
+        self._deferred.append((sub, callback))
         self.hub._subscriptions_changed()
         return sub
 
     def dispatch(self) -> int:
         done = 0
-        for sub, ring, callback in self._deferred:
-            for _ in range(len(ring)):  # what is queued now: a callback may put more
-                key, payload = ring.popleft()
+        for sub, callback in self._deferred:
+            for key, data, t in sub.slots.drain():
                 if sub.active:
-                    callback(key, payload)
+                    callback(key, data, t)
                     done += 1
         return done
 

@@ -45,6 +45,11 @@ MAX_GRID_AXIS, MAX_BASIS = 64, 1024
 SIGMA2_REL = (1e-6, 1e2)
 #: a dead zone wider than this fraction of sqrt(|Q|) would park robots far from their centroid
 RHO_MIN_MAX_REL = 0.1
+#: the estimator's lower and upper bound and the W-MSR trimming (docs/algorithm.md)
+ESTIMATOR_KEYS = (
+    "Gamma", "xi", "zeta", "delta", "beta", "a_max", "trim_f", "f_term", "projection",
+)  # fmt: skip
+A_MAX_LIMIT = 1e9  # a_max (density units): any light sensor's full scale is far below
 GAIN_MAX = 1e3  # gamma, k, h, zeta, delta, beta (paper: 3, 1, 1, 1, 1, 0.1)
 ADAPT_GAIN_MAX = 1e6  # xi and the entries of Gamma (paper: 1000, 1)
 DT_S = (1e-3, 1.0)  # the control period
@@ -83,7 +88,8 @@ def parse_coverage(
     rho_min, rho_min_cell = _parking(st, region, st_path)
     es_path = join(path, "estimator")
     es = section(mapping, "estimator", path)
-    check_keys(es, ["Gamma", "xi", "zeta", "delta", "beta", "f_term", "projection"], es_path)
+    check_keys(es, ESTIMATOR_KEYS, es_path)
+    beta = _gain(es, "beta", es_path, 0.1)
     lim_path = join(path, "limits")
     lim = section(mapping, "limits", path)
     check_keys(lim, ["v_m_s", "omega_rad_s"], lim_path)
@@ -99,18 +105,34 @@ def parse_coverage(
         xi=number(es, "xi", es_path, 1000.0, lo=0.0, hi=ADAPT_GAIN_MAX),
         zeta=number(es, "zeta", es_path, 1.0, lo=0.0, hi=GAIN_MAX),
         delta=number(es, "delta", es_path, 1.0, lo=0.0, hi=GAIN_MAX),
-        beta=_gain(es, "beta", es_path, 0.1),
+        beta=beta,
         dt=number(mapping, "dt", path, 0.1, lo=DT_S[0], hi=DT_S[1]),
         f_term=boolean(es, "f_term", es_path, True),
         projection=string(es, "projection", es_path, "active_set", choices=PROJECTIONS),
         v_max_m_s=_limit(lim, "v_m_s", lim_path, 0.4, V_MAX_M_S),
         omega_max_rad_s=_limit(lim, "omega_rad_s", lim_path, 1.5, OMEGA_MAX_RAD_S),
+        a_max=_a_max(es, es_path, beta),
+        trim_f=_count(es.get("trim_f", 1), join(es_path, "trim_f")),
     )
     degree = DEFAULT_MAX_DEGREE if n_robots is None else max(int(n_robots) - 1, 0)
     msg = consensus_gain_warning(params.zeta * float(params.Gamma.max()), params.dt, degree)
     if msg is not None:
         warnings.warn(f"{es_path}.zeta: {msg}", RuntimeWarning, stacklevel=2)
     return params
+
+
+def _a_max(es: Mapping[str, Any], path: str, beta: float) -> float:
+    """``a_max`` above ``beta``; null (the default) leaves the estimate unbounded above."""
+    if es.get("a_max") is None:
+        return math.inf
+    return number(es, "a_max", path, lo=beta, hi=A_MAX_LIMIT, strict_lo=True)
+
+
+def _count(value: Any, where: str) -> int:
+    """W-MSR's F: how many extreme neighbour values per side are trimmed, in [0, 8]."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 8:
+        raise ConfigError(where, f"must be an integer in [0, 8], got {value!r}")
+    return value
 
 
 def _parking(st: Mapping[str, Any], region: Region, path: str) -> tuple[float, float]:

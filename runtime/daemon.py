@@ -132,6 +132,7 @@ class Daemon:
         self.exit_code = EXIT_OK
         self.stop_time: float | None = None  # when SIGTERM/SIGINT arrived
         self._foreign_seen: set[str] = set()
+        self._suspects_logged: set[str] = set()
 
     # -- start-up ---------------------------------------------------------------------------
 
@@ -264,8 +265,11 @@ class Daemon:
             stale_after_s=cfg.options.stale_after_s,
             reading_max_age_s=cfg.options.odom_max_age_s,  # the one place odometry age is judged
             odom_origin=cfg.odom_origin,
-            deferred=True,  # the loop drains its peers: no zenoh thread takes the GIL per state
+            deferred=True,  # the loop drains the newest state per peer, stamped at arrival
             safety=build_safety(cfg),
+            max_payload_bytes=cfg.bus.max_payload_bytes,
+            seq_window=cfg.bus.seq_window,
+            suspect_after_s=cfg.options.suspect_after_s,
         )
         self.robot.open()
         bus.subscribe(cmd_expr(cfg.fleet), self._on_command)
@@ -372,6 +376,17 @@ class Daemon:
             if robot not in self._foreign_seen:
                 self._foreign_seen.add(robot)
                 log.warning("ignoring %s: config fingerprint %s is not ours", robot, fp)
+        self._report_suspects()
+
+    def _report_suspects(self) -> None:
+        """Log when a peer becomes a suspect (its estimate keeps disagreeing) and when cleared."""
+        assert self.robot is not None
+        now = set(self.robot.disagreement.suspects)
+        for robot in sorted(now - self._suspects_logged):
+            log.warning("suspect %s: its estimate keeps disagreeing with the fleet's", robot)
+        for robot in sorted(self._suspects_logged - now):
+            log.info("%s agrees again: no longer a suspect", robot)
+        self._suspects_logged = now
 
     @staticmethod
     def _close_quietly(*drivers: Driver) -> None:

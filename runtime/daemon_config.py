@@ -40,7 +40,7 @@ from adacov.runtime.zenoh_bus import BusSettings
 TOP_KEYS = (
     "fleet", "robot", "coverage", "truth", "base", "light", "bus", "daemon", "safety", "robots",
 )  # fmt: skip
-ROBOT_KEYS = ("id", "odom_origin", "lux_per_unit", "radius_m")
+ROBOT_KEYS = ("id", "odom_origin", "lux_per_unit", "radius_m", "light_full_scale_lux")
 MAX_QUORUM = 1000  # far above any fleet this runtime is meant for
 DAEMON_KEYS = (
     "autostart",
@@ -58,6 +58,7 @@ DAEMON_KEYS = (
     "shortfall_ratio",
     "shortfall_floor_ratio",
     "shortfall_after_s",
+    "suspect_after_s",
 )
 
 
@@ -86,6 +87,7 @@ class DaemonOptions:
     overrun_limit_s: float = 0.5  # a tick starting this much later than due holds
     peer_loss_hold: bool = True  # hold position when every peer seen so far is gone
     fault_exit_s: float = 5.0  # ticks failing this long: exit 4 so systemd restarts us
+    suspect_after_s: float = 5.0  # a peer disagreeing this long is reported as a suspect
     # where in the control period this robot ticks, on the wall clock (None: when it started);
     # a fleet file gives robot k of n the slot k * period / n unless the file sets it
     phase_ms: float | None = None
@@ -131,6 +133,7 @@ class DaemonOptions:
             peer_loss_hold=boolean(mapping, "peer_loss_hold", path, True),
             fault_exit_s=_seconds(mapping, "fault_exit_s", path, 5.0, hi=MAX_FAULT_EXIT_S),
             **_supervision(mapping, path, default_quorum),
+            suspect_after_s=_seconds(mapping, "suspect_after_s", path, 5.0),
         )
 
 
@@ -257,6 +260,7 @@ def load_daemon_config(path: str | Path, robot: str | None = None) -> DaemonConf
         starts = fleet_starts(raw["robots"], lambda rid: select_robot(raw, rid))
         check_spacing(starts, radius_m, "robot.radius_m")
     params = parse_coverage(section(data, "coverage", "", required=True), "coverage")
+    _check_full_scale(rob, lux_per_unit, params)
     base_cls, base_kwargs = driver_spec("base", data.get("base"), "base")
     light_cls, light_kwargs = driver_spec("light", data.get("light"), "light")
     bus = BusSettings.from_config(
@@ -305,6 +309,20 @@ def fleet_roster(raw: Mapping[str, Any]) -> tuple[str, ...]:
     """The robot ids of a fleet file (the default of ``bus.security.robots``); () for a robot."""
     robots = raw.get("robots")
     return tuple(str(r) for r in robots) if isinstance(robots, Mapping) else ()
+
+
+def _check_full_scale(rob: Mapping[str, Any], lux_per_unit: float, params: CoverageParams) -> None:
+    """The sensor's full scale in density units must fit under a_max: an honest reading above
+    it would need an estimate the projection forbids."""
+    if rob.get("light_full_scale_lux") is None:
+        return
+    full = number(rob, "light_full_scale_lux", "robot", lo=0.0, strict_lo=True)
+    if full / lux_per_unit > params.a_max * (1 + 1e-12):
+        raise ConfigError(
+            "coverage.estimator.a_max",
+            f"{params.a_max:g} is below the light's full scale: robot.light_full_scale_lux / "
+            f"robot.lux_per_unit = {full / lux_per_unit:g} density units",
+        )
 
 
 def fleet_slot_ms(raw: Mapping[str, Any], robot: str | None, period_ms: float) -> float | None:

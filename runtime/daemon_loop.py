@@ -125,4 +125,7 @@ class ControlLoop:
         foreign = len(self.robot.validator.foreign)
         if foreign:
             text += f", {foreign} ignored (foreign config fingerprint)"
+        suspects = self.robot.disagreement.suspects
+        if suspects:
+            text += f", suspect: {' '.join(suspects)} (estimate keeps disagreeing)"
         return text

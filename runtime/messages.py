@@ -1,4 +1,4 @@
-"""Wire schema of the fleet (docs/protocol.md): key names, state and command messages, validation.
+"""Wire schema of the fleet (docs/protocol.md): key names, the state message, its JSON form.
 
 Keys (``<fleet>`` and ``<robot>`` are ``[A-Za-z0-9_-]{1,64}``)::
 
@@ -20,17 +20,12 @@ State payload, UTF-8 JSON (encoding ``application/json``)::
      "holds": {"reason": count}, "hold": "odometry" | null,   # supervision (runtime.supervisor)
      "link": "up" | "down", "shortfall": [v_m_s, omega_rad_s] | null, "quorum": 2,
      "stall": false, "bumpers": 0, "intervention": "sonar" | null,   # the safety layer
-     "safety": {"kind": count}}
+     "safety": {"kind": count}, "suspects": ["r4"]}
 
-Command payload: ``{"schema": "adacov/cmd/1", "fleet", "command" (one of COMMANDS),
-"target" (robot or null), "sender", "seq", "stamp"}``.
-
-Every received payload is validated and a bad one is dropped and counted in ``.rejected`` by
-reason: json, schema, fleet, key, id, type, nonfinite, length, bounds, seq, fingerprint (and
-command for an unknown command; commands are in ``runtime.commands``). Freshness is never
-judged from ``stamp``: receivers use their own clock. An in-process fleet parses each message
-at most once (``runtime.state_memo`` and a decode cache); the per-receiver checks (fleet, key,
-length, bounds, fingerprint, seq) always run.
+Command payload: ``{"schema": "adacov/cmd/1", "fleet", "command", "target", "sender", "seq",
+"stamp"}`` (``runtime.commands``). ``decode_state`` checks types and finiteness; the receiver's
+range checks (size, bounds, estimate, seq) are ``runtime.validation.StateValidator``'s. Freshness
+is never judged from ``stamp``: receivers use their own clock.
 """
 
 from __future__ import annotations
@@ -39,17 +34,17 @@ import functools
 import json
 import re
 import struct
-from collections import Counter
 from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from adacov.runtime import state_memo
 from adacov.runtime.checks import Invalid, integer, json_object, opt_real, real, reals, text
 
 SCHEMA_STATE = "adacov/state/1"
+#: the modes a daemon reports (runtime.modes.MODES)
+STATE_MODES = ("paused", "running", "stopped", "estop", "fault")
 
 _ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
@@ -123,6 +118,7 @@ class StateMsg:
     bumpers: int = 0
     intervention: str | None = None
     safety: dict[str, int] = field(default_factory=dict)
+    suspects: tuple[str, ...] = ()  # peers whose estimate keeps disagreeing (runtime.suspects)
 
     @functools.cached_property
     def a_hat_array(self) -> npt.NDArray[np.float64]:
@@ -138,83 +134,48 @@ _STATE_FIELDS = tuple(f.name for f in fields(StateMsg))
 ENCODER = json.JSONEncoder(separators=(",", ":"), check_circular=False)
 
 
-#: a_hat goes on the wire with 12 significant digits (relative error <= 5e-12, far below what
-#: the estimate resolves: prediction errors are >= 1e-7): such numbers format in half the time
-#: of Python's shortest exact repr, and numbers of at most 15 digits parse on the decoder's fast
-#: path (17-digit ones take its slow path)
-A_HAT_DIGITS = 12
-_A_HAT_FORMAT = f"%.{A_HAT_DIGITS}g".__mod__
-_BEFORE_A_HAT = _STATE_FIELDS[: _STATE_FIELDS.index("a_hat")]
-_AFTER_A_HAT = _STATE_FIELDS[_STATE_FIELDS.index("a_hat") + 1 :]
-
-
 def encode_state(fleet: str, msg: StateMsg) -> bytes:
-    """UTF-8 JSON, schema and fleet first, ``a_hat`` to ``A_HAT_DIGITS`` significant digits;
-    memoised for in-process receivers (state_memo) as the message a decoder makes of it."""
-    body = vars(msg)  # the fields in order, unless a cached property was added (asdict: slow)
-    body = body if len(body) == len(_STATE_FIELDS) else {k: getattr(msg, k) for k in _STATE_FIELDS}
-    a = msg.a_hat
-    if not (type(a) is tuple and state_memo.exact_floats(a) and state_memo.all_finite(a)):
-        # NaN, infinity, odd types: the plain encoder, exact (the receivers reject or convert)
-        payload = ENCODER.encode({"schema": SCHEMA_STATE, "fleet": fleet, **body}).encode()
-        if type(msg) is StateMsg and valid_id(msg.robot):
-            state_memo.remember(payload, fleet, msg)
-        return payload
-    # (12 digits never round a finite float up to infinity: the largest rounds down)
-    pieces = list(map(_A_HAT_FORMAT, a))
-    head = ENCODER.encode(
-        {"schema": SCHEMA_STATE, "fleet": fleet, **{k: body[k] for k in _BEFORE_A_HAT}}
-    )
-    tail = ENCODER.encode({k: body[k] for k in _AFTER_A_HAT})
-    payload = f'{head[:-1]},"a_hat":[{",".join(pieces)}],{tail[1:]}'.encode()
-    if type(msg) is StateMsg and valid_id(msg.robot):
-        wire_a = tuple(map(float, pieces))  # what the decoder reads back
-        if wire_a != a:  # a copy with the wire's a_hat (no cached property of the original)
-            sent = object.__new__(StateMsg)
-            sent.__dict__.update({k: body[k] for k in _STATE_FIELDS}, a_hat=wire_a)
-            msg = sent
-        state_memo.remember(payload, fleet, msg)
-    return payload
+    """UTF-8 JSON, schema and fleet first, then the fields in order; every float exact."""
+    body = {k: getattr(msg, k) for k in _STATE_FIELDS}  # not vars(): cached properties
+    return ENCODER.encode({"schema": SCHEMA_STATE, "fleet": fleet, **body}).encode()
+
+
+def _texts(value: Any) -> tuple[str, ...]:
+    if not isinstance(value, list):
+        raise Invalid("type")
+    return tuple(text(n) for n in value)
 
 
 def _state_from(data: dict[str, Any]) -> StateMsg:
-    try:
-        robot = data["robot"]
-        if not valid_id(robot):
-            raise Invalid("id")
-        loop = data.get("loop", {})
-        rejected = data.get("rejected", {})
-        neighbours = data.get("neighbours", [])
-        if not isinstance(loop, dict) or not isinstance(rejected, dict):
-            raise Invalid("type")
-        if not isinstance(neighbours, list):
-            raise Invalid("type")
-        return StateMsg(
-            robot=robot,
-            seq=integer(data["seq"]),
-            stamp=real(data["stamp"]),
-            pose=reals(data["pose"], 3),  # type: ignore[arg-type]
-            velocity=reals(data["velocity"], 2),  # type: ignore[arg-type]
-            a_hat=reals(data["a_hat"]),
-            centroid=reals(data["centroid"], 2),  # type: ignore[arg-type]
-            rho=real(data["rho"]),
-            alpha=real(data["alpha"]),
-            theta=real(data["theta"]),
-            mode=text(data["mode"]),
-            neighbours=tuple(text(n) for n in neighbours),
-            fingerprint=text(data.get("fingerprint", "")),
-            loop={text(k): real(v) for k, v in loop.items()},
-            battery_v=opt_real(data.get("battery_v")),
-            rejected={text(k): integer(v) for k, v in rejected.items()},
-            phi_meas=opt_real(data.get("phi_meas")),
-            peers=integer(data.get("peers", 0)),
-            **_supervision_from(data),
-            **_safety_from(data),
-        )
-    except KeyError as exc:
-        raise Invalid("type") from exc
-    except OverflowError as exc:  # an integer too large for a float
-        raise Invalid("nonfinite") from exc
+    robot = data["robot"]
+    if not valid_id(robot):
+        raise Invalid("id")
+    loop, rejected = data.get("loop", {}), data.get("rejected", {})
+    if not isinstance(loop, dict) or not isinstance(rejected, dict):
+        raise Invalid("type")
+    return StateMsg(
+        robot=robot,
+        seq=integer(data["seq"]),
+        stamp=real(data["stamp"]),
+        pose=reals(data["pose"], 3),  # type: ignore[arg-type]
+        velocity=reals(data["velocity"], 2),  # type: ignore[arg-type]
+        a_hat=reals(data["a_hat"]),
+        centroid=reals(data["centroid"], 2),  # type: ignore[arg-type]
+        rho=real(data["rho"]),
+        alpha=real(data["alpha"]),
+        theta=real(data["theta"]),
+        mode=text(data["mode"]),
+        neighbours=_texts(data.get("neighbours", [])),
+        fingerprint=text(data.get("fingerprint", "")),
+        loop={text(k): real(v) for k, v in loop.items()},
+        battery_v=opt_real(data.get("battery_v")),
+        rejected={text(k): integer(v) for k, v in rejected.items()},
+        phi_meas=opt_real(data.get("phi_meas")),
+        peers=integer(data.get("peers", 0)),
+        **_supervision_from(data),
+        **_safety_from(data),
+        suspects=_texts(data.get("suspects", [])),
+    )
 
 
 def _supervision_from(data: dict[str, Any]) -> dict[str, Any]:
@@ -246,105 +207,18 @@ def _safety_from(data: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-# In-process receivers of a payload not in state_memo share one decode; over zenoh, a miss.
-@functools.lru_cache(maxsize=512)
-def _decode_state(payload: bytes) -> tuple[str, StateMsg | None, str]:
-    """Context-free part of validation: (fleet, message or None, reason). Memoised per payload."""
-    if type(payload) is not bytes:
-        raise TypeError("payload must be bytes")
+def decode_state(payload: bytes) -> tuple[str, StateMsg]:
+    """(fleet, message) of a state payload: JSON, schema, types and finiteness checked, nothing
+    cached. Raises ``Invalid`` with the rejection reason; the caller bounds the size first."""
+    data = json_object(payload)
+    if data.get("schema") != SCHEMA_STATE:
+        raise Invalid("schema")
+    fleet = data.get("fleet")
+    if not isinstance(fleet, str):
+        raise Invalid("fleet")
     try:
-        data = json_object(payload)
-        if data.get("schema") != SCHEMA_STATE:
-            raise Invalid("schema")
-        fleet = data.get("fleet")
-        if not isinstance(fleet, str):
-            raise Invalid("fleet")
-        return fleet, _state_from(data), ""
-    except Invalid as bad:
-        return "", None, bad.reason
-
-
-class StateValidator:
-    """Validates received state payloads for one receiver; counts rejections by reason.
-
-    ``bounds`` is the region's bounding box (xmin, ymin, xmax, ymax); a pose or centroid more than
-    ``margin_m`` outside it is rejected. ``fingerprint`` (if given) must match the sender's; robots
-    with another one are listed in ``foreign`` (replaced, never mutated: safe to iterate from
-    another thread). A sequence number not above the last accepted one from the same robot is
-    rejected, until ``forget(robot)`` (its liveliness token went away).
-    """
-
-    def __init__(
-        self,
-        fleet: str,
-        m: int,
-        bounds: tuple[float, float, float, float],
-        margin_m: float = 0.5,
-        fingerprint: str | None = None,
-    ) -> None:
-        self.fleet = fleet
-        self.m = m
-        self.bounds = bounds
-        self.margin_m = margin_m
-        self.fingerprint = fingerprint
-        self.rejected: Counter[str] = Counter()
-        self.foreign: dict[str, str] = {}
-        self.accepted = 0
-        self._last_seq: dict[str, int] = {}
-        self._key_prefix = state_key(fleet, "")
-        xmin, ymin, xmax, ymax = bounds
-        self._box = (xmin - margin_m, ymin - margin_m, xmax + margin_m, ymax + margin_m)
-
-    def validate(self, key: str, payload: bytes) -> StateMsg | None:
-        """The message, or None (one more count under its reason). Never raises. Hot: flat."""
-        msg: StateMsg | None
-        try:
-            # encoded in this process: no parse needed
-            fleet, msg, reason = state_memo.recall(payload) or _decode_state(payload)
-        except TypeError:  # unhashable (bytearray, memoryview) or not bytes at all
-            try:
-                fleet, msg, reason = _decode_state(bytes(payload))
-            except Exception:
-                fleet, msg, reason = "", None, "json"
-        except Exception:  # a decoder bug must not reach the control loop either
-            fleet, msg, reason = "", None, "json"
-        if msg is None:
-            return self._reject(reason)
-        if fleet != self.fleet:
-            return self._reject("fleet")
-        robot = msg.robot
-        if key != self._key_prefix + robot:
-            return self._reject("key")
-        if len(msg.a_hat) != self.m:
-            return self._reject("length")
-        x0, y0, x1, y1 = self._box
-        px, py = msg.pose[0], msg.pose[1]
-        cx, cy = msg.centroid
-        if not (x0 <= px <= x1 and y0 <= py <= y1 and x0 <= cx <= x1 and y0 <= cy <= y1):
-            return self._reject("bounds")
-        if self.fingerprint is not None and msg.fingerprint != self.fingerprint:
-            if self.foreign.get(robot) != msg.fingerprint:
-                self.foreign = {**self.foreign, robot: msg.fingerprint}
-            return self._reject("fingerprint")
-        last = self._last_seq.get(robot)
-        if last is not None and msg.seq <= last:
-            return self._reject("seq")
-        self._last_seq[robot] = msg.seq
-        if robot in self.foreign:
-            self._drop_foreign(robot)
-        self.accepted += 1
-        return msg
-
-    def _reject(self, reason: str) -> StateMsg | None:
-        self.rejected[reason] += 1
-        return None
-
-    def _drop_foreign(self, robot: str) -> None:
-        # copy-on-write: another thread may be iterating the old dict (the daemon reports it)
-        self.foreign = {r: fp for r, fp in self.foreign.items() if r != robot}
-
-    def forget(self, robot: str) -> None:
-        """Drop what is known about ``robot`` (its daemon restarted: seq may start again at 0)."""
-        self._last_seq.pop(robot, None)
-        if robot in self.foreign:
-            self._drop_foreign(robot)
+        return fleet, _state_from(data)
+    except KeyError as exc:
+        raise Invalid("type") from exc
+    except OverflowError as exc:  # an integer too large for a float
+        raise Invalid("nonfinite") from exc

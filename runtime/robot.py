@@ -10,11 +10,13 @@ failure or a stale reading stops the base and raises ``RobotFault``; the daemon 
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 from adacov.drivers.base import (
     BaseDriver,
@@ -24,14 +26,13 @@ from adacov.drivers.base import (
     Odometry,
     world_pose,
 )
-from adacov.runtime.bus import Bus, Subscription
+from adacov.runtime.bus import Bus, LatestSubscription, Subscription
 from adacov.runtime.coverage.estimator import EstimatorState
 from adacov.runtime.coverage.params import CoverageParams
 from adacov.runtime.coverage.steering import saturate
 from adacov.runtime.coverage.tick import CellCache, Peer, TickInput, TickResult, coverage_tick
 from adacov.runtime.messages import (
     StateMsg,
-    StateValidator,
     alive_expr,
     alive_key,
     encode_state,
@@ -41,10 +42,21 @@ from adacov.runtime.messages import (
 )
 from adacov.runtime.safety import SafetyLayer, Surroundings
 from adacov.runtime.supervisor import Supervision
+from adacov.runtime.suspects import DisagreementMonitor
+from adacov.runtime.validation import (
+    DEFAULT_MAX_PAYLOAD_BYTES,
+    DEFAULT_SEQ_WINDOW,
+    MAX_TRACKED,
+    StateLimits,
+    StateValidator,
+)
 
 Clock = Callable[[], float]
 #: a received pose may lie this far (relative to the region's size) outside the region
 BOUNDS_MARGIN_REL = 0.1
+#: a peer's base may be this much faster than this robot's limits (fleets may mix bases: the
+#: config fingerprint leaves the speed limits out), no more
+PEER_SPEED_SLACK = 2.0
 
 
 def peer_of(msg: StateMsg) -> Peer:
@@ -84,9 +96,11 @@ class Robot:
     while their newest state is younger than ``stale_after_s`` and their liveliness token lives;
     peers with another coverage fingerprint are ignored and listed in ``validator.foreign``.
     A driver reading (odometry, light) older than ``reading_max_age_s`` (default
-    ``stale_after_s``) is a fault. ``deferred``: peers' states wait on the bus until
-    ``receive()`` (the daemon's loop calls it once per tick) instead of being validated on a
-    bus thread as they arrive.
+    ``stale_after_s``) is a fault. ``deferred``: the newest state of each peer waits on the
+    bus, stamped with its arrival time, until ``receive()`` (the daemon's loop calls it once per
+    tick) instead of being validated on a bus thread as it arrives. Received states are checked
+    against the physical bounds of ``StateLimits`` (an estimate outside [beta, a_max] is dropped
+    as "estimate"); peers whose estimate keeps disagreeing are listed in ``suspects``.
     """
 
     def __init__(
@@ -106,6 +120,9 @@ class Robot:
         deferred: bool = False,
         reading_max_age_s: float | None = None,
         safety: SafetyLayer | None = None,
+        max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES,
+        seq_window: int = DEFAULT_SEQ_WINDOW,
+        suspect_after_s: float = 5.0,
     ) -> None:
         reading_max_age_s = stale_after_s if reading_max_age_s is None else reading_max_age_s
         if not (lux_per_unit > 0 and stale_after_s > 0 and reading_max_age_s > 0):
@@ -118,11 +135,17 @@ class Robot:
         self.reading_max_age_s = float(reading_max_age_s)
         self.odom_origin = (float(odom_origin[0]), float(odom_origin[1]), float(odom_origin[2]))
         self.fingerprint = params.fingerprint()
-        xmin, ymin, xmax, ymax = params.region.bounds
-        margin = BOUNDS_MARGIN_REL * max(xmax - xmin, ymax - ymin)
+        bounds = params.region.bounds
         self.validator = StateValidator(
-            fleet, params.basis.m, (xmin, ymin, xmax, ymax), margin, self.fingerprint
+            fleet,
+            params.basis.m,
+            bounds,
+            fingerprint=self.fingerprint,
+            limits=received_limits(params),
+            max_payload_bytes=max_payload_bytes,
+            seq_window=seq_window,
         )
+        self.disagreement = DisagreementMonitor(suspect_after_s, params.beta)
         self.state = EstimatorState.initial(params.basis.m, params.beta)
         self.cells = CellCache(params.region, params.basis)  # this robot's last cell
         self.parked = False
@@ -143,7 +166,9 @@ class Robot:
         self._as_peer: dict[str, tuple[StateMsg, Peer]] = {}  # the tick's view of each
         self._lock = threading.Lock()
         self._handles: list[Subscription] = []
+        self._latest: LatestSubscription | None = None
         self._key = state_key(fleet, robot_id)
+        self._encode = functools.partial(encode_state, fleet)
         self.deferred = deferred
         self.safety = safety  # limits the coverage command (runtime/safety.py); None: off
         self.intervention: str | None = None
@@ -154,8 +179,14 @@ class Robot:
             if not dev.is_open:
                 dev.open()
         self.bus.open()
+        expr = state_expr(self.fleet)
+        if self.deferred:
+            self._latest = self.bus.subscribe_latest(expr, self._on_state, clock=self.clock)
+            states: Subscription = self._latest
+        else:
+            states = self.bus.subscribe(expr, self._on_state)
         self._handles = [
-            self.bus.subscribe(state_expr(self.fleet), self._on_state, deferred=self.deferred),
+            states,
             self.bus.watch_liveliness(alive_expr(self.fleet), self._on_alive),
             self.bus.declare_token(alive_key(self.fleet, self.robot_id)),
         ]
@@ -181,9 +212,12 @@ class Robot:
         self.close()
 
     # -- bus callbacks: validate and swap a dict entry under the lock, nothing else ----------
-    def _on_state(self, key: str, payload: bytes) -> None:
+    def _on_state(self, key: str, data: Any, received_s: float | None = None) -> None:
+        """A peer's state (payload bytes, or the message LocalBus hands over) and its arrival
+        time on this robot's clock (now, when delivered as it arrives)."""
+        t = self.clock() if received_s is None else received_s
         with self._lock:
-            msg = self.validator.validate(key, payload)
+            msg = self.validator.validate(key, data)
             if msg is None:
                 return
             if msg.robot == self.robot_id:  # another daemon claims our id: never our peer
@@ -192,7 +226,10 @@ class Robot:
             if msg.robot in self._gone:  # sent before its daemon died; valid, but no peer
                 self.dropped_gone += 1
                 return
-            self._peers[msg.robot] = (self.clock(), msg)
+            if msg.robot not in self._peers and len(self._peers) >= MAX_TRACKED:
+                self.validator.rejected["overflow"] += 1
+                return
+            self._peers[msg.robot] = (t, msg)
             self.peers_seen = True
 
     def _on_alive(self, key: str, alive: bool) -> None:
@@ -205,10 +242,14 @@ class Robot:
             else:
                 self._gone.add(robot)
                 self._peers.pop(robot, None)
+        if self._latest is not None and robot != self.robot_id:
+            # a live peer's key always has its slot: a flood on made-up keys cannot push it out
+            pin = self._latest.slots.pin if alive else self._latest.slots.unpin
+            pin(state_key(self.fleet, robot))
 
     def receive(self) -> int:
-        """With ``deferred``: validate the peers' states queued since the last call, on this
-        thread (their receive time is now). Returns how many were handled."""
+        """With ``deferred``: validate the newest state of each peer held since the last call,
+        on this thread (judged by when it arrived). Returns how many were handled."""
         return self.bus.dispatch() if self.deferred else 0
 
     def fresh_peers(self) -> dict[str, Peer]:
@@ -321,6 +362,7 @@ class Robot:
         self.park_switches += st.parked != self.parked
         self.state, self.parked = result.state, st.parked
         self.theta_prev = None if st.parked else st.theta
+        self.disagreement.update(now, result.state.a_hat, {r: p.a_hat for r, p in peers.items()})
         u, omega = self._safe(*self.command(st.u, st.omega), odo, (x, y, heading), peers, now)
         if drive and (u or omega or self.intervention is None):
             self.base.drive(u, omega)
@@ -341,7 +383,7 @@ class Robot:
     def _publish(self, msg: StateMsg) -> None:
         self.last_msg = msg
         try:
-            self.bus.put(self._key, encode_state(self.fleet, msg), kind="state")
+            self.bus.publish(self._key, msg, self._encode)
         except Exception:  # a lost network must not stop the loop; peers-lost handling does that
             self.publish_errors += 1
 
@@ -416,6 +458,11 @@ class Robot:
         st = result.steering
         with self._lock:  # the callbacks count rejections concurrently
             rejected = dict(self.validator.rejected)
+        if self._latest is not None:  # dropped on the bus, before any decoding
+            slots = self._latest.slots
+            for reason, count in (("size", slots.oversize), ("overflow", slots.overflowed)):
+                if count:
+                    rejected[reason] = rejected.get(reason, 0) + count
         centroid = result.integrals.centroid if result.integrals.mass > 0 else pose[:2]
         return StateMsg(
             robot=self.robot_id,
@@ -441,4 +488,20 @@ class Robot:
             intervention=self.intervention,
             safety=dict(self.safety.counts) if self.safety is not None else {},
             **({} if supervision is None else vars(supervision)),
+            suspects=self.disagreement.suspects,
         )
+
+
+def received_limits(params: CoverageParams) -> StateLimits:
+    """The physical bounds of a peer's state: the region's box plus ``BOUNDS_MARGIN_REL`` of its
+    size, estimates in [beta, a_max], speeds up to ``PEER_SPEED_SLACK`` times this robot's."""
+    xmin, ymin, xmax, ymax = params.region.bounds
+    margin = BOUNDS_MARGIN_REL * max(xmax - xmin, ymax - ymin)
+    return StateLimits(
+        m=params.basis.m,
+        box=(xmin - margin, ymin - margin, xmax + margin, ymax + margin),
+        a_min=params.beta,
+        a_max=params.a_max,
+        v_max_m_s=PEER_SPEED_SLACK * params.v_max_m_s,
+        omega_max_rad_s=PEER_SPEED_SLACK * params.omega_max_rad_s,
+    )

@@ -44,7 +44,7 @@ STATE_SCHEMA: dict[str, Any] = {
         "schema": {"const": "adacov/state/1"},
         "fleet": {"type": "string"},
         "robot": {"type": "string", "pattern": "^[A-Za-z0-9_-]{1,64}$"},
-        "seq": {"type": "integer", "minimum": 0},
+        "seq": {"type": "integer", "minimum": 0, "maximum": 2**53 - 1},
         "stamp": {"type": "number", "description": "sender wall clock, s (informational)"},
         "pose": _vec(3, "[x_m, y_m, heading_rad]"),
         "velocity": _vec(2, "[u_m_s, omega_rad_s]"),
@@ -89,6 +89,11 @@ STATE_SCHEMA: dict[str, Any] = {
             "type": "object",
             "additionalProperties": {"type": "integer"},
             "description": "interventions begun, by kind",
+        },
+        "suspects": {
+            "type": "array",
+            "items": {"type": "string"},
+            "description": "peers whose estimate keeps disagreeing (Hampel identifier)",
         },
     },
 }

@@ -20,10 +20,13 @@ from pathlib import Path
 from typing import Any
 
 from adacov.runtime.bus import (
-    DEFERRED_CAPACITY,
+    DEFAULT_SPARE_KEYS,
     Bus,
     Callback,
+    DeferredCallback,
     Kind,
+    LatestPerKey,
+    LatestSubscription,
     LivelinessCallback,
     Subscription,
 )
@@ -37,6 +40,7 @@ from adacov.runtime.config import (
     section,
     string,
 )
+from adacov.runtime.validation import DEFAULT_MAX_PAYLOAD_BYTES, DEFAULT_SEQ_WINDOW
 
 BUS_KEYS = (
     "mode",
@@ -46,12 +50,17 @@ BUS_KEYS = (
     "lease_ms",
     "multicast_scouting",
     "security",
+    "max_payload_bytes",
+    "seq_window",
 )
 #: a lease longer than 10 minutes would keep a dead robot's token alive that long
 MAX_LEASE_MS = 600_000
 MAX_ZENOH_CONFIG_BYTES = 1 << 20
 _RUST_WHERE = re.compile(r"\s+at \S+\.rs:\d+\.?\s*$")
 log = logging.getLogger("adacov.bus")
+#: zenoh's own limit (transport/link/rx/max_message_size) is the payload limit plus this much
+#: for the key, encoding and message headers: a larger message is never reassembled at all
+ZENOH_HEADER_BYTES = 4096
 ENDPOINT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
 
 
@@ -66,6 +75,8 @@ class BusSettings:
     lease_ms: int = 10000
     multicast_scouting: bool = False
     security: SecuritySettings | None = None  # None: plain links, anyone on the network joins
+    max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES  # larger received payloads: dropped
+    seq_window: int = DEFAULT_SEQ_WINDOW  # a seq jump beyond it is not adopted on its own
 
     @classmethod
     def from_config(
@@ -103,7 +114,19 @@ class BusSettings:
         if not isinstance(scouting, bool):
             raise ConfigError(join(path, "multicast_scouting"), "must be true or false")
         security = _security(mapping, path, base_dir, fleet, identity, roster)
-        settings = cls(mode, listen, connect, zpath, lease_ms, scouting, security)
+        max_payload = _bounded(mapping, "max_payload_bytes", path, DEFAULT_MAX_PAYLOAD_BYTES, 1024)
+        window = _bounded(mapping, "seq_window", path, DEFAULT_SEQ_WINDOW, 1)
+        settings = cls(
+            mode,
+            listen,
+            connect,
+            zpath,
+            lease_ms,
+            scouting,
+            security,
+            max_payload_bytes=max_payload,
+            seq_window=window,
+        )
         # builds the zenoh config: a broken file, or a plain endpoint with security on, fails here
         check_zenoh_config(settings, join(path, "zenoh_config") if zpath else path)
         return settings
@@ -114,6 +137,7 @@ class BusSettings:
             "mode": json.dumps(self.mode),
             "scouting/multicast/enabled": json.dumps(self.multicast_scouting),
             "transport/link/tx/lease": str(self.lease_ms),
+            "transport/link/rx/max_message_size": str(self.max_payload_bytes + ZENOH_HEADER_BYTES),
         }
         if self.listen:
             out["listen/endpoints"] = json.dumps(list(self.listen))
@@ -177,6 +201,14 @@ def _security(
         roster=roster,
         base_dir=base_dir,
     )
+
+
+def _bounded(mapping: Mapping[str, Any], key: str, path: str, default: int, lo: int) -> int:
+    """An integer in [lo, 2^26]: receive limits beyond 64 MiB would not limit anything."""
+    value = integer(mapping, key, path, default, lo=lo)
+    if value > 2**26:
+        raise ConfigError(join(path, key), f"must be <= {2**26}, got {value}")
+    return value
 
 
 def _endpoints(value: Any, path: str) -> tuple[str, ...]:
@@ -266,6 +298,11 @@ class _ZSub(Subscription):
             self.handle.undeclare()
 
 
+@dataclass
+class _ZLatest(_ZSub, LatestSubscription):
+    slots: LatestPerKey = field(default_factory=lambda: LatestPerKey(lambda: 0.0))
+
+
 class ZenohBus(Bus):
     """One zenoh session. Callbacks get ``(key, payload bytes)``; their exceptions are counted.
 
@@ -282,7 +319,7 @@ class ZenohBus(Bus):
         self._publishers: dict[tuple[str, str], Any] = {}
         self._own_tokens: set[str] = set()
         self._subs: list[_ZSub] = []
-        self._deferred: list[tuple[_ZSub, Callable[[Any], None]]] = []
+        self._deferred: list[tuple[_ZLatest, DeferredCallback]] = []
         self._lock = threading.Lock()
 
     @property
@@ -368,51 +405,79 @@ class ZenohBus(Bus):
         return run
 
     def subscribe(
-        self,
-        key_expr: str,
-        callback: Callback,
-        *,
-        deferred: bool = False,
-        network_thread: bool = False,
+        self, key_expr: str, callback: Callback, *, network_thread: bool = False
     ) -> Subscription:
-        """A deferred subscription is a ``RingChannel`` that ``dispatch()`` drains: no zenoh
-        thread ever runs Python for it. Samples beyond its capacity between two drains are
-        dropped by zenoh, oldest first, and are not counted (zenoh does not report them).
+        """``callback(key, payload bytes)`` on a Python thread behind zenoh's queue; a payload
+        above ``max_payload_bytes`` is dropped (counted in ``errors["oversize"]``) uncopied.
 
         ``network_thread``: the callback runs on zenoh's receiving thread itself (zenoh's
-        ``Callback(indirect=False)``), not on a Python thread behind a queue: for instruments
-        that stamp arrival times; it must only append, it holds up the session's reception.
+        ``Callback(indirect=False)``): for instruments that stamp arrival times; it must only
+        append, it holds up the session's reception.
         """
         import zenoh
 
-        local = zenoh.Locality.REMOTE
+        limit = self.settings.max_payload_bytes
 
         def deliver(sample: Any) -> None:
+            if len(sample.payload) > limit:
+                self.errors["oversize"] += 1
+                return
             callback(str(sample.key_expr), sample.payload.to_bytes())
 
         guarded = self._guard("subscriber", deliver)
-        if deferred:  # nothing runs per sample: dispatch() drains the ring
-            handler: Any = zenoh.handlers.RingChannel(DEFERRED_CAPACITY)
-        else:  # on zenoh's receiving thread itself, or a Python thread behind a queue
-            handler = zenoh.handlers.Callback(guarded, indirect=not network_thread)
-        handle = self.session.declare_subscriber(key_expr, handler, allowed_origin=local)
+        handler = zenoh.handlers.Callback(guarded, indirect=not network_thread)
+        handle = self.session.declare_subscriber(
+            key_expr, handler, allowed_origin=zenoh.Locality.REMOTE
+        )
         sub = _ZSub(handle)
-        if deferred:
-            self._deferred.append((sub, guarded))
+        self._subs.append(sub)
+        return sub
+
+    def subscribe_latest(
+        self,
+        key_expr: str,
+        callback: DeferredCallback,
+        *,
+        clock: Callable[[], float],
+        spare_keys: int = DEFAULT_SPARE_KEYS,
+    ) -> LatestSubscription:
+        """Runs on zenoh's receiving thread itself (``Callback(indirect=False)``): measures the
+        payload, stamps its arrival with ``clock`` and keeps it in its key's slot, nothing more.
+        An oversized payload (counted in ``slots.oversize``) or one on a key beyond the spare slots
+        (``slots.overflowed``) is never copied out of zenoh."""
+        import zenoh
+
+        slots = LatestPerKey(clock, spare_keys)
+        limit = self.settings.max_payload_bytes
+
+        def arrive(sample: Any) -> None:
+            key = str(sample.key_expr)
+            if len(sample.payload) > limit:
+                slots.count_oversize()
+            elif not slots.admits(key):
+                slots.count_overflow()
+            else:
+                slots.offer(key, sample.payload.to_bytes())
+
+        handler = zenoh.handlers.Callback(self._guard("subscriber", arrive), indirect=False)
+        handle = self.session.declare_subscriber(
+            key_expr, handler, allowed_origin=zenoh.Locality.REMOTE
+        )
+        sub = _ZLatest(handle, slots=slots)
+        self._deferred.append((sub, callback))
         self._subs.append(sub)
         return sub
 
     def dispatch(self) -> int:
         done = 0
-        for sub, deliver in self._deferred:
-            try_recv = sub.handle.try_recv
-            for _ in range(DEFERRED_CAPACITY):  # a flood faster than this loop cannot hold it
+        for sub, callback in self._deferred:
+            for key, data, t in sub.slots.drain():
                 if not sub.active:
                     break
-                sample = try_recv()
-                if sample is None:
-                    break
-                deliver(sample)  # its exceptions are counted, never raised
+                try:
+                    callback(key, data, t)
+                except Exception:  # counted, never raised into the loop
+                    self.errors["subscriber"] += 1
                 done += 1
         return done
 

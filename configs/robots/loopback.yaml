@@ -11,7 +11,7 @@ coverage:
   steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}
   # f_term off, as in the experiment's (30): with metre-sized cells the explicit f_i = g_i v_i
   # term made a parked robot chatter (period-2 cycle) after a switch; see scenarios/lab.yaml
-  estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, f_term: false, projection: active_set}
+  estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, a_max: 10.0, trim_f: 1, f_term: false, projection: active_set}
   dt: 0.1
   limits: {v_m_s: 0.4, omega_rad_s: 1.5}
 # the lab's light (section V): one source, moved at 108 s; time zero is --epoch or daemon start

@@ -8,13 +8,14 @@ robot:
   odom_origin: [0.6, 0.6, 0.0]
   # the 1127 reads 0-1000 lux: 100 lux per density unit puts the lab's peak (~10) near full scale
   lux_per_unit: 100.0
+  light_full_scale_lux: 1000.0   # the 1127: 0-5 V is 0-1000 lux; with a_max 10 = 1000 / 100
 coverage:
   region: [[0.0, 0.0], [4.7, 0.0], [4.7, 6.6], [0.0, 6.6]]   # the 4.7 x 6.6 m lab, CCW
   basis: {grid: [8, 8], sigma2: 0.7}                          # Gaussians at the 8 x 8 cell centres
   steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}       # law (16); null: 2e-3 sqrt(|V_i|)
   # f_term off, as in the experiment's (30): with metre-sized cells the explicit f_i = g_i v_i
   # term made a parked robot chatter (period-2 cycle) after a switch; see scenarios/lab.yaml
-  estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, f_term: false, projection: active_set}
+  estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, a_max: 10.0, trim_f: 1, f_term: false, projection: active_set}
   dt: 0.1
   limits: {v_m_s: 0.4, omega_rad_s: 1.5}                      # a P3-AT indoors
 base:

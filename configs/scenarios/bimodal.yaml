@@ -9,8 +9,10 @@ coverage:
   region: [[0, 0], [1, 0], [1, 1], [0, 1]]
   basis: {grid: [8, 8], sigma2: 0.05}
   steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}
-  estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, f_term: true,
-              projection: active_set}
+  # trim_f 0: the paper's untrimmed consensus sum, for which V of (17) provably does not rise
+  # (the robot fleets trim, docs/algorithm.md); a_max bounds every a_j (the sensor's full scale)
+  estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, a_max: 150.0, trim_f: 0,
+              f_term: true, projection: active_set}
   dt: 0.1
   limits: {v_m_s: 2.0, omega_rad_s: 10.0}   # as in paper.yaml: ideal-unicycle-like
 

@@ -3,7 +3,9 @@
 As printed, (30) has a plus sign and no time step; explicit Euler of (9) at dt = 0.1 s with
 xi = 1000 diverges (xi * eig(Lambda) ~ 1e4 / s). The stiff term is therefore taken implicitly:
 (I + dt xi Gamma Lambda) a_pre = a + dt Gamma (xi lambda - f_i - zeta sum_j (a - a_j)),
-then the projection (31) onto a >= beta, done as an exact active set by default.
+then the projection (31) onto beta <= a <= a_max, done as an exact active set by default. The sum
+of (9) is trimmed per entry (W-MSR: up to F neighbour values above a_i and F below are left out),
+so one faulty neighbour cannot pull an estimate beyond what its honest neighbours span.
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import blas, lapack
+from scipy.linalg import blas, cholesky, lapack, solve_triangular
+from scipy.optimize import lsq_linear
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -37,6 +40,10 @@ class EstimatorGains(Protocol):
     def delta(self) -> float: ...
     @property
     def beta(self) -> float: ...
+    @property
+    def a_max(self) -> float: ...
+    @property
+    def trim_f(self) -> int: ...
     @property
     def dt(self) -> float: ...
     @property
@@ -79,6 +86,21 @@ def _excitation(
     return Lambda, lam
 
 
+def trimmed_disagreement(a: FloatArray, neighbour_a: Sequence[npt.ArrayLike], F: int) -> FloatArray:
+    """sum_{j kept} (a - a_j) per entry, W-MSR (LeBlanc et al. 2013): of the neighbour values
+    above a_i the F largest are left out, of those below the F smallest; F = 0 keeps all."""
+    A = np.array(neighbour_a, dtype=np.float64)  # (k, m)
+    k = A.shape[0]
+    if F == 0:
+        return k * a - A.sum(axis=0)  # type: ignore[no-any-return]
+    drop_hi = np.minimum((a < A).sum(axis=0), F)
+    drop_lo = np.minimum((a > A).sum(axis=0), F)
+    rank = np.arange(k)[:, None]
+    keep = (rank >= drop_lo) & (rank < k - drop_hi)  # on the values sorted per entry
+    kept = np.where(keep, np.sort(A, axis=0), 0.0)
+    return keep.sum(axis=0) * a - kept.sum(axis=0)  # type: ignore[no-any-return]
+
+
 def _drift(
     params: EstimatorGains,
     a: FloatArray,
@@ -86,18 +108,13 @@ def _drift(
     velocity: npt.ArrayLike,
     neighbour_a: Sequence[npt.ArrayLike],
 ) -> FloatArray:
-    """f_i + zeta sum_{j in N_i} (a_i - a_j): the explicit part of (9)."""
+    """f_i + zeta sum_{j in N_i} (a_i - a_j): the explicit part of (9), the sum trimmed."""
     if params.f_term:
         out = np.asarray(g, dtype=np.float64) @ np.asarray(velocity, dtype=np.float64)
     else:
         out = np.zeros_like(a)
     if len(neighbour_a):
-        # a Python sum of a few (m,) arrays beats stacking them into one (k, m) array
-        others = iter(neighbour_a)
-        total = np.array(next(others), dtype=np.float64)
-        for other in others:
-            total += np.asarray(other, dtype=np.float64)
-        out += params.zeta * (len(neighbour_a) * a - total)
+        out += params.zeta * trimmed_disagreement(a, neighbour_a, params.trim_f)
     return out
 
 
@@ -120,60 +137,93 @@ def _solve_scratch(build: Callable[[], FloatArray], c: FloatArray) -> FloatArray
     return np.asarray(x, dtype=np.float64)
 
 
-def _tolerances(c: FloatArray, beta: float) -> tuple[float, float]:
-    """Round-off margins for x (against beta) and for the multipliers mu = S x - c."""
-    return 1e-12 * max(1.0, abs(beta)), 1e-12 * (1.0 + float(np.abs(c).max(initial=0.0)))
+def _tolerances(c: FloatArray, beta: float, upper: float = math.inf) -> tuple[float, float]:
+    """Round-off margins for x (against the bounds) and for the multipliers mu = S x - c."""
+    size = max(1.0, abs(beta), abs(upper) if math.isfinite(upper) else 0.0)
+    return 1e-12 * size, 1e-12 * (1.0 + float(np.abs(c).max(initial=0.0)))
 
 
 def _reduced_solve(
     S: FloatArray, c: FloatArray, beta: float, free: npt.NDArray[np.intp]
 ) -> FloatArray:
     """x with x_j = beta off ``free`` (indices) and S_ff x_f = c_f - S_fa beta on it."""
-    x = np.full_like(c, beta)
+    return _held_solve(S, c, np.full_like(c, beta), free)
+
+
+def _held_solve(
+    S: FloatArray, c: FloatArray, held: FloatArray, free: npt.NDArray[np.intp]
+) -> FloatArray:
+    """x with x_j = held_j off ``free`` and S_ff x_f = c_f - S_fh held_h on it."""
     if free.size == len(c):
         return _solve_spd(S, c)
+    x = held.copy()
     if free.size:
-        held = np.full_like(c, beta)
-        held[free] = 0.0
-        rhs = c[free] - (S[free] @ held)
-        x[free] = _solve_spd(S[np.ix_(free, free)], rhs)
+        fixed = held.copy()
+        fixed[free] = 0.0
+        x[free] = _solve_spd(S[np.ix_(free, free)], c[free] - S[free] @ fixed)
     return x
 
 
+def _feasible(x: FloatArray, beta: float, upper: float) -> bool:
+    tol_x = 1e-12 * max(1.0, abs(beta), abs(upper) if math.isfinite(upper) else 0.0)
+    return float(x.min()) >= beta - tol_x and float(x.max()) <= upper + tol_x
+
+
 def project_active_set(
-    S: FloatArray, c: FloatArray, beta: float, start: npt.NDArray[np.bool_] | None = None
+    S: FloatArray,
+    c: FloatArray,
+    beta: float,
+    start: npt.NDArray[np.bool_] | None = None,
+    *,
+    upper: float = math.inf,
+    start_upper: npt.NDArray[np.bool_] | None = None,
 ) -> FloatArray:
-    """argmin 1/2 x^T S x - c^T x subject to x >= beta, S symmetric positive definite.
+    """argmin 1/2 x^T S x - c^T x subject to beta <= x <= upper, S symmetric positive definite.
 
     Primal-dual active set: the entries held at beta are those whose multiplier
-    mu = (S x - c)_j is not negative, and free entries below beta join them; it stops when the set
-    repeats, which is a KKT point. ``start`` warm-starts the set (the entries at beta last tick),
-    so a step usually costs one reduced solve. An entry leaves the set only when its multiplier is
-    negative beyond round-off: with the symmetric test (mu > tol to stay) an entry that is weakly
-    active (x_j = beta and mu_j = 0 to round-off) flipped in and out forever. S is not an
-    M-matrix, for which alone the method provably terminates, so a set seen before (a cycle)
-    hands over to the monotone ``primal_active_set``.
+    mu = (S x - c)_j is not negative, those held at ``upper`` those whose mu is not positive, and
+    free entries beyond a bound join its set; it stops when the sets repeat, which is a KKT point.
+    ``start``/``start_upper`` warm-start the sets (the entries at a bound last tick), so a step
+    usually costs one reduced solve. An entry leaves a set only when its multiplier has the
+    wrong sign beyond round-off: with the symmetric test an entry that is weakly active flipped
+    in and out forever. S is not an M-matrix, for which alone the method provably terminates,
+    so a pair of sets seen before (a cycle) hands over to a method that cannot cycle
+    (``primal_active_set``, or bounded-variable least squares with an upper bound).
     """
-    if start is None or not start.any():
+    low = np.zeros(len(c), dtype=bool) if start is None else np.array(start, dtype=bool)
+    high = np.zeros(len(c), dtype=bool) if start_upper is None else np.array(start_upper, bool)
+    tol_x, tol_mu = _tolerances(c, beta, upper)
+    if not (low.any() or high.any()):
         x = _solve_spd(S, c)  # the unconstrained minimiser: done if it is feasible
-        if float(x.min()) >= beta - 1e-12 * max(1.0, abs(beta)):  # tol_x of _tolerances
+        if _feasible(x, beta, upper):
             return x
-    tol_x, tol_mu = _tolerances(c, beta)
-    cold = start is None or not start.any()
-    active = x < beta - tol_x if cold else np.array(start, dtype=bool)
-    seen = {active.tobytes()}
+        low, high = x < beta - tol_x, x > upper + tol_x
+    seen = {(low.tobytes(), high.tobytes())}
     for _ in range(MAX_ACTIVE_SET_ITER):
-        x = _reduced_solve(S, c, beta, np.flatnonzero(~active))
+        x = _held_solve(S, c, np.where(high, upper, beta), np.flatnonzero(~(low | high)))
         mu = S @ x - c
-        new_active = np.where(active, mu >= -tol_mu, x < beta - tol_x)
-        if np.array_equal(new_active, active):
+        free = ~(low | high)
+        new_low = np.where(low, mu >= -tol_mu, free & (x < beta - tol_x))
+        new_high = np.where(high, mu <= tol_mu, free & (x > upper + tol_x))
+        if np.array_equal(new_low, low) and np.array_equal(new_high, high):
             return x
-        key = new_active.tobytes()
+        key = (new_low.tobytes(), new_high.tobytes())
         if key in seen:
             break
         seen.add(key)
-        active = new_active
-    return primal_active_set(S, c, beta, free=~active)
+        low, high = new_low, new_high
+    if math.isfinite(upper):
+        return bounded_least_squares(S, c, beta, upper)
+    return primal_active_set(S, c, beta, free=~low)
+
+
+def bounded_least_squares(S: FloatArray, c: FloatArray, beta: float, upper: float) -> FloatArray:
+    """The same box-constrained minimiser by scipy's BVLS: with S = R^T R (Cholesky) it is
+    argmin |R x - d|^2 over the box, R^T d = c. Slower; never cycles."""
+    R = cholesky(S, lower=False)
+    d = solve_triangular(R, c, trans="T", lower=False)
+    res = lsq_linear(R, d, bounds=(beta, upper), method="bvls", tol=1e-14)
+    return np.clip(np.asarray(res.x, dtype=np.float64), beta, upper)
 
 
 def primal_active_set(
@@ -230,8 +280,9 @@ def estimator_step(
     """One semi-implicit step of (8)-(12) (the corrected (28)-(31)); returns the new state.
 
     Solved in the symmetric form (Gamma^-1 + dt xi Lambda) a_pre = Gamma^-1 b, which is the
-    minimiser of a strictly convex quadratic; the projection (31) is that minimiser over a >= beta
-    ("active_set"), the element-wise max of the unconstrained one ("clip"), or nothing ("off").
+    minimiser of a strictly convex quadratic; the projection (31) is that minimiser over
+    beta <= a <= a_max ("active_set"), the unconstrained one clipped element-wise ("clip"), or
+    nothing ("off").
     """
     Lambda, lam = _excitation(params, state, K_p, phi_meas)
     a = state.a_hat
@@ -248,19 +299,21 @@ def estimator_step(
         S.reshape(-1)[:: len(a) + 1] += inv_gamma  # the diagonal, through a view (no copy)
         return S
 
-    beta = params.beta
+    beta, upper = params.beta, params.a_max
     if params.projection != "active_set":
         a_new = _solve_scratch(system, c)
         if params.projection == "clip":
-            a_new = np.maximum(a_new, beta)
-    elif float(a.min()) > beta:
-        # nothing held at beta: project_active_set would start with the unconstrained solve;
+            a_new = np.clip(a_new, beta, upper)
+    elif float(a.min()) > beta and float(a.max()) < upper:
+        # nothing held at a bound: project_active_set would start with the unconstrained solve;
         # done here in S's own buffer, S is built again only when that solve is infeasible
         a_new = _solve_scratch(system, c)
-        if not float(a_new.min()) >= beta - 1e-12 * max(1.0, abs(beta)):  # as project_active_set
-            a_new = project_active_set(system(), c, beta)
+        if not _feasible(a_new, beta, upper):
+            a_new = project_active_set(system(), c, beta, upper=upper)
     else:
-        a_new = project_active_set(system(), c, beta, start=a <= beta)
+        a_new = project_active_set(
+            system(), c, beta, start=a <= beta, upper=upper, start_upper=a >= upper
+        )
     return EstimatorState(a_new, Lambda, lam)
 
 
@@ -283,7 +336,7 @@ def explicit_euler_step(
     rate = -params.xi * (Lambda @ a - lam) - _drift(params, a, g, velocity, neighbour_a)
     a_new = a + params.dt * params.Gamma * rate
     if params.projection != "off":
-        a_new = np.maximum(a_new, params.beta)
+        a_new = np.clip(a_new, params.beta, params.a_max)
     return EstimatorState(a_new, Lambda, lam)
 
 

@@ -41,6 +41,11 @@ class CoverageParams:
     projection: str
     v_max_m_s: float
     omega_max_rad_s: float
+    #: upper bound of every a_j: the density at the light sensor's full scale
+    #: (full_scale_lux / lux_per_unit); the basis peaks at 1, so phi(mu_j) >= a_j
+    a_max: float = math.inf
+    #: W-MSR: per entry, up to trim_f neighbour values above and below a_i are left out of (9)
+    trim_f: int = 1
 
     def fingerprint(self) -> str:
         """16 hex chars of sha256 over canonical JSON of region, basis, gains and dt.
@@ -57,6 +62,8 @@ class CoverageParams:
                 "zeta": self.zeta,
                 "delta": self.delta,
                 "beta": self.beta,
+                "a_max": self.a_max if math.isfinite(self.a_max) else None,
+                "trim_f": self.trim_f,
                 "f_term": self.f_term,
                 "projection": self.projection,
             },

@@ -110,12 +110,18 @@ def test_rogue_flood_is_dropped_and_counted(fleet4: tuple[Processes, Observer, P
         return msg.rejected.get(reason, 0) - before[r].rejected.get(reason, 0)
 
     def counted(r: str, msg: StateMsg) -> bool:
+        # one slot per key: a burst on one key collapses to its newest sample per tick, so each
+        # reason is counted at least once and never more often than it was sent
         got = {reason: delta(r, msg, reason) for reason in expected}
         if r == "loop-4":
-            # its own replayed state: the first passes the validator (a robot never accepts
-            # its own state, so no seq is on record) and the robot refuses it as "id"
+            # its own replayed state: a robot never accepts its own state, so it refuses it as
+            # "id" (after the validator, which has no seq of its own on record)
             got["seq"] += delta(r, msg, "id")
-        return got == expected
+        # those sent on a live robot's own key ("key", "seq") may be superseded in the slot by
+        # that robot's next real state before the loop drains it: never accepted, maybe unseen
+        on_made_up_keys = ("schema", "nonfinite", "length")
+        fine = all(0 <= got[reason] <= n for reason, n in expected.items())
+        return fine and all(got[reason] >= 1 for reason in on_made_up_keys)
 
     fresh = obs.wait_for(lambda s: all(r in s and counted(r, s[r]) for r in before), 15.0)
     assert fresh is not None, {r: m.rejected for r, m in obs.fresh().items()}

@@ -149,30 +149,65 @@ def test_router_routes_between_clients_and_stops_on_sigterm(tmp_path: Path) -> N
             router.kill()
 
 
-def test_deferred_subscription_is_drained_by_dispatch_on_the_callers_thread(
+def test_latest_subscription_is_drained_by_dispatch_on_the_callers_thread(
     pair: tuple[ZenohBus, ZenohBus],
 ) -> None:
     a, b = pair
     got: list[tuple[str, bytes, int]] = []
 
-    def on(key: str, payload: bytes) -> None:
+    def on(key: str, payload: bytes, arrived: float) -> None:
         got.append((key, payload, threading.get_ident()))
         if payload == b"boom":
             raise ValueError("a buggy callback")
 
-    b.subscribe("adacov/t/state/*", on, deferred=True)
+    b.subscribe_latest("adacov/t/state/*", on, clock=lambda: 0.0)
 
     def delivered() -> bool:
         a.put("adacov/t/state/a", b"x")
         return b.dispatch() > 0
 
     assert poll(delivered, 5.0)  # nothing runs until dispatch() is called
-    a.put("adacov/t/state/a", b"boom", kind="cmd")
-    a.put("adacov/t/state/a", b"after", kind="cmd")
-    # (a late b"x" of the lower state priority may still arrive after these two)
+    a.put("adacov/t/state/b", b"boom", kind="cmd")
+    a.put("adacov/t/state/c", b"after", kind="cmd")
     assert poll(lambda: b.dispatch() >= 0 and b"after" in [p for _, p, _ in got], 5.0)
     assert {t for _, _, t in got} == {threading.get_ident()}  # all on this thread
     assert b.errors["subscriber"] == 1  # the raising sample was counted, the next delivered
+
+
+def test_latest_subscription_stamps_arrival_on_zenohs_thread(
+    pair: tuple[ZenohBus, ZenohBus],
+) -> None:
+    """The clock is read when the sample arrives, not when the loop drains it: a loop that
+    stalls after the arrival still sees the arrival time."""
+    a, b = pair
+    phase = ["before"]
+    got: list[tuple[bytes, object]] = []
+    sub = b.subscribe_latest(
+        "adacov/t/state/*", lambda k, p, t: got.append((p, t)), clock=lambda: phase[0]
+    )
+    sub.slots.pin("adacov/t/state/a")
+    phase[0] = "arrival"
+    assert poll(lambda: a.put("adacov/t/state/a", b"x") or bool(sub.slots._slots), 5.0)
+    phase[0] = "drained later"  # the loop was frozen meanwhile
+    b.dispatch()
+    assert got and got[-1] == (b"x", "arrival")
+
+
+def test_oversized_payloads_are_dropped_uncopied(tmp_path: Path) -> None:
+    pa, pb = free_ports(2)
+    a = ZenohBus(BusSettings(listen=(endpoint(pa),)))
+    b = ZenohBus(
+        BusSettings(listen=(endpoint(pb),), connect=(endpoint(pa),), max_payload_bytes=4096)
+    )
+    with a, b:
+        got: list[bytes] = []
+        sub = b.subscribe_latest(
+            "adacov/t/state/*", lambda k, p, t: got.append(p), clock=lambda: 0.0
+        )
+        big = b"y" * 5000  # over b's limit, under zenoh's (limit + headers)
+        assert poll(lambda: a.put("adacov/t/state/a", big) or sub.slots.oversize > 0, 5.0)
+        assert poll(lambda: a.put("adacov/t/state/a", b"small") or b.dispatch() > 0, 5.0)
+        assert big not in got and b"small" in got
 
 
 def test_network_thread_subscription_runs_on_zenohs_own_thread(

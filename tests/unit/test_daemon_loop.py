@@ -33,6 +33,7 @@ class ScriptedRobot:
     published: list[Supervision] = field(default_factory=list)  # every state sent, in order
     stop_after: int = 50
     validator: Any = field(default_factory=lambda: type("V", (), {"foreign": {}})())
+    disagreement: Any = field(default_factory=lambda: type("D", (), {"suspects": ()})())
     received: int = 0
 
     def receive(self) -> int:

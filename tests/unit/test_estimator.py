@@ -121,7 +121,9 @@ def test_bad_reading_means_no_excitation() -> None:
 
 
 def test_consensus_pulls_estimates_together() -> None:
-    params = with_(f_term=False, projection="off")
+    # the paper's untrimmed sum (trim_f = 0): on a ring of degree 2, W-MSR with F = 1 may drop
+    # both neighbours of an entry (a ring is not 3-robust, LeBlanc et al. 2013)
+    params = with_(f_term=False, projection="off", trim_f=0)
     rng = np.random.default_rng(3)
     n = 6
     ring = [[(i - 1) % n, (i + 1) % n] for i in range(n)]
@@ -201,6 +203,7 @@ def test_active_set_is_the_kkt_point(seed: int, m: int) -> None:
 
 
 def test_estimator_step_active_set_solves_the_projected_step() -> None:
+    untrimmed = with_(trim_f=0)  # the paper's sum: one neighbour, kept in every entry
     rng = np.random.default_rng(5)
     state = EstimatorState.initial(M, PAPER.beta)
     a = true_a()
@@ -209,7 +212,7 @@ def test_estimator_step_active_set_solves_the_projected_step() -> None:
         nb = [np.maximum(a + rng.normal(0, 0.5, M), 0.1)]
         v = rng.normal(0, 0.2, 2)
         g = rng.normal(0, 0.01, (M, 2))
-        new = estimator_step(PAPER, state, K, float(K @ a), g, v, nb)
+        new = estimator_step(untrimmed, state, K, float(K @ a), g, v, nb)
         # the same quadratic written out from (9): implicit in Lambda, explicit elsewhere
         drift = g @ v + PAPER.zeta * (state.a_hat - nb[0])
         b = state.a_hat + PAPER.dt * PAPER.Gamma * (PAPER.xi * new.lam - drift)
@@ -384,3 +387,91 @@ def test_scratch_solve_falls_back_to_lu_for_an_indefinite_system() -> None:
     spd = np.array([[4.0, 1.0], [1.0, 3.0]])
     y = _solve_scratch(spd.copy, np.array([1.0, 2.0]))
     assert np.allclose(y, [1.0 / 11.0, 7.0 / 11.0], atol=1e-14)  # Cramer's rule
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 20))
+def test_box_active_set_is_the_kkt_point(seed: int, m: int) -> None:
+    """KKT of min 1/2 x'Sx - c'x on [beta, upper]: stationary where free, multiplier >= 0 at
+    beta and <= 0 at upper; and the objective is no worse than L-BFGS-B's on the same box."""
+    from scipy.optimize import minimize
+
+    rng = np.random.default_rng(seed)
+    Kmat = rng.uniform(0, 1, (rng.integers(1, m + 3), m))
+    S = np.diag(rng.uniform(0.5, 2.0, m)) + rng.uniform(1, 100) * Kmat.T @ Kmat
+    c = rng.normal(0, 30, m)
+    beta, upper = 0.1, 1.5
+    x = project_active_set(S, c, beta, upper=upper)
+    mu = S @ x - c
+    scale = 1 + np.max(np.abs(c))
+    assert np.all(x >= beta - 1e-12) and np.all(x <= upper + 1e-12)
+    at_lo, at_hi = x <= beta + 1e-9, x >= upper - 1e-9
+    free = ~(at_lo | at_hi)
+    assert np.all(np.abs(mu[free]) <= 1e-8 * scale)
+    assert np.all(mu[at_lo] >= -1e-8 * scale) and np.all(mu[at_hi] <= 1e-8 * scale)
+
+    def f(y: np.ndarray) -> float:
+        return float(0.5 * y @ S @ y - c @ y)
+
+    ref = minimize(f, np.full(m, beta), jac=lambda y: S @ y - c, bounds=[(beta, upper)] * m)
+    assert f(x) <= f(ref.x) + 1e-9 * scale
+    warm = project_active_set(S, c, beta, start=x <= beta, upper=upper, start_upper=x >= upper)
+    assert np.allclose(warm, x, atol=1e-9 * scale)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.integers(0, 3),
+    st.lists(st.lists(st.integers(-5, 5), min_size=3, max_size=3), min_size=1, max_size=7),
+    st.lists(st.integers(-5, 5), min_size=3, max_size=3),
+)
+def test_trimmed_disagreement_drops_the_f_extremes_beyond_a_i(
+    F: int, values: list[list[int]], own: list[int]
+) -> None:
+    """Oracle, entry by entry with Python lists: the values above a_i sorted, the F largest
+    dropped; below, the F smallest dropped; sum of (a_i - a_j) over the rest."""
+    from adacov.runtime.coverage.estimator import trimmed_disagreement
+
+    a = np.array(own, dtype=float)
+    got = trimmed_disagreement(a, [np.array(v, dtype=float) for v in values], F)
+    for e in range(3):
+        column = [v[e] for v in values]
+        above = sorted(x for x in column if x > own[e])
+        below = sorted(x for x in column if x < own[e])
+        kept = above[: max(len(above) - F, 0)] + below[F:] + [x for x in column if x == own[e]]
+        assert got[e] == sum(own[e] - x for x in kept)
+
+
+def test_one_faulty_neighbour_cannot_pull_outside_the_honest_values() -> None:
+    """W-MSR with F = 1: with three honest neighbours and one at a_max, the consensus step moves
+    a_i only within the range the honest values span (per entry)."""
+    params = with_(f_term=False, projection="active_set", a_max=50.0, xi=0.0)
+    rng = np.random.default_rng(4)
+    own = EstimatorState(rng.uniform(1, 2, M), np.zeros((M, M)), np.zeros(M))
+    honest = [rng.uniform(1, 2, M) for _ in range(3)]
+    faulty = np.full(M, 50.0)
+    new = estimator_step(params, own, BASIS.K((0.5, 0.5)), None, ZERO_G, (0, 0), [*honest, faulty])
+    lo = np.minimum(own.a_hat, np.min(honest, axis=0))
+    hi = np.maximum(own.a_hat, np.max(honest, axis=0))
+    assert np.all(new.a_hat >= lo - 1e-12) and np.all(new.a_hat <= hi + 1e-12)
+    plain = estimator_step(
+        with_(f_term=False, xi=0.0, trim_f=0),
+        own,
+        BASIS.K((0.5, 0.5)),
+        None,
+        ZERO_G,
+        (0, 0),
+        [*honest, faulty],
+    )
+    assert np.all(plain.a_hat > hi)  # the untrimmed sum is pulled beyond every honest value
+
+
+def test_own_estimate_stays_within_beta_and_a_max() -> None:
+    params = with_(a_max=3.0)
+    state = EstimatorState.initial(M, PAPER.beta)
+    a = true_a() * 10  # a field brighter than the bound allows
+    for q in np.random.default_rng(2).uniform(0, 1, (40, 2)):
+        K = BASIS.K(q)
+        state = estimator_step(params, state, K, float(K @ a), ZERO_G, (0, 0), [])
+        assert np.all(state.a_hat >= PAPER.beta) and np.all(state.a_hat <= 3.0 + 1e-12)
+    assert np.isclose(state.a_hat.max(), 3.0)  # the bound is reached, not merely respected

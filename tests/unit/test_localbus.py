@@ -142,37 +142,73 @@ def test_routes_follow_subscriptions_made_and_withdrawn() -> None:
     assert [p for _, p in got_d] == [b"4", b"5"]
 
 
-def test_deferred_subscription_waits_for_dispatch_on_the_callers_thread() -> None:
+def test_latest_subscription_waits_for_dispatch_on_the_callers_thread() -> None:
     import threading
-
-    from adacov.runtime.bus import DEFERRED_CAPACITY
 
     hub = LocalHub()
     a, b = LocalBus(hub), LocalBus(hub)
     a.open(), b.open()
     got: list = []
     threads: set = set()
+    now = [10.0]
 
-    def on(key: str, payload: bytes) -> None:
-        got.append((key, payload))
+    def on(key: str, payload: bytes, arrived: float) -> None:
+        got.append((key, payload, arrived))
         threads.add(threading.get_ident())
 
-    sub = b.subscribe("s/*", on, deferred=True)
+    sub = b.subscribe_latest("s/*", on, clock=lambda: now[0], spare_keys=2)
     a.put("s/1", b"x")
+    now[0] = 11.0
     a.put("s/2", b"y")
-    assert got == []  # queued, not delivered at put time
+    now[0] = 15.0  # the loop drains late: the arrival times are the puts' own
+    assert got == []  # held, not delivered at put time
     done: list = []
     worker = threading.Thread(target=lambda: done.append(b.dispatch()))
     worker.start(), worker.join()
-    assert done == [2] and got == [("s/1", b"x"), ("s/2", b"y")]
+    assert done == [2] and got == [("s/1", b"x", 10.0), ("s/2", b"y", 11.0)]
     assert threads == {worker.ident}  # on the thread that dispatched
     assert b.dispatch() == 0  # nothing twice
-    # a full ring keeps the newest samples and counts what it dropped
-    for i in range(DEFERRED_CAPACITY + 5):
+    # one slot per key: only the newest sample of each key waits
+    for i in range(100):
         a.put("s/1", str(i).encode())
     got.clear()
-    assert b.dispatch() == DEFERRED_CAPACITY and b.overflowed == 5
-    assert got[0][1] == b"5" and got[-1][1] == str(DEFERRED_CAPACITY + 4).encode()
-    a.put("s/1", b"late")
+    assert b.dispatch() == 1 and got[0][1] == b"99" and sub.slots.replaced == 99
+    a.put("s/late", b"late")
     sub.undeclare()
     assert b.dispatch() == 0 and got[-1][1] != b"late"  # undeclared: never delivered
+
+
+def test_a_flood_on_other_keys_cannot_push_a_pinned_key_out() -> None:
+    hub = LocalHub()
+    a, b = LocalBus(hub), LocalBus(hub)
+    a.open(), b.open()
+    got: dict = {}
+    sub = b.subscribe_latest("s/*", lambda k, p, t: got.update({k: p}), clock=lambda: 0.0)
+    sub.slots.pin("s/real")
+    a.put("s/real", b"1")
+    for i in range(10_000):  # a flood of made-up keys, before and after the real one's state
+        a.put(f"s/junk{i}", b"j")
+    a.put("s/real", b"2")
+    b.dispatch()
+    assert got["s/real"] == b"2"
+    assert len(got) == 1 + sub.slots.spare_keys
+    assert sub.slots.overflowed == 10_000 - sub.slots.spare_keys
+    sub.slots.unpin("s/real")
+    for i in range(10_000):
+        a.put(f"s/junk{i}", b"j")
+    a.put("s/real", b"3")
+    got.clear()
+    b.dispatch()
+    assert "s/real" not in got  # unpinned (its token went away): no reserved slot any more
+
+
+def test_publish_hands_the_message_object_over() -> None:
+    hub = LocalHub()
+    a, b = LocalBus(hub), LocalBus(hub)
+    a.open(), b.open()
+    got: list = []
+    b.subscribe("s/*", lambda k, p: got.append(p))
+    msg = object()
+    encoded: list = []
+    a.publish("s/1", msg, lambda m: encoded.append(m) or b"never")  # type: ignore[func-returns-value]
+    assert got == [msg] and got[0] is msg and encoded == []  # nothing encoded in-process

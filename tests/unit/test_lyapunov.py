@@ -47,7 +47,9 @@ def test_visited_error_is_the_rms_over_the_points_since_the_reset() -> None:
 def _run(tmp_path: Path, delta: float, duration_s: float):  # type: ignore[no-untyped-def]
     doc = copy.deepcopy(yaml.safe_load((SCENARIO_DIR / "paper.yaml").read_text()))
     doc["coverage"]["limits"] = {"v_m_s": None, "omega_rad_s": None}  # the unsaturated law
-    doc["coverage"]["estimator"].update(delta=delta, f_term=True)
+    # trim_f = 0: the proof's consensus sum, zeta a_tilde^T L a_tilde with L a symmetric
+    # Laplacian; the W-MSR trimming keeps j at i but may drop i at j, and V need not decrease
+    doc["coverage"]["estimator"].update(delta=delta, f_term=True, trim_f=0)
     doc["record"] = {"H_every_ticks": 1, "lloyd_starts": 0}
     path = tmp_path / f"paper-delta{delta}.yaml"
     path.write_text(yaml.safe_dump(doc))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 
@@ -15,7 +14,6 @@ from adacov.runtime.commands import COMMANDS, CommandMsg, CommandValidator, enco
 from adacov.runtime.messages import (
     SCHEMA_STATE,
     StateMsg,
-    StateValidator,
     alive_expr,
     alive_key,
     cmd_expr,
@@ -24,6 +22,7 @@ from adacov.runtime.messages import (
     state_expr,
     state_key,
 )
+from adacov.runtime.validation import StateValidator
 
 M = 4
 BOUNDS = (0.0, 0.0, 1.0, 1.0)
@@ -210,115 +209,6 @@ def test_random_bytes_never_raise(data: bytes) -> None:
     assert sum(v.rejected.values()) == 1
     c = CommandValidator("f")
     assert c.validate(cmd_key("f"), data) is None
-
-
-def _parsed(payload: bytes) -> StateMsg | None:
-    """The message the JSON decoder makes of a payload, bypassing every cache."""
-    from adacov.runtime.messages import _decode_state
-
-    return _decode_state.__wrapped__(payload)[1]  # type: ignore[attr-defined]
-
-
-@settings(max_examples=60, deadline=None)
-@given(
-    st.lists(st.floats(allow_nan=False, allow_infinity=False, width=64), min_size=M, max_size=M),
-    st.floats(-10, 10),
-    st.one_of(st.none(), st.floats(0, 100)),
-    st.integers(0, 2**40),
-)
-def test_memoised_state_is_what_the_decoder_makes(
-    a_hat: list[float], rho: float, phi: float | None, seq: int
-) -> None:
-    from adacov.runtime import state_memo
-
-    m = msg(seq=seq, a_hat=tuple(a_hat), rho=rho, phi_meas=phi)
-    payload = encode_state("f", m)
-    parsed = _parsed(payload)
-    assert parsed is not None
-    assert state_memo.recall(payload) == ("f", parsed, "")  # the memo is what a decoder makes
-    # a_hat travels with 12 significant digits: within half a unit of the 12th digit
-    for sent, got_a in zip(m.a_hat, parsed.a_hat, strict=True):
-        assert abs(got_a - sent) <= 5e-12 * abs(sent)
-    assert parsed == dataclasses.replace(m, a_hat=parsed.a_hat)  # everything else exact
-    assert {k: type(v) for k, v in vars(parsed).items()} == {k: type(v) for k, v in vars(m).items()}
-    got = validator().validate(state_key("f", "r1"), payload)
-    assert got == parsed
-
-
-def test_states_that_do_not_round_trip_are_parsed() -> None:
-    from adacov.runtime import state_memo
-
-    v = validator()
-    cases = {
-        "nonfinite": msg(a_hat=(0.1, math.nan, 0.3, 0.4)),
-        "int loop stat": msg(loop={"overruns": 3}),  # decodes as 3.0
-        "int pose": msg(pose=(0, 0.5, 0.1)),
-        "bool seq": msg(seq=True),
-        # (the same bytes from a tuple would be memoised: decoding does not depend on who encoded)
-        "list a_hat": msg(a_hat=[0.1, 0.2, 0.3, 0.4375]),
-    }
-    for name, m in cases.items():
-        payload = encode_state("f", m)
-        assert state_memo.recall(payload) is None, name
-        got = v.validate(state_key("f", "r1"), payload)
-        if name == "nonfinite":
-            assert got is None and v.rejected["nonfinite"] == 1
-        elif name == "bool seq":
-            assert got is None and v.rejected["type"] == 1
-        else:
-            assert got == _parsed(payload) and got is not None, name
-        v.forget("r1")
-    assert state_memo.recall(bytearray(b"{}")) is None  # unhashable payloads are not ours
-
-
-def test_state_memo_is_bounded() -> None:
-    from adacov.runtime import state_memo
-
-    payloads = [encode_state("f", msg(seq=i)) for i in range(state_memo.MAX_ENTRIES + 10)]
-    assert state_memo.recall(payloads[0]) is None
-    assert state_memo.recall(payloads[-1]) is not None
-
-
-def test_all_finite_against_elementwise_check() -> None:
-    from adacov.runtime.state_memo import all_finite
-
-    big = 1.7e308  # two of them overflow a plain sum: the element-wise look must decide
-    cases = [
-        ((0.1, 0.2), [3.0]),
-        ((big, big), ()),
-        ((big, big, math.inf), ()),
-        ((1.0, -math.inf), ()),
-        ((math.nan,), (1.0,)),
-        ((), ()),
-        ((-big, big, 1e-300), ({"x": 2.0}.values())),
-    ]
-    for groups in cases:
-        expected = all(math.isfinite(v) for group in groups for v in group)
-        assert all_finite(*groups) is expected, groups
-
-
-def test_words_nan_and_infinity_in_strings_still_round_trip() -> None:
-    from adacov.runtime import state_memo
-
-    m = msg(mode="NaN-Infinity")  # a string: decodes as the same string
-    payload = encode_state("f", m)
-    assert b"NaN" in payload
-    assert state_memo.recall(payload) == ("f", m, "")
-    assert _parsed(payload) == m
-    huge = msg(a_hat=(1.7e308, 1.7e308, 0.5, 0.25))  # finite, though their sum overflows
-    payload = encode_state("f", huge)
-    assert state_memo.recall(payload) == ("f", huge, "") and _parsed(payload) == huge
-
-
-def test_a_hat_on_the_wire_has_12_digits_and_the_largest_floats_stay_finite() -> None:
-    m = msg(a_hat=(1 / 3, 2 / 3, 1e-300, 0.125))
-    body = json.loads(encode_state("f", m))
-    assert body["a_hat"] == [0.333333333333, 0.666666666667, 1e-300, 0.125]
-    assert list(body) == ["schema", "fleet", *(f.name for f in dataclasses.fields(StateMsg))]
-    # the largest float rounds down at 12 digits: still finite on the wire
-    top = msg(a_hat=(1.7976931348623157e308, 0.5, 0.25, 0.125))
-    parsed = _parsed(encode_state("f", top))
-    assert parsed is not None and parsed.a_hat[0] == 1.79769313486e308
 
 
 def _raw_state(**extra: object) -> bytes:

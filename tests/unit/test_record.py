@@ -135,9 +135,7 @@ def test_recorded_states_decode_back_to_the_messages(tmp_path: Path) -> None:
     states = recorded_states(read_mcap(path))
     assert [(s.robot, s.seq) for _, s in states] == [(r, i) for i in range(5) for r in ("r1", "r2")]
     got, sent = states[3][1], make_state("r2", 1)
-    # a_hat travels with 12 significant digits, the rest exactly
-    assert replace(got, a_hat=sent.a_hat) == sent
-    assert got.a_hat == pytest.approx(sent.a_hat, rel=5e-12, abs=0)
+    assert got == sent  # every field exactly, a_hat too
 
 
 def test_a_file_cut_anywhere_reads_a_prefix_of_complete_messages(tmp_path: Path) -> None:

@@ -12,8 +12,9 @@ from adacov.drivers.loopback import LoopbackBase, LoopbackLight
 from adacov.runtime.bus import LocalBus, LocalHub
 from adacov.runtime.coverage.params import CoverageParams
 from adacov.runtime.coverage_config import parse_coverage
-from adacov.runtime.messages import StateValidator, state_key
+from adacov.runtime.messages import encode_state, state_key
 from adacov.runtime.robot import Robot, RobotFault
+from adacov.runtime.validation import StateValidator
 
 REGION = [[0, 0], [1, 0], [1, 1], [0, 1]]
 
@@ -150,11 +151,12 @@ def test_published_state_matches_the_tick(world) -> None:  # type: ignore[no-unt
     listener.subscribe("adacov/t/state/*", lambda k, p: got.append((k, p)))
     report = b.tick(loop_stats={"period_p50_ms": 100.0})
     validator = StateValidator("t", 64, (0, 0, 1, 1), 0.1, b.fingerprint)
-    msg = validator.validate(*got[0])
-    # the estimate travels with 12 significant digits, everything else exactly
-    assert msg is not None and dataclasses.replace(msg, a_hat=report.msg.a_hat) == report.msg
-    assert msg.pose == pytest.approx((0.3, 0.6, 0.5))
-    np.testing.assert_allclose(msg.a_hat, report.result.state.a_hat, rtol=5e-12, atol=0)
+    key, handed = got[0]
+    assert handed is report.msg  # in-process: the message object itself, nothing encoded
+    msg = validator.validate(key, encode_state("t", handed))
+    assert msg == report.msg  # over a network: every field exactly, the estimate too
+    assert msg is not None and msg.pose == pytest.approx((0.3, 0.6, 0.5))
+    assert msg.a_hat == tuple(report.result.state.a_hat.tolist())
     assert msg.phi_meas == pytest.approx(field(0.3, 0.6, 0.0))  # lux / lux_per_unit
     assert msg.velocity == (report.result.steering.u, report.result.steering.omega)
     assert msg.loop == {"period_p50_ms": 100.0} and msg.battery_v == 13.0
@@ -308,3 +310,40 @@ def test_a_held_tick_republishes_the_last_state_stopped_with_its_reason(world) -
     assert got[-1].velocity == (0.0, 0.0) and got[-1].pose == first.pose
     assert (got[-1].hold, got[-1].link, got[-1].holds) == ("link", "down", {"link": 1})
     b.close()
+
+
+def test_after_a_freeze_states_held_on_the_bus_are_judged_by_their_arrival(
+    world,  # type: ignore[no-untyped-def]
+) -> None:
+    """The loop of b stalls for 8 s (stale_after_s 1 s); its peers published just before and
+    then went silent (token still there): their states arrived 8 s ago, so b's first tick
+    after the stall has no fresh peer, although the states were only drained now."""
+    hub, clock = world
+    peers = [make(hub, clock, r, (0.2 + 0.3 * i, 0.3, 0.0)) for i, r in enumerate("pqr")]
+    b = make(hub, clock, "b", (0.8, 0.8, 0.0), deferred=True, stale_after_s=1.0)
+    for robot in peers:
+        robot.tick()
+    clock.t = 8.0  # the stall: nothing drained meanwhile
+    assert b.receive() == 3 and b.fresh_peers() == {}
+    clock.t = 8.1
+    peers[0].tick()  # arrives now: fresh
+    assert b.receive() == 1 and set(b.fresh_peers()) == {"p"}
+
+
+def test_a_peer_estimate_outside_the_bounds_is_dropped_and_counted(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    p = dataclasses.replace(params(), a_max=5.0)
+    b = make(hub, clock, "b", (0.8, 0.8, 0.0), p=p, deferred=True)
+    with LocalBus(hub) as rogue:
+        a = make(hub, clock, "a", (0.2, 0.2, 0.0), p=p)
+        a.tick()
+        assert b.receive() == 1 and set(b.fresh_peers()) == {"a"}
+        rogue.put(
+            state_key("t", "a"),
+            b'{"schema":"adacov/state/1","fleet":"t","robot":"a","seq":99,"stamp":1.0,'
+            b'"pose":[0.2,0.2,0.0],"velocity":[0,0],"a_hat":[' + b",".join([b"1e6"] * 64) + b"],"
+            b'"centroid":[0.2,0.2],"rho":0.0,"alpha":0.0,"theta":0.0,"mode":"running",'
+            b'"fingerprint":"' + b.fingerprint.encode() + b'"}',
+        )
+        assert b.receive() == 1 and b.validator.rejected["estimate"] == 1
+    assert np.all(b.peer_states()["a"].a_hat_array <= 5.0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -44,7 +45,7 @@ def state_with(a: np.ndarray) -> EstimatorState:
 
 def tick(x: float, y: float, heading: float, a: np.ndarray, peers: dict, **kw: object):
     inp = TickInput(x, y, heading, kw.pop("phi", 1.0), peers, kw.pop("parked", False))  # type: ignore[arg-type]
-    return coverage_tick(P, state_with(a), inp, kw.pop("cache", None))  # type: ignore[arg-type]
+    return coverage_tick(kw.pop("params", P), state_with(a), inp, kw.pop("cache", None))  # type: ignore[arg-type]
 
 
 def test_no_peers_cell_is_the_region_and_centroid_is_the_centre() -> None:
@@ -87,8 +88,11 @@ def test_consensus_uses_only_voronoi_neighbours() -> None:
     r2 = tick(0.1, 0.5, 0.0, a, {"near": near, "far": Peer(np.array([0.9, 0.5]), np.full(M, 9.0))})
     assert r1.neighbours == ["near"]
     assert np.array_equal(r1.state.a_hat, r2.state.a_hat)
-    r3 = tick(0.1, 0.5, 0.0, a, {"near": Peer(near.position, np.full(M, 5.0))})
-    assert not np.allclose(r3.state.a_hat, r1.state.a_hat)
+    # one neighbour: the paper's sum uses it, W-MSR with F = 1 cannot tell it from a faulty one
+    untrimmed = dataclasses.replace(P, trim_f=0)
+    r3 = tick(0.1, 0.5, 0.0, a, {"near": Peer(near.position, np.full(M, 5.0))}, params=untrimmed)
+    r4 = tick(0.1, 0.5, 0.0, a, {"near": near}, params=untrimmed)
+    assert not np.allclose(r3.state.a_hat, r4.state.a_hat)
 
 
 def test_command_points_at_the_centroid() -> None:

@@ -18,7 +18,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from adacov.runtime.messages import StateMsg, StateValidator, robot_of
+from adacov.runtime.messages import StateMsg, robot_of
+from adacov.runtime.validation import StateValidator
 
 _UNBOUNDED = (-math.inf, -math.inf, math.inf, math.inf)
 

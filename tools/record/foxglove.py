@@ -14,7 +14,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from adacov.runtime.messages import StateMsg, StateValidator
+from adacov.runtime.messages import StateMsg
+from adacov.runtime.validation import StateValidator
 from adacov.tools.record.mcap_io import validate_unknown_m
 
 INSTALL_HINT = "the Foxglove bridge needs foxglove-sdk: pip install 'adacov[foxglove]'"

@@ -27,9 +27,10 @@ from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
 
-from adacov.runtime.messages import StateMsg, StateValidator
+from adacov.runtime.messages import StateMsg
 from adacov.runtime.schema import CMD_JSON_SCHEMA, STATE_JSON_SCHEMA
 from adacov.tools.record.record_file import KEEP_BOUNDARIES, RecordFile, open_raw
+from adacov.runtime.validation import StateValidator
 
 PROFILE = "adacov"
 _UNBOUNDED = (-math.inf, -math.inf, math.inf, math.inf)
@@ -251,6 +252,7 @@ def read_mcap(path: str | os.PathLike[str]) -> McapContents:
                         )
                     )
                 elif isinstance(rec, Footer):
+                    out.truncated = len(f.read(8)) < 8  # the closing magic, cut or not
                     break
         except (EndOfFile, struct.error, McapError):
             out.truncated = True

@@ -61,6 +61,12 @@ class _TeeBus(LocalBus):
         if kind == "state":
             self.outbox.append((key, payload))
 
+    def publish(self, key: str, msg: Any, encode: Callable[[Any], bytes]) -> None:
+        """In-process receivers get the message; the other process gets its payload, decoded
+        there like a remote one."""
+        super().publish(key, msg, encode)
+        self.outbox.append((key, encode(msg)))
+
 
 class _Part:
     """This process's share of the fleet: its robots on tee buses, a ghost per remote robot."""
