@@ -30,7 +30,9 @@ MIN_ESTIMATES = 3
 SAMPLE_PERIOD_S = 0.5
 
 
-def outlier_fractions(own: FloatArray, peers: Mapping[str, FloatArray], floor: float) -> dict:
+def outlier_fractions(
+    own: FloatArray, peers: Mapping[str, FloatArray], floor: float
+) -> dict[str, float]:
     """Per peer, the fraction of a_hat entries that the Hampel identifier flags."""
     if len(peers) + 1 < MIN_ESTIMATES:
         return {}

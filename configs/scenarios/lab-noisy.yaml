@@ -13,8 +13,10 @@ coverage:
   # (large g_i) and the P3-AT's acceleration limits, a robot near its goal fell into a period-2
   # cycle (estimate -> centroid -> commanded u flips sign every tick) for ~12 s after the switch;
   # without it (or with instant acceleration) it parks at once and H/H_lloyd is 1.0007.
-  estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, f_term: false,
-              projection: active_set}
+  # trim_f 0: the paper's consensus sum as in the experiment; the daemons' fleet files trim
+  # (W-MSR, docs/algorithm.md), which costs a 4-robot fleet some agreement: c_a floor 1e-5 -> 0.1
+  estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, a_max: 10.0, trim_f: 0,
+              f_term: false, projection: active_set}
   dt: 0.1
   limits: {v_m_s: 0.4, omega_rad_s: 1.5}
 

@@ -29,8 +29,8 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from adacov.runtime.messages import StateMsg
 from adacov.runtime.schema import CMD_JSON_SCHEMA, STATE_JSON_SCHEMA
-from adacov.tools.record.record_file import KEEP_BOUNDARIES, RecordFile, open_raw
 from adacov.runtime.validation import StateValidator
+from adacov.tools.record.record_file import KEEP_BOUNDARIES, RecordFile, open_raw
 
 PROFILE = "adacov"
 _UNBOUNDED = (-math.inf, -math.inf, math.inf, math.inf)
