@@ -32,7 +32,7 @@ class SafetyParams:
 
     separation: bool = True
     separation_safe_m: float = 0.9  # no motion toward a peer this close
-    separation_slow_m: float = 1.5  # v scales down linearly from here to the safe distance
+    separation_slow_m: float = 1.2  # v scales down linearly from here to the safe distance
     brake_m_s2: float = 0.6  # the base's braking: distances shrink by the stopping distance
     sonar: bool = True
     sonar_stop_m: float = 0.2  # an echo this close in the direction of travel: v = 0

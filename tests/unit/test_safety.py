@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from adacov.runtime.safety import SafetyLayer, SafetyParams, Surroundings
 
 ROOM = [(0.0, 0.0), (4.7, 0.0), (4.7, 6.6), (0.0, 6.6)]
-P = SafetyParams()  # safe 0.9, slow 1.5, sonar 0.2 / 0.5, cone 0.6, margin 0.3, backoff 0.1
+P = SafetyParams()  # safe 0.9, slow 1.2, sonar 0.2 / 0.5, cone 0.6, margin 0.3, backoff 0.1
 
 
 def layer(**changes: object) -> SafetyLayer:
@@ -27,7 +27,7 @@ def at(x: float = 2.0, y: float = 3.0, psi: float = 0.0, **kw: object) -> Surrou
     ("gap", "factor"), [(2.0, 1.0), (1.5, 1.0), (1.2, 0.5), (0.95, 1 / 12), (0.9, 0.0), (0.5, 0.0)]
 )
 def test_a_peer_ahead_scales_v_linearly_to_zero_at_the_safe_distance(gap, factor) -> None:  # type: ignore[no-untyped-def]
-    out = layer().apply(0.4, 0.7, at(peers=[(2.0 + gap, 3.0)]), 0.0)
+    out = layer(separation_slow_m=1.5).apply(0.4, 0.7, at(peers=[(2.0 + gap, 3.0)]), 0.0)
     assert out.v_m_s == pytest.approx(0.4 * factor, abs=1e-12)
     assert out.omega_rad_s == 0.7  # turning is never limited: the law can turn away
     assert out.intervention == (None if factor == 1.0 else "separation")
@@ -35,7 +35,7 @@ def test_a_peer_ahead_scales_v_linearly_to_zero_at_the_safe_distance(gap, factor
 
 def test_the_stopping_distance_counts_against_the_gap() -> None:
     # at 0.6 m/s braking at 0.6 m/s^2 the robot still covers 0.3 m: a peer 1.5 m ahead is 1.2 m
-    out = layer().apply(0.4, 0.0, at(peers=[(3.5, 3.0)], speed_m_s=0.6), 0.0)
+    out = layer(separation_slow_m=1.5).apply(0.4, 0.0, at(peers=[(3.5, 3.0)], speed_m_s=0.6), 0.0)
     assert out.v_m_s == pytest.approx(0.4 * (1.2 - 0.9) / 0.6)
 
 
