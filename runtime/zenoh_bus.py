@@ -56,7 +56,7 @@ BUS_KEYS = (
 #: a lease longer than 10 minutes would keep a dead robot's token alive that long
 MAX_LEASE_MS = 600_000
 MAX_ZENOH_CONFIG_BYTES = 1 << 20
-_RUST_WHERE = re.compile(r"\s+at \S+\.rs:\d+\.?\s*$")
+_RUST_WHERE = re.compile(r"\s+at \S+\.rs:\d+\.?")
 log = logging.getLogger("adacov.bus")
 #: zenoh's own limit (transport/link/rx/max_message_size) is the payload limit plus this much
 #: for the key, encoding and message headers: a larger message is never reassembled at all

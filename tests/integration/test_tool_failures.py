@@ -82,3 +82,23 @@ def test_a_close_that_times_out_is_one_warning(
         "zenoh session closed with an error: close operation timed out"
     ]
     bus.close()  # idempotent
+
+
+def test_router_on_a_port_in_use_and_probe_on_a_refused_port() -> None:
+    """Two more field failures, each one line: a router whose port is taken, a probe whose
+    base refuses the connection (exit 3: hardware or network unavailable)."""
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        router = adacov("router", "--listen", f"tcp/127.0.0.1:{port}", "--insecure")
+    assert router.returncode != 0 and "Traceback" not in router.stderr, router.stderr
+    failures = [ln for ln in router.stderr.splitlines() if "Address already in use" in ln]
+    assert len(failures) == 1 and ".rs:" not in failures[0], router.stderr  # no Rust location
+    (closed,) = free_ports(1)
+    probe = adacov("probe", "base", "--port", f"socket://127.0.0.1:{closed}", "--timeout", "2")
+    assert probe.returncode == 3 and "Traceback" not in probe.stderr, probe.stderr
+    refused = [ln for ln in probe.stderr.splitlines() if "Connection refused" in ln]
+    assert len(refused) == 1, probe.stderr

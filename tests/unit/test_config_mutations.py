@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import re
 import tempfile
+import warnings
 from pathlib import Path
 
 import pytest
@@ -171,3 +172,36 @@ def test_known_bad_configs(
     assert_one_line_or_ok(code, stderr)
     if path is not None:
         assert code == 2 and stderr.startswith(f"config error: {path}: "), stderr
+
+
+SCENARIOS = sorted((CONFIG_DIR / "scenarios").glob("*.yaml"))
+
+
+@st.composite
+def mutated_scenario(draw: st.DrawFn) -> bytes:
+    text = draw(st.sampled_from(SCENARIOS)).read_bytes()
+    for _ in range(draw(st.integers(1, 3))):
+        if len(text) < 2 or not _values(text):
+            break
+        text = draw(mutation(text))
+    return text
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(mutated_scenario())
+def test_mutated_scenarios_load_or_name_the_key(text: bytes) -> None:
+    """``adacov sim``'s loader: a scenario loads, or fails with one ConfigError line."""
+    from adacov.runtime.config import ConfigError
+    from adacov.tools.sim.scenario import load_scenario
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "mutated.yaml"
+        path.write_bytes(text)
+        try:
+            with warnings.catch_warnings():  # a mutated zeta may warn of its consensus gain
+                warnings.simplefilter("ignore", RuntimeWarning)
+                scenario = load_scenario(str(path))
+        except ConfigError as exc:
+            assert "\n" not in str(exc) and ERROR_LINE.match(f"config error: {exc}"), str(exc)
+            return
+        assert len(scenario.start_poses(0)) >= 1

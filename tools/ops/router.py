@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    from adacov.runtime.zenoh_bus import configured_endpoints, warn_if_insecure
+    from adacov.runtime.zenoh_bus import configured_endpoints, warn_if_insecure, zenoh_error_text
     from adacov.tools.ops.bus import check_tool_certificates
 
     try:
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         session_cm = zenoh.open(cfg)
     except zenoh.ZError as exc:  # most often: the port is taken
-        print(f"router: cannot open zenoh: {exc}", file=sys.stderr)
+        print(f"router: cannot open zenoh: {zenoh_error_text(exc)}", file=sys.stderr)
         return 3
     with session_cm as session:
         endpoints = configured_endpoints(cfg, "listen")
