@@ -1,8 +1,8 @@
 """``adacov bench [section] [--json FILE] [--quick]``: numbers measured, not timed tests (§8).
 
 Sections: ``core`` (one robot's full Robot.tick at 4/20/100 robots, centroid accuracy against an
-independent high-order rule, simulator speed on ``paper``), ``arcos`` and ``fleet`` (modules of
-other parts of the tree: ``bench.arcos``, ``bench.fleet``). No section = core + arcos.
+independent high-order rule, simulator speed on ``paper``), ``arcos``, ``fleet`` and ``robust``
+(a faulty robot among four honest ones: ``bench.robust``) in modules of their own. No section = core + arcos.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ SECTIONS: dict[str, str] = {
     "core": "adacov.tools.bench.command:run_core",
     "arcos": "adacov.tools.bench.arcos:run",
     "fleet": "adacov.tools.bench.fleet:run",
+    "robust": "adacov.tools.bench.robust:run",
     "netlab": "adacov.tools.bench.netlab:run",
 }
 DEFAULT_SECTIONS = ("core", "arcos")
