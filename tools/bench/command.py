@@ -2,7 +2,8 @@
 
 Sections: ``core`` (one robot's full Robot.tick at 4/20/100 robots, centroid accuracy against an
 independent high-order rule, simulator speed on ``paper``), ``arcos``, ``fleet`` and ``robust``
-(a faulty robot among four honest ones: ``bench.robust``) in modules of their own. No section = core + arcos.
+(a faulty robot among four honest ones: ``bench.robust``) in modules of their own. No section =
+core + arcos.
 """
 
 from __future__ import annotations
