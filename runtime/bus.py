@@ -24,6 +24,8 @@ Callback = Callable[[str, Any], None]
 #: a deferred subscription's callback: (key, payload or message, local arrival time s)
 DeferredCallback = Callable[[str, Any, float], None]
 LivelinessCallback = Callable[[str, bool], None]
+#: (key, payload, sender): who sent it, as the bus can tell (None: it cannot)
+SourcedCallback = Callable[[str, bytes, str | None], None]
 Kind = Literal["state", "cmd"]
 #: keys a deferred subscription holds between two ``dispatch()`` calls besides its pinned ones
 #: (a peer's key is pinned while its liveliness token lives): a flood on new keys takes these
@@ -156,6 +158,10 @@ class Bus(abc.ABC):
         """A deferred subscription: the newest sample per key waits, stamped by ``clock`` when
         it arrives, until ``dispatch()`` runs ``callback(key, data, arrival_s)`` on the caller's
         thread (a control loop draining its peers once per tick)."""
+
+    def subscribe_sourced(self, key_expr: str, callback: SourcedCallback) -> Subscription:
+        """Like ``subscribe`` with the sender's identity; a bus that has none passes None."""
+        return self.subscribe(key_expr, lambda key, payload: callback(key, payload, None))
 
     def dispatch(self) -> int:
         """Run the deferred subscriptions' callbacks for the samples held so far, on this

@@ -184,3 +184,26 @@ def check_certificates(sec: SecuritySettings, cn: str | None = None) -> Any:
     if cn is not None and who.cn != cn:
         raise CertError(sec.cert, f"its CN is {who.cn!r}, not {cn!r}: the fleet would drop us")
     return who
+
+
+def certificates_ok(settings: Any, robot_id: str) -> bool:
+    """A daemon's start-up check of its ``bus.security`` files (runtime.zenoh_bus.BusSettings):
+    a bad one is printed naming the file (the caller exits 3); plain links are logged insecure."""
+    import logging
+    import sys
+
+    from adacov.runtime.pki import CertError
+    from adacov.runtime.zenoh_bus import warn_if_insecure
+
+    if settings.security is None:
+        warn_if_insecure(settings, robot_id)
+        return True
+    try:
+        who = check_certificates(settings.security, cn=robot_id)
+    except CertError as exc:
+        print(f"certificate unusable: {exc}", file=sys.stderr)
+        return False
+    logging.getLogger("adacov.bus").info(
+        "%s: mutual TLS as %s (%s), expires %s", robot_id, who.cn, who.role, who.not_after
+    )
+    return True

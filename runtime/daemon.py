@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from adacov.drivers.base import BaseDriver, Driver, LightSensor
+    from adacov.runtime.bus_health import IsolationWatch
     from adacov.runtime.commands import CommandMsg
     from adacov.runtime.daemon_config import DaemonConfig
     from adacov.runtime.daemon_loop import ControlLoop
@@ -133,6 +134,7 @@ class Daemon:
         self.stop_time: float | None = None  # when SIGTERM/SIGINT arrived
         self._foreign_seen: set[str] = set()
         self._suspects_logged: set[str] = set()
+        self.isolation: IsolationWatch | None = None  # once the bus is open
 
     # -- start-up ---------------------------------------------------------------------------
 
@@ -168,9 +170,10 @@ class Daemon:
 
     def _main(self) -> int:
         from adacov.drivers.base import DriverError
+        from adacov.runtime.bus_security import certificates_ok
 
         self._install_signals()
-        if not self._certificates_ok():
+        if not certificates_ok(self.cfg.bus, self.cfg.robot_id):
             return EXIT_HARDWARE
         base, light = self.build_drivers()
         guard, _ = self.supervise(base)
@@ -189,24 +192,6 @@ class Daemon:
             return self._with_bus(light)
         finally:
             self._close_quietly(light, guard)
-
-    def _certificates_ok(self) -> bool:
-        """Check the TLS files before any port opens: a bad one is named, not a silent fleet."""
-        from adacov.runtime.bus_security import check_certificates
-        from adacov.runtime.pki import CertError
-        from adacov.runtime.zenoh_bus import warn_if_insecure
-
-        sec = self.cfg.bus.security
-        if sec is None:
-            warn_if_insecure(self.cfg.bus, self.cfg.robot_id)
-            return True
-        try:
-            who = check_certificates(sec, cn=self.cfg.robot_id)
-        except CertError as exc:
-            print(f"certificate unusable: {exc}", file=sys.stderr)
-            return False
-        log.info("%s: mutual TLS as %s (%s), expires %s", who.cn, who.cn, who.role, who.not_after)
-        return True
 
     def base_name(self) -> str:
         """The base as an operator knows it: its port when it has one."""
@@ -248,6 +233,7 @@ class Daemon:
 
     def _with_robot(self, bus: ZenohBus, light: LightSensor) -> int:
         from adacov.runtime.assembly import build_safety
+        from adacov.runtime.bus_health import isolation_watch
         from adacov.runtime.messages import cmd_expr
         from adacov.runtime.robot import Robot
 
@@ -272,7 +258,8 @@ class Daemon:
             suspect_after_s=cfg.options.suspect_after_s,
         )
         self.robot.open()
-        bus.subscribe(cmd_expr(cfg.fleet), self._on_command)
+        bus.subscribe_sourced(cmd_expr(cfg.fleet), self._on_command)
+        self.isolation = isolation_watch(bus, cfg.bus, self.clock())
         safety = threading.Thread(target=self._safety_worker, name="estop", daemon=True)
         safety.start()
         try:
@@ -300,7 +287,8 @@ class Daemon:
         self.loop = ControlLoop(
             robot=robot, supervisor=self.supervisor, scheduler=sched, notifier=self.notifier,
             commands=self.commands, stop_requested=self.stop_requested,
-            overrun_limit_s=self.cfg.options.overrun_limit_s, on_foreign=self.report_foreign,
+            overrun_limit_s=self.cfg.options.overrun_limit_s, on_foreign=self.after_tick,
+            bus_status=self.bus_status_text,
         )  # fmt: skip
         return self.loop
 
@@ -346,8 +334,9 @@ class Daemon:
         signal.signal(signal.SIGTERM, on_signal)
         signal.signal(signal.SIGINT, on_signal)
 
-    def _on_command(self, key: str, payload: bytes) -> None:
-        """Zenoh callback: validate, queue; an estop also latches the interlock at once."""
+    def _on_command(self, key: str, payload: bytes, sender: str | None = None) -> None:
+        """Zenoh callback: validate, queue; an estop also latches the interlock at once.
+        ``sender``: the certificate CN of the link it came on, else ``zid <id>`` (the bus's)."""
         cmd = self.cmd_validator.validate(key, payload)
         if cmd is None or (cmd.target is not None and cmd.target != self.cfg.robot_id):
             return
@@ -355,6 +344,21 @@ class Daemon:
             self.guard.latch()
             self.estop_now.set()
         self.commands.append(cmd)
+        who = sender or "unknown"
+        log.info("command %s from %s (says it is %r)", cmd.command, who, cmd.sender)
+        if self.robot is not None:
+            self.robot.bus_status.update(last_command=cmd.command, command_sender=who)
+
+    def after_tick(self) -> None:
+        """After each tick: foreign peers logged, the isolation flag into the next state."""
+        self.report_foreign()
+        if self.isolation is not None and self.robot is not None:
+            self.robot.bus_status["isolated"] = self.isolation.update(self.clock())
+
+    def bus_status_text(self) -> str:
+        if self.isolation is not None and self.isolation.isolated:
+            return ", ISOLATED: no bus peer (endpoints? certificates?)"
+        return ""
 
     def _safety_worker(self) -> None:
         while True:

@@ -44,12 +44,14 @@ class ControlLoop:
         stop_requested: threading.Event,
         overrun_limit_s: float,
         on_foreign: Callable[[], None] = lambda: None,
+        bus_status: Callable[[], str] = lambda: "",
     ) -> None:
         self.robot, self.supervisor, self.scheduler = robot, supervisor, scheduler
         self.notifier, self.commands = notifier, commands
         self.stop_requested = stop_requested
         self.overrun_limit_s = overrun_limit_s
         self.on_foreign = on_foreign
+        self.bus_status = bus_status  # the bus's own warning for STATUS ("" when all is well)
         self.peer_count = 0  # fresh peers at the last tick
         self._last: Tick | None = None
 
@@ -128,4 +130,4 @@ class ControlLoop:
         suspects = self.robot.disagreement.suspects
         if suspects:
             text += f", suspect: {' '.join(suspects)} (estimate keeps disagreeing)"
-        return text
+        return text + self.bus_status()

@@ -20,7 +20,9 @@ State payload, UTF-8 JSON (encoding ``application/json``)::
      "holds": {"reason": count}, "hold": "odometry" | null,   # supervision (runtime.supervisor)
      "link": "up" | "down", "shortfall": [v_m_s, omega_rad_s] | null, "quorum": 2,
      "stall": false, "bumpers": 0, "intervention": "sonar" | null,   # the safety layer
-     "safety": {"kind": count}, "suspects": ["r4"]}
+     "safety": {"kind": count}, "suspects": ["r4"],
+     "last_command": "estop" | null, "command_sender": "operator" | "zid 1a2b..." | null,
+     "isolated": false}                    # bus identity and health (runtime.bus_security)
 
 Command payload: ``{"schema": "adacov/cmd/1", "fleet", "command", "target", "sender", "seq",
 "stamp"}`` (``runtime.commands``). ``decode_state`` checks types and finiteness; the receiver's
@@ -119,6 +121,12 @@ class StateMsg:
     intervention: str | None = None
     safety: dict[str, int] = field(default_factory=dict)
     suspects: tuple[str, ...] = ()  # peers whose estimate keeps disagreeing (runtime.suspects)
+    # the last operator command obeyed and who sent it: the certificate CN of the link it came
+    # in on, else "zid <zenoh id>"; isolated: up for bus.isolated_after_s with no peer at all
+    # while the config names some
+    last_command: str | None = None
+    command_sender: str | None = None
+    isolated: bool = False
 
     @functools.cached_property
     def a_hat_array(self) -> npt.NDArray[np.float64]:
@@ -175,6 +183,7 @@ def _state_from(data: dict[str, Any]) -> StateMsg:
         **_supervision_from(data),
         **_safety_from(data),
         suspects=_texts(data.get("suspects", [])),
+        **_identity_from(data),
     )
 
 
@@ -190,6 +199,19 @@ def _supervision_from(data: dict[str, Any]) -> dict[str, Any]:
         "link": text(data.get("link", "up")),
         "shortfall": None if shortfall is None else reals(shortfall, 2),
         "quorum": integer(data.get("quorum", 0)),
+    }
+
+
+def _identity_from(data: dict[str, Any]) -> dict[str, Any]:
+    """The last command, its sender and the isolation flag (optional: older senders omit them)."""
+    command, sender = data.get("last_command"), data.get("command_sender")
+    isolated = data.get("isolated", False)
+    if not isinstance(isolated, bool):
+        raise Invalid("type")
+    return {
+        "last_command": None if command is None else text(command),
+        "command_sender": None if sender is None else text(sender),
+        "isolated": isolated,
     }
 
 

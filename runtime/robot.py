@@ -154,6 +154,8 @@ class Robot:
         self.seq = 0
         self.peers_seen = False
         self.publish_errors = 0
+        # last_command, command_sender, isolated: the daemon sets them (StateMsg fields)
+        self.bus_status: dict[str, Any] = {}
         self.last_msg: StateMsg | None = None
         self.bad_light = 0
         # peers whose liveliness token went away, until it is back: a state of theirs still
@@ -489,6 +491,7 @@ class Robot:
             safety=dict(self.safety.counts) if self.safety is not None else {},
             **({} if supervision is None else vars(supervision)),
             suspects=self.disagreement.suspects,
+            **self.bus_status,
         )
 
 

@@ -85,6 +85,18 @@ STATE_SCHEMA: dict[str, Any] = {
             "description": "safety layer acting this tick (stall, bumper, geofence, sonar, "
             "separation) or null",
         },
+        "last_command": {
+            "type": ["string", "null"],
+            "description": "the last operator command obeyed (start, pause, stop, estop, clear)",
+        },
+        "command_sender": {
+            "type": ["string", "null"],
+            "description": "its sender: the certificate CN of its link, else 'zid <zenoh id>'",
+        },
+        "isolated": {
+            "type": "boolean",
+            "description": "up for bus.isolated_after_s with no peer while the config names some",
+        },
         "safety": {
             "type": "object",
             "additionalProperties": {"type": "integer"},

@@ -28,6 +28,7 @@ from adacov.runtime.bus import (
     LatestPerKey,
     LatestSubscription,
     LivelinessCallback,
+    SourcedCallback,
     Subscription,
 )
 from adacov.runtime.bus_security import SECURE_PROTOCOLS, SecuritySettings
@@ -37,6 +38,7 @@ from adacov.runtime.config import (
     check_keys,
     integer,
     join,
+    number,
     section,
     string,
 )
@@ -50,6 +52,7 @@ BUS_KEYS = (
     "lease_ms",
     "multicast_scouting",
     "security",
+    "isolated_after_s",
     "max_payload_bytes",
     "seq_window",
 )
@@ -77,6 +80,7 @@ class BusSettings:
     security: SecuritySettings | None = None  # None: plain links, anyone on the network joins
     max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES  # larger received payloads: dropped
     seq_window: int = DEFAULT_SEQ_WINDOW  # a seq jump beyond it is not adopted on its own
+    isolated_after_s: float = 10.0  # no peer this long while the config names some: reported
 
     @classmethod
     def from_config(
@@ -126,6 +130,9 @@ class BusSettings:
             security,
             max_payload_bytes=max_payload,
             seq_window=window,
+            isolated_after_s=number(
+                mapping, "isolated_after_s", path, 10.0, lo=0.0, hi=3600.0, strict_lo=True
+            ),
         )
         # builds the zenoh config: a broken file, or a plain endpoint with security on, fails here
         check_zenoh_config(settings, join(path, "zenoh_config") if zpath else path)
@@ -320,6 +327,8 @@ class ZenohBus(Bus):
         self._own_tokens: set[str] = set()
         self._subs: list[_ZSub] = []
         self._deferred: list[tuple[_ZLatest, DeferredCallback]] = []
+        self._identities: dict[str, str] = {}  # zid -> certificate CN of its link
+        self._cmd_sn = 0
         self._lock = threading.Lock()
 
     @property
@@ -393,7 +402,50 @@ class ZenohBus(Bus):
     def put(self, key: str, payload: bytes, *, kind: Kind = "state") -> None:
         with self._lock:
             pub = self._publisher(key, kind)
+        if kind == "cmd":  # the receiver logs who sent it: our zid, then its link's certificate
+            import zenoh
+
+            self._cmd_sn += 1
+            pub.put(payload, source_info=zenoh.SourceInfo(pub.id, self._cmd_sn))
+            return
         pub.put(payload)
+
+    def subscribe_sourced(self, key_expr: str, callback: SourcedCallback) -> Subscription:
+        """``callback(key, payload, sender)``: the certificate CN of the link the sending session
+        is on, else ``zid <id>`` (claimed by the sender; a relayed sample shows its origin's zid),
+        else None. Runs on a Python thread behind zenoh's queue: it may query the admin space."""
+        import zenoh
+
+        def deliver(sample: Any) -> None:
+            info = sample.source_info
+            zid = None if info is None else str(info.source_id.zid)
+            callback(str(sample.key_expr), sample.payload.to_bytes(), self.identity_of(zid))
+
+        handler = zenoh.handlers.Callback(self._guard("subscriber", deliver))
+        handle = self.session.declare_subscriber(
+            key_expr, handler, allowed_origin=zenoh.Locality.REMOTE
+        )
+        sub = _ZSub(handle)
+        self._subs.append(sub)
+        return sub
+
+    def identity_of(self, zid: str | None) -> str | None:
+        """The CN our session's transport to ``zid`` authenticated (zenoh's admin space shows it
+        as the link's ``auth_identifier``), else ``zid <zid>``; cached per zid once known."""
+        if zid is None:
+            return None
+        if zid not in self._identities:
+            own = self.session.info.zid()
+            expr = f"@/{own}/session/transport/unicast/{zid}/link/*"
+            names = set()
+            for reply in self.session.get(expr, timeout=1.0):
+                with contextlib.suppress(Exception):  # an error reply, a non-JSON payload
+                    names.add(json.loads(reply.ok.payload.to_bytes()).get("auth_identifier"))
+            names = {n for n in names if n}  # a plain link has no auth identifier
+            if len(names) != 1:
+                return f"zid {zid}"  # not directly linked (a router relayed it) or no certificate
+            self._identities[zid] = str(names.pop())
+        return self._identities[zid]
 
     def _guard(self, where: str, fn: Any) -> Any:
         def run(*args: Any) -> None:

@@ -35,6 +35,7 @@ class ScriptedRobot:
     validator: Any = field(default_factory=lambda: type("V", (), {"foreign": {}})())
     disagreement: Any = field(default_factory=lambda: type("D", (), {"suspects": ()})())
     received: int = 0
+    bus_status: dict = field(default_factory=dict)
 
     def receive(self) -> int:
         self.received += 1
@@ -309,3 +310,14 @@ def test_loopback_light_reads_the_truth_relative_to_the_shared_epoch() -> None:
         base.open()
         light.open()
         assert light.read().lux == pytest.approx(phi((0.6, 0.6), source), rel=1e-9)
+
+
+def test_a_command_is_logged_with_its_sender_and_shown_in_the_state(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    d, _, _, _ = make(autostart=False)
+    payload = encode_command(d.cfg.fleet, CommandMsg("start", None, "claims-x", 1, time.time()))
+    with caplog.at_level("INFO", logger="adacov.daemon"):
+        d._on_command(cmd_key(d.cfg.fleet), payload, "operator-7")
+    assert d.robot.bus_status == {"last_command": "start", "command_sender": "operator-7"}
+    assert "command start from operator-7 (says it is 'claims-x')" in caplog.text

@@ -31,6 +31,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("section", nargs="?", choices=sorted(SECTIONS), help="one section only")
     parser.add_argument("--json", dest="json_file", default=None, help="write the results here")
     parser.add_argument("--quick", action="store_true", help="fewer samples (a smoke run)")
+    parser.add_argument(
+        "--security",
+        action="store_true",
+        help="fleet: latency, CPU and RSS of each size over plain TCP and over mutual TLS",
+    )
+    parser.add_argument(
+        "--sizes",
+        default=None,
+        metavar="N,N",
+        help="fleet: the fleet sizes (default 4,20)",
+    )
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -187,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
             out["sections"][name] = f"unavailable: {exc}"
             continue
         start = time.perf_counter()
-        result = func(args.quick)
+        result = func(args.quick, **_fleet_options(args)) if name == "fleet" else func(args.quick)
         out["sections"][name] = f"ok in {time.perf_counter() - start:.1f} s"
         if name == "core":
             out.update(result["json"])
@@ -200,6 +211,11 @@ def run(args: argparse.Namespace) -> int:
         Path(args.json_file).write_text(json.dumps(out, indent=2, default=_jsonable) + "\n")
         console.print(f"wrote {args.json_file}")
     return 0
+
+
+def _fleet_options(args: argparse.Namespace) -> dict[str, Any]:
+    sizes = tuple(int(n) for n in args.sizes.split(",")) if args.sizes else None
+    return {"security": bool(args.security), "sizes": sizes}
 
 
 def _jsonable(value: Any) -> Any:

@@ -90,7 +90,8 @@ def pooled_loop_stats(states: list[Any], period_s: float) -> dict[str, float]:
     }
 
 
-def measure(n: int, window_s: float, workdir: Path) -> dict[str, float]:
+def measure(n: int, window_s: float, workdir: Path, secure: bool = False) -> dict[str, float]:
+    """``secure``: the fleet over mutual TLS with the access control (a CA made for the run)."""
     from adacov.runtime.commands import CommandMsg, encode_command
     from adacov.runtime.messages import cmd_key, state_expr
     from adacov.tools.demo.fleet import (
@@ -104,10 +105,13 @@ def measure(n: int, window_s: float, workdir: Path) -> dict[str, float]:
     from adacov.tools.ops.observer import Observer
 
     seed = free_ports(1)[0]
-    config, ids = seeded_fleet(workdir / f"n{n}", seed, n, fleet=f"bench{n}", switch_at_s=None)
-    procs = Processes(workdir / f"n{n}" / "logs")
+    folder, fleet = workdir / f"n{n}{'-tls' if secure else ''}", f"bench{n}"
+    config, ids = seeded_fleet(folder, seed, n, fleet=fleet, switch_at_s=None, secure=secure)
+    procs = Processes(folder / "logs")
     out: dict[str, float] = {}
-    with Observer(observer_bus(seed), f"bench{n}", LAB_M) as obs:
+    certs = folder / "certs" if secure else None
+    bus = observer_bus(seed, certs=certs, fleet=fleet, robots=ids, identity="operator")
+    with Observer(bus, fleet, LAB_M) as obs:
         try:
             for r in ids:
                 procs.start(r, daemon_cmd(config, r))
@@ -205,12 +209,44 @@ ROWS = (
 )
 
 
-def run(quick: bool) -> dict[str, Any]:
+#: what ``--security`` compares, plain against TLS
+SECURITY_ROWS = (
+    ("state latency p99 (arrival)", "latency_p99_ms", "ms", "<= 5"),
+    ("state latency p50 (arrival)", "latency_p50_ms", "ms", ""),
+    ("CPU per daemon (mean)", "cpu_pct_mean", "% core", ""),
+    ("RSS per daemon (max)", "rss_mb_max", "MB", "<= 120"),
+    ("period error p99 (all ticks)", "period_err_p99_ms", "ms", "<= 10"),
+    ("machine load average during the run", "load_avg_1min", "", ""),
+)
+
+
+def run_security(quick: bool, sizes: tuple[int, ...]) -> dict[str, Any]:
+    """Each size over plain TCP, then over mutual TLS with the access control."""
+    window_s = 3.0 if quick else 30.0
+    rows: list[tuple[str, float, str, str]] = []
+    results: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory(prefix="adacov-bench-tls-") as tmp:
+        for n in sizes:
+            for secure in (False, True):
+                r = measure(n, window_s, Path(tmp), secure=secure)
+                kind = "TLS" if secure else "plain"
+                results[f"{n}-{kind}"] = r
+                rows += [
+                    (f"fleet {n} {kind}: {label}", r[k], u, t) for label, k, u, t in SECURITY_ROWS
+                ]
+    return {"rows": rows, "json": {"window_s": window_s, "fleets": results}}
+
+
+def run(
+    quick: bool, *, security: bool = False, sizes: tuple[int, ...] | None = None
+) -> dict[str, Any]:
+    if security:
+        return run_security(quick, sizes or SIZES)
     window_s = 3.0 if quick else 30.0
     rows: list[tuple[str, float, str, str]] = []
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="adacov-bench-fleet-") as tmp:
-        for n in SIZES:
+        for n in sizes or SIZES:
             r = measure(n, window_s, Path(tmp))
             results[str(n)] = r
             rows += [
