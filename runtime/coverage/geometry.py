@@ -18,6 +18,8 @@ FloatArray = npt.NDArray[np.float64]
 
 #: relative tolerance (times the region's size) for "on the line" and "edge of positive length"
 REL_TOL = 1e-9
+#: from this many points on, voronoi_partition clips each cell by its Delaunay neighbours only
+DELAUNAY_MIN_POINTS = 40
 
 
 class Region:
@@ -203,15 +205,36 @@ def voronoi_cell_xy(
 
 
 def voronoi_partition(region: Region, positions: npt.ArrayLike) -> list[FloatArray]:
-    """The bounded Voronoi diagram {V_i} of Definition 1: one cell per position, in order."""
+    """The bounded Voronoi diagram {V_i} of Definition 1: one cell per position, in order.
+
+    Each cell is clipped by its Delaunay neighbours only (the Voronoi neighbours are among
+    them; a bisector of any other point is redundant), so the partition costs O(n log n);
+    degenerate inputs (repeated or collinear points, small n) clip by every other point.
+    """
     P = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    labels = [str(i) for i in range(len(P))]
+    candidates = _delaunay_neighbours(P)
     cells = []
     for i, (px, py) in enumerate(P.tolist()):
-        others = labels[:i] + labels[i + 1 :]
-        xy = np.concatenate([P[:i], P[i + 1 :]])
-        cells.append(voronoi_cell_xy(region, px, py, others, xy)[0])
+        others = np.delete(np.arange(len(P)), i) if candidates is None else candidates[i]
+        labels = [str(j) for j in others.tolist()]
+        cells.append(voronoi_cell_xy(region, px, py, labels, P[others])[0])
     return cells
+
+
+def _delaunay_neighbours(P: FloatArray) -> list[npt.NDArray[np.intp]] | None:
+    """Each point's Delaunay neighbours, or None when the triangulation would drop a point."""
+    if len(P) < DELAUNAY_MIN_POINTS or not np.isfinite(P).all():
+        return None
+    from scipy.spatial import Delaunay, QhullError
+
+    try:
+        tri = Delaunay(P)
+    except (QhullError, ValueError):
+        return None  # collinear or otherwise degenerate
+    if len(tri.coplanar):  # a repeated point is left out of the triangulation
+        return None
+    indptr, indices = tri.vertex_neighbor_vertices
+    return [np.asarray(indices[indptr[i] : indptr[i + 1]], dtype=np.intp) for i in range(len(P))]
 
 
 def polygon_area(vertices: Sequence[Sequence[float]] | FloatArray) -> float:

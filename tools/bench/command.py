@@ -1,9 +1,10 @@
 """``adacov bench [section] [--json FILE] [--quick]``: numbers measured, not timed tests (§8).
 
 Sections: ``core`` (one robot's full Robot.tick at 4/20/100 robots, centroid accuracy against an
-independent high-order rule, simulator speed on ``paper``), ``arcos``, ``fleet`` and ``robust``
-(a faulty robot among four honest ones: ``bench.robust``) in modules of their own. No section =
-core + arcos.
+independent high-order rule, simulator speed on ``paper`` and its H against the local and the
+multi-start Lloyd), ``scale`` (sim cost per robot-tick against n, ``bench.scale``), ``arcos``,
+``fleet`` and ``robust`` (a faulty robot among four honest ones: ``bench.robust``) in modules of
+their own. No section = core + arcos.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ SECTIONS: dict[str, str] = {
     "fleet": "adacov.tools.bench.fleet:run",
     "robust": "adacov.tools.bench.robust:run",
     "netlab": "adacov.tools.bench.netlab:run",
+    "scale": "adacov.tools.bench.scale:run",
 }
 DEFAULT_SECTIONS = ("core", "arcos")
 FLEET_SIZES = (4, 20, 100)
@@ -133,23 +135,24 @@ def bench_centroids(cells_wanted: int) -> dict[str, float]:
     return {"median": float(np.median(errors)), "max": float(max(errors)), "cells": len(errors)}
 
 
-def bench_sim(duration_s: float | None) -> tuple[float, float, int]:
+def bench_sim(duration_s: float | None) -> tuple[float, float, int, dict[str, Any]]:
     """Simulated seconds per wall second and per CPU second (of every process), ``paper``
-    scenario (20 robots), and the number of processes ``adacov sim`` split the fleet over."""
+    scenario (20 robots), the number of processes ``adacov sim`` split the fleet over, and the
+    run's summary (its H against the local and the multi-start Lloyd)."""
     from adacov.tools.sim.command import simulate
     from adacov.tools.sim.scenario import load_scenario
 
     scen = load_scenario("paper", duration_s=duration_s)
     _, summary = simulate(scen, seed=0)
     cpu_factor = summary["duration_s"] / summary["cpu_s"]
-    return float(summary["realtime_factor"]), cpu_factor, int(summary["workers"])
+    return float(summary["realtime_factor"]), cpu_factor, int(summary["workers"]), summary
 
 
 def run_core(quick: bool) -> dict[str, Any]:
     samples = 100 if quick else 1000
     tick = {str(n): bench_tick(n, samples, warmup_s=1.0 if quick else 3.0) for n in FLEET_SIZES}
     cen = bench_centroids(200 if quick else 400)
-    factor, factor_cpu, workers = bench_sim(15.0 if quick else None)
+    factor, factor_cpu, workers, summary = bench_sim(15.0 if quick else None)
     rows = []
     for n, r in tick.items():  # the targets are set for the paper's fleet of 20
         rows.append((f"Robot.tick p50, {n} robots", r["p50"], "ms", "<= 0.3" if n == "20" else ""))
@@ -159,12 +162,17 @@ def run_core(quick: bool) -> dict[str, Any]:
     label = "sim paper (15 s)" if quick else "sim paper (150 s)"
     rows.append((f"{label}, {workers} processes", factor, "x real time", ">= 20"))
     rows.append((f"{label}, per CPU second", factor_cpu, "x real time", ""))
+    rows.append((f"{label}: H / H_Lloyd (local)", summary["H_ratio"], "", ""))
+    rows.append((f"{label}: H / H_best (multi-start)", summary["H_best_ratio"], "", "<= 1.01"))
     data = {
         "tick_ms": tick,
         "centroid_error": cen,
         "sim_realtime_factor": factor,
         "sim_realtime_factor_cpu": factor_cpu,
         "sim_workers": workers,
+        "sim_H_ratio": summary["H_ratio"],
+        "sim_H_best": summary["H_best"],
+        "sim_H_best_ratio": summary["H_best_ratio"],
     }
     return {"rows": rows, "json": data}
 

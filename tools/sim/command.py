@@ -43,6 +43,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+#: from this many robots on, a one-process sim culls deliveries spatially (sim.culling)
+CULL_MIN_ROBOTS = 50
+
+
 def default_workers(scen: Scenario, seed: int) -> int:
     """2 (one process per core) for fleets of 8 or more on a machine with 2 or more cores."""
     import os
@@ -57,6 +61,7 @@ def simulate(
     *,
     progress: Callable[[int, int], None] | None = None,
     workers: int | None = None,
+    culling: bool | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Run the scenario; returns (RunTrace, summary dict).
 
@@ -65,7 +70,9 @@ def simulate(
     fleet. With ``workers`` = 2 (default: ``default_workers``) the fleet is split over two
     processes (``sim.split``): a robot then sees the states of the robots before it in its own
     process this step and every other one from the step before. ``wall_s`` and ``cpu_s`` (of
-    every process) cover the stepping loop only (not Lloyd, not the plots).
+    every process) cover the stepping loop only (not Lloyd, not the plots). ``culling``
+    (default: from CULL_MIN_ROBOTS robots on, one process only) sends a robot's state only to
+    the robots whose cell it can cut (``sim.culling``).
     """
     from adacov.tools.sim.recorder import Recorder
 
@@ -85,6 +92,7 @@ def simulate(
         summary["workers"] = 2
         return trace, summary
     fleet = build_fleet(scen, seed)
+    cull = culling if culling is not None else len(fleet.robots) >= CULL_MIN_ROBOTS
     dt = scen.params.dt
     ticks = int(round(scen.duration_s / dt))
     rec = Recorder(scen, fleet, ticks)
@@ -95,6 +103,8 @@ def simulate(
             fleet.hub.pump()
             reports = [robot.tick() for robot in fleet.robots]
             rec.record(k, reports)
+            if cull:
+                serve_discs(fleet.hub, reports, dt)
             if progress is not None and (k % 10 == 9 or k == ticks - 1):
                 progress(k + 1, ticks)
     finally:
@@ -103,7 +113,21 @@ def simulate(
     wall_s, cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0
     trace, summary = rec.finish(seed, wall_s, cpu_s)
     summary["workers"] = 1
+    summary["culling"] = cull
+    summary["cull_misses"] = fleet.hub.misses
     return trace, summary
+
+
+def serve_discs(hub: Any, reports: list[Any], dt: float) -> None:
+    """The culling hub's discs for the next step, from this step's cells (sim.culling)."""
+    import numpy as np
+
+    from adacov.tools.sim.culling import cell_radius
+
+    P = np.array([r.pose[:2] for r in reports])
+    R = np.array([cell_radius(r.result.cell, *r.pose[:2]) for r in reports])
+    u_max = max((abs(r.result.steering.u) for r in reports), default=0.0)
+    hub.update(P, R, u_max, dt)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -18,6 +18,9 @@ from adacov.tools.sim.trace import PER_SAMPLE, Array, RunTrace, relative_predict
 #: a robot's row for ``Recorder.record_rows``: true x, y, heading, centroid x, y, rho, alpha,
 #: theta, rho_min, parked (0/1), then a_hat (m)
 ROW_FIXED = 10
+#: the local Lloyd from the final positions: at most LLOYD_MAX_ITER steps and LLOYD_BUDGET
+#: cell updates (n robots: LLOYD_BUDGET / n steps), so a fleet of 500 does not take minutes
+LLOYD_MAX_ITER, LLOYD_BUDGET = 5000, 200_000
 #: multi-start Lloyd starts for the summary's H_best (scenario ``record.lloyd_starts``)
 LLOYD_STARTS = 4
 
@@ -187,7 +190,9 @@ class Recorder:
         final, a_hats = self.positions[-1], self._last_a_hats
         a = scen.truth.a(float(self.t[-1]))
         H_final = metrics.coverage_cost(params.region, final, params.basis, a)
-        lloyd = metrics.lloyd(params.region, final, params.basis, a)
+        n_robots = max(len(self.fleet.robots), 1)
+        steps = min(LLOYD_MAX_ITER, int(LLOYD_BUDGET / n_robots))  # a cell-step budget
+        lloyd = metrics.lloyd(params.region, final, params.basis, a, max_iter=steps)
         H_lloyd = metrics.coverage_cost(params.region, lloyd, params.basis, a)
         H_best, starts = self._H_best(seed, a, H_lloyd)
         peaks, settle, decay = self._per_switch()

@@ -211,14 +211,17 @@ def make_robot(scen: Scenario, seed: int, i: int, robot_id: str, clock: SimClock
 
 def build_fleet(scen: Scenario, seed: int) -> Fleet:
     """One LoopbackBase + LoopbackLight + LocalBus per robot, all on one clock and hub."""
-    from adacov.runtime.bus import LocalBus, LocalHub
+    from adacov.runtime.bus import LocalBus
+    from adacov.tools.sim.culling import CulledHub
 
     clock = SimClock()
-    hub = LocalHub(clock=clock, latency_s=scen.latency_s, loss=scen.loss, seed=seed)
+    hub = CulledHub(clock=clock, latency_s=scen.latency_s, loss=scen.loss, seed=seed)
     robots, bases = [], []
     ids = robot_ids(len(scen.start_poses(seed)))
     for i, rid in enumerate(ids):
-        robot, base = make_robot(scen, seed, i, rid, clock, LocalBus(hub))
+        bus = LocalBus(hub)
+        hub.track(bus)
+        robot, base = make_robot(scen, seed, i, rid, clock, bus)
         robots.append(robot)
         bases.append(base)
     for robot in robots:

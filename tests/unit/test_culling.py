@@ -1,0 +1,69 @@
+"""Spatial culling of the in-process simulator: it changes what is delivered, never the result."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from adacov.tools.sim.command import simulate
+from adacov.tools.sim.scenario import SCENARIO_DIR, load_scenario
+
+
+def _scenario(tmp_path: Path, robots: int, duration_s: float):  # type: ignore[no-untyped-def]
+    doc = yaml.safe_load((SCENARIO_DIR / "paper.yaml").read_text())
+    doc["record"] = {"lloyd_starts": 0}
+    path = tmp_path / "paper.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return load_scenario(str(path), robots=robots, duration_s=duration_s)
+
+
+def test_culled_run_is_the_same_run_bit_for_bit(tmp_path: Path) -> None:
+    scen = _scenario(tmp_path, robots=30, duration_s=6.0)
+    culled, s_culled = simulate(scen, 0, workers=1, culling=True)
+    full, s_full = simulate(scen, 0, workers=1, culling=False)
+    assert s_culled["culling"] and not s_full["culling"]
+    assert s_culled["cull_misses"] == 0
+    np.testing.assert_array_equal(culled.positions, full.positions)
+    np.testing.assert_array_equal(culled.a_hat, full.a_hat)
+
+
+def test_a_state_goes_only_to_the_robots_whose_disc_holds_the_sender() -> None:
+    from adacov.runtime.bus import LocalBus
+    from adacov.tools.sim.culling import CULL_FACTOR, CulledHub
+
+    rng = np.random.default_rng(5)
+    P = rng.uniform(0.0, 1.0, (40, 2))
+    R = rng.uniform(0.02, 0.1, 40)  # cell radii
+    hub = CulledHub()
+    buses = [LocalBus(hub) for _ in P]
+    got: list[list[str]] = [[] for _ in P]
+    for i, bus in enumerate(buses):
+        bus.open()
+        hub.track(bus)
+        bus.subscribe("f/state/*", lambda key, payload, i=i: got[i].append(key))
+    tool = LocalBus(hub)  # a recorder or monitor: not a tracked robot, hears everything
+    tool.open()
+    heard: list[str] = []
+    tool.subscribe("f/state/*", lambda key, payload: heard.append(key))
+    hub.update(P, R, u_max=0.0, dt=0.1)
+    for s, bus in enumerate(buses):
+        bus.put(f"f/state/{s}", b"x")
+    for i in range(len(P)):  # brute force: i hears s iff |p_s - p_i| <= CULL_FACTOR * 2 R_i
+        d = np.hypot(*(P - P[i]).T)
+        want = {f"f/state/{s}" for s in range(len(P)) if s != i and d[s] <= CULL_FACTOR * 2 * R[i]}
+        assert set(got[i]) == want
+    assert len(heard) == len(P)
+    # a sender that left a disc is heard there once more (its last position is then outside)
+    far = P.copy()
+    far[0] = (5.0, 5.0)
+    hub.update(far, R, u_max=0.0, dt=0.1)
+    got = [[] for _ in P]
+    buses[0].put("f/state/0", b"x")
+    old = {i for i in range(1, len(P)) if np.hypot(*(P[0] - P[i])) <= CULL_FACTOR * 2 * R[i]}
+    assert {i for i in range(len(P)) if got[i]} == old
+    hub.update(far, R, u_max=0.0, dt=0.1)
+    got = [[] for _ in P]
+    buses[0].put("f/state/0", b"x")
+    assert not any(got)
