@@ -31,6 +31,7 @@ def test_quick_core_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert data["centroid_error"]["cells"] >= 200
     assert 0 <= data["centroid_error"]["median"] <= data["centroid_error"]["max"] < 1e-3
     assert data["sim_realtime_factor"] > 0
+    assert data["sim_H_best_ratio"] >= data["sim_H_ratio"] * (1 - 1e-12)  # H_best <= H_Lloyd
     assert "Robot.tick p50, 20 robots" in capsys.readouterr().out
 
 
