@@ -427,7 +427,9 @@ def test_pose_at_open_is_the_origin_and_a_reconnect_keeps_it_continuous(behaviou
             tcp.drop_connection()  # a serial unplug: the session ends, the driver reconnects
             wait_for(lambda: base.stats["reconnects"] >= 1, 5.0, "the reconnect")
             base.stop()
-            time.sleep(1.0)  # stopped: the decel ramp is over and the next SIP is the pose
+            # wait on the emulator itself (not a fixed sleep): once it stands still, the next SIP
+            # it sends is the final pose, however late a loaded machine runs its threads
+            wait_for(lambda: not emu.motion.moving, 10.0, "the robot to stop after stop()")
             odo = fresh_read(base)
             with tcp.lock:
                 truth = _relative(at_open, emu.world_pose)
