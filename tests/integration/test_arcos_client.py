@@ -424,12 +424,14 @@ def test_pose_at_open_is_the_origin_and_a_reconnect_keeps_it_continuous(behaviou
                 at_open = emu.world_pose
             assert (odo.x_m, odo.y_m, odo.heading_rad) == pytest.approx((0, 0, 0), abs=2e-3)
             drive_for(base, 0.3, -0.3, 1.0)
+            # Stopped before the unplug: motion while the link is down is seen by no SIP, so a
+            # server that resets at OPEN cannot report it (the driver re-bases on the new
+            # session's first SIP); what must hold is that the reconnect does not jump the pose.
+            base.stop()
+            wait_for(lambda: not emu.motion.moving, 10.0, "the robot to stop after stop()")
+            fresh_read(base)
             tcp.drop_connection()  # a serial unplug: the session ends, the driver reconnects
             wait_for(lambda: base.stats["reconnects"] >= 1, 5.0, "the reconnect")
-            base.stop()
-            # wait on the emulator itself (not a fixed sleep): once it stands still, the next SIP
-            # it sends is the final pose, however late a loaded machine runs its threads
-            wait_for(lambda: not emu.motion.moving, 10.0, "the robot to stop after stop()")
             odo = fresh_read(base)
             with tcp.lock:
                 truth = _relative(at_open, emu.world_pose)

@@ -258,7 +258,11 @@ def test_fleet_exit_code_is_the_outcome_even_when_the_close_times_out(
     assert main(["fleet", "start", *base, *live]) == 0  # they run (autostart): start is obeyed
     out = capsys.readouterr()
     assert "loop-1  ok" in out.out and "loop-2  ok" in out.out and "Traceback" not in out.err
-    warned = [r.getMessage() for r in caplog.records if r.name == "adacov.bus"]
-    assert warned == ["zenoh session closed with an error: close operation timed out"]
+    # the bus logs other warnings too (e.g. the INSECURE bus notice of this plain-TCP fleet):
+    # what matters is that the close failure is one logged line, not a traceback
+    closes = [
+        m for r in caplog.records if r.name == "adacov.bus" and "closed" in (m := r.getMessage())
+    ]
+    assert closes == ["zenoh session closed with an error: close operation timed out"]
     assert main(["fleet", "start", *base, "--robot", "loop-1", "--robot", "ghost"]) == 1
     assert "not confirmed by ghost" in capsys.readouterr().err
