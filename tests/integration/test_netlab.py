@@ -37,7 +37,7 @@ for i in range(n):
         s.recvfrom(16)
         rtts.append(time.monotonic() - t)
     except socket.timeout:
-        pass
+        continue  # a lost datagram: counted by its absence from rtts
 print(json.dumps(rtts))
 """
 _ECHO = """

@@ -152,11 +152,10 @@ class McapRecorder:
         try:
             candidates = list(f.boundaries)
             if writer is not None and f.error is None:
-                try:
+                # on OSError f.error is set: the data ends where the summary would have begun
+                with contextlib.suppress(OSError):
                     writer.finish()
                     self.summary_written = True
-                except OSError:
-                    pass  # f.error is set: end the data where the summary would have begun
             if not self.summary_written:
                 self.ended_at = f.end_at_last_record(candidates)
                 self.count = self._kept(self.ended_at)

@@ -10,6 +10,7 @@ it fits: truncating frees their blocks, so a file that ends cleanly is always po
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections import deque
 from collections.abc import Callable
@@ -83,11 +84,10 @@ class RecordFile:
         self.boundaries.append(self.pos)
 
     def _cut(self, at: int) -> None:
-        try:
+        # truncating never needs space; if even that fails the reader stops at the cut
+        with contextlib.suppress(OSError):
             self.raw.truncate(at)
             self.raw.seek(at)
-        except OSError:
-            pass  # truncating never needs space; if even that fails the reader stops at the cut
         self.pos = at
 
     def end_at_last_record(self, candidates: list[int]) -> int | None:
