@@ -33,7 +33,7 @@ class DriverLinkLost(DriverError, ConnectionError):
 class Odometry:
     """The base's pose and motion, SI units, in the base's odometry frame."""
 
-    stamp: float  # monotonic seconds at which the data arrived
+    stamp_s: float  # monotonic seconds at which the data arrived
     x_m: float
     y_m: float
     heading_rad: float
@@ -73,7 +73,7 @@ def world_pose(origin: tuple[float, float, float], odo: Odometry) -> tuple[float
 class LightReading:
     """One light measurement."""
 
-    stamp: float  # monotonic seconds
+    stamp_s: float  # monotonic seconds
     lux: float
 
 

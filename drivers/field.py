@@ -68,9 +68,9 @@ class FieldLight(LightSensor):
             raise DriverError("field light sensor is not open")
         odo = self.base.read()
         x, y, _ = world_pose(self.odom_origin, odo)
-        lux = self.field(x, y, odo.stamp) * self.lux_per_unit
+        lux = self.field(x, y, odo.stamp_s) * self.lux_per_unit
         if self.noise_std_rel:
             lux += abs(lux) * self.noise_std_rel * self._rng.gauss(0.0, 1.0)
         if self.noise_std_lux:
             lux += self.noise_std_lux * self._rng.gauss(0.0, 1.0)
-        return LightReading(stamp=odo.stamp, lux=max(lux, 0.0))
+        return LightReading(stamp_s=odo.stamp_s, lux=max(lux, 0.0))

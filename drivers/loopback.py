@@ -185,7 +185,7 @@ class LoopbackBase(BaseDriver):
         stamp = self._stamp
         x, y, psi = self._odom
         return Odometry(
-            stamp=stamp,
+            stamp_s=stamp,
             x_m=x,
             y_m=y,
             heading_rad=wrap_angle(psi),
@@ -255,5 +255,5 @@ class LoopbackLight(LightSensor):
             value += abs(value) * self.noise_std_rel * self._rng.gauss(0.0, 1.0)
         if self.noise_std:
             value += self.noise_std * self._rng.gauss(0.0, 1.0)
-        self._last = LightReading(stamp=now, lux=max(value, 0.0) * self.lux_per_unit)
+        self._last = LightReading(stamp_s=now, lux=max(value, 0.0) * self.lux_per_unit)
         return self._last

@@ -140,10 +140,10 @@ class PhidgetsLight(LightSensor):
             latest, attached = self._latest, self._attached
         if not attached:
             raise DriverTimeout(f"light sensor {self._where()} is detached (plug it back in)")
-        if latest is None or now - latest.stamp > self.stale_after_s:
-            age = (
-                "no reading yet" if latest is None else f"newest is {now - latest.stamp:.2f} s old"
-            )
+        if latest is None or now - latest.stamp_s > self.stale_after_s:
+            age = "no reading yet"
+            if latest is not None:
+                age = f"newest is {now - latest.stamp_s:.2f} s old"
             raise DriverTimeout(f"light sensor {self._where()} is stale ({age})")
         return latest
 
@@ -190,7 +190,7 @@ class PhidgetsLight(LightSensor):
         if not math.isfinite(lux) or lux < 0:
             self.rejected += 1
             return
-        reading = LightReading(stamp=self._clock(), lux=float(lux))
+        reading = LightReading(stamp_s=self._clock(), lux=float(lux))
         with self._lock:
             self._latest = reading
 

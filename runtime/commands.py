@@ -11,7 +11,7 @@ from collections import Counter
 from dataclasses import asdict, dataclass
 
 from adacov.runtime.checks import Invalid, integer, json_object, real, text
-from adacov.runtime.messages import ENCODER, cmd_key, valid_id
+from adacov.runtime.messages import ENCODER, WIRE_NAMES, cmd_key, valid_id
 
 SCHEMA_CMD = "adacov/cmd/1"
 COMMANDS = ("start", "pause", "stop", "estop", "clear")
@@ -25,11 +25,12 @@ class CommandMsg:
     target: str | None = None
     sender: str = "operator"
     seq: int = 0
-    stamp: float = 0.0
+    stamp_s: float = 0.0
 
 
 def encode_command(fleet: str, cmd: CommandMsg) -> bytes:
-    return ENCODER.encode({"schema": SCHEMA_CMD, "fleet": fleet, **asdict(cmd)}).encode()
+    body = {WIRE_NAMES.get(k, k): v for k, v in asdict(cmd).items()}
+    return ENCODER.encode({"schema": SCHEMA_CMD, "fleet": fleet, **body}).encode()
 
 
 class CommandValidator:
@@ -60,7 +61,7 @@ class CommandValidator:
                 target=target,
                 sender=text(data.get("sender", "")),
                 seq=integer(data.get("seq", 0)),
-                stamp=real(data.get("stamp", 0.0)),
+                stamp_s=real(data.get("stamp", 0.0)),
             )
         except KeyError as exc:
             raise Invalid("type") from exc

@@ -62,11 +62,11 @@ class ControlLoop:
             if self.stop_requested.is_set():
                 break
             self.period(tick)
-            why = self.supervisor.exit_reason(tick.actual)
+            why = self.supervisor.exit_reason(tick.actual_s)
             if why is not None:
                 log.error("giving up: %s; exiting %d", why, EXIT_FAULT)
                 return EXIT_FAULT
-            self.notifier.watchdog(tick.actual)  # from the loop itself: a hung loop stops pinging
+            self.notifier.watchdog(tick.actual_s)  # from the loop itself: a hung loop stops pinging
             self.notifier.status(self.status_text())
             self.scheduler.done(tick)
         return EXIT_OK
@@ -75,7 +75,7 @@ class ControlLoop:
         """One period: overrun check, commands, peers, the decision and the Robot's tick."""
         self.check_overrun(tick)
         self.apply_commands()
-        sup, now = self.supervisor, tick.actual
+        sup, now = self.supervisor, tick.actual_s
         try:
             self.robot.receive()  # the states that arrived since the last tick
             peers = self.robot.fresh_peers()  # once per period: holds, tick and STATUS share it
@@ -113,9 +113,10 @@ class ControlLoop:
         last, self._last = self._last, tick
         if last is None:
             return
-        gap = tick.actual - last.actual
+        gap = tick.actual_s - last.actual_s
         late = gap > self.scheduler.period_s + self.overrun_limit_s
-        self.supervisor.observe("overrun", late, tick.actual, f"{gap * 1000:.0f} ms between ticks")
+        why = f"{gap * 1000:.0f} ms between ticks"
+        self.supervisor.observe("overrun", late, tick.actual_s, why)
 
     def apply_commands(self) -> None:
         while self.commands:

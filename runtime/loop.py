@@ -18,13 +18,13 @@ class Tick:
     """One scheduled tick (seconds on the scheduler's clock)."""
 
     index: int  # deadline number k since start()
-    expected: float  # the deadline t0 + k * period
-    actual: float  # when the tick actually began
+    expected_s: float  # the deadline t0 + k * period
+    actual_s: float  # when the tick actually began
     missed: int  # periods skipped just before this one
 
     @property
     def late_s(self) -> float:
-        return self.actual - self.expected
+        return self.actual_s - self.expected_s
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -106,11 +106,11 @@ class Scheduler:
         self._last_actual = now
         self._late.append(now - deadline)
         self.ticks += 1
-        return Tick(index=k, expected=deadline, actual=now, missed=missed)
+        return Tick(index=k, expected_s=deadline, actual_s=now, missed=missed)
 
     def done(self, tick: Tick) -> float:
         """Record the compute time of ``tick`` (from its start to now); returns it in seconds."""
-        compute = self.clock() - tick.actual
+        compute = self.clock() - tick.actual_s
         self.last_compute_s = compute
         self._compute.append(compute)
         if compute > self.period_s:

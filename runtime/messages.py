@@ -92,7 +92,7 @@ class StateMsg:
 
     robot: str
     seq: int
-    stamp: float
+    stamp_s: float
     pose: tuple[float, float, float]
     velocity: tuple[float, float]
     a_hat: tuple[float, ...]
@@ -136,7 +136,10 @@ class StateMsg:
         return np.frombuffer(struct.pack(f"{len(self.a_hat)}d", *self.a_hat), dtype=np.float64)
 
 
-_STATE_FIELDS = tuple(f.name for f in fields(StateMsg))
+#: Python attribute -> wire key where they differ: the wire keeps the protocol's names
+#: (docs/protocol.md), the attributes carry their units
+WIRE_NAMES = {"stamp_s": "stamp"}
+_STATE_FIELDS = tuple((WIRE_NAMES.get(f.name, f.name), f.name) for f in fields(StateMsg))
 #: compact separators; NaN is written as NaN (Python's json default) so a robot's own bug shows
 #: up at its peers as a "nonfinite" rejection instead of an exception in its control loop
 ENCODER = json.JSONEncoder(separators=(",", ":"), check_circular=False)
@@ -144,7 +147,7 @@ ENCODER = json.JSONEncoder(separators=(",", ":"), check_circular=False)
 
 def encode_state(fleet: str, msg: StateMsg) -> bytes:
     """UTF-8 JSON, schema and fleet first, then the fields in order; every float exact."""
-    body = {k: getattr(msg, k) for k in _STATE_FIELDS}  # not vars(): cached properties
+    body = {key: getattr(msg, name) for key, name in _STATE_FIELDS}  # not vars(): cached properties
     return ENCODER.encode({"schema": SCHEMA_STATE, "fleet": fleet, **body}).encode()
 
 
@@ -164,7 +167,7 @@ def _state_from(data: dict[str, Any]) -> StateMsg:
     return StateMsg(
         robot=robot,
         seq=integer(data["seq"]),
-        stamp=real(data["stamp"]),
+        stamp_s=real(data["stamp"]),
         pose=reals(data["pose"], 3),  # type: ignore[arg-type]
         velocity=reals(data["velocity"], 2),  # type: ignore[arg-type]
         a_hat=reals(data["a_hat"]),

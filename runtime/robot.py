@@ -302,14 +302,14 @@ class Robot:
             raise self._fault("link", str(exc), exc) from exc
         except DriverError as exc:
             raise self._fault("odometry", str(exc), exc) from exc
-        if now - odo.stamp > self.reading_max_age_s:
-            raise self._fault("odometry", f"odometry is {now - odo.stamp:.2f} s old")
+        if now - odo.stamp_s > self.reading_max_age_s:
+            raise self._fault("odometry", f"odometry is {now - odo.stamp_s:.2f} s old")
         try:
             reading = self.light.read()
         except DriverError as exc:
             raise self._fault("light", str(exc), exc) from exc
-        if now - reading.stamp > self.reading_max_age_s:
-            raise self._fault("light", f"light reading is {now - reading.stamp:.2f} s old")
+        if now - reading.stamp_s > self.reading_max_age_s:
+            raise self._fault("light", f"light reading is {now - reading.stamp_s:.2f} s old")
         phi: float | None = reading.lux / self.lux_per_unit
         if not (math.isfinite(reading.lux) and reading.lux >= 0):
             self.bad_light += 1  # w = 0 this tick: the estimator does not learn from it
@@ -399,7 +399,7 @@ class Robot:
             return False
         self.seq += 1
         msg = replace(
-            last, seq=self.seq, stamp=self.wall_clock(), velocity=(0.0, 0.0), mode=mode,
+            last, seq=self.seq, stamp_s=self.wall_clock(), velocity=(0.0, 0.0), mode=mode,
             loop=dict(loop_stats or last.loop), **vars(supervision),
         )  # fmt: skip
         self._publish(msg)
@@ -469,7 +469,7 @@ class Robot:
         return StateMsg(
             robot=self.robot_id,
             seq=self.seq,
-            stamp=self.wall_clock(),
+            stamp_s=self.wall_clock(),
             pose=pose,
             velocity=command,
             a_hat=tuple(result.state.a_hat.tolist()),

@@ -21,7 +21,7 @@ AXES = ("v_m_s", "omega_rad_s")
 
 @dataclass
 class _Axis:
-    since: float | None = None  # start of the current short run (odometry stamp)
+    since_s: float | None = None  # start of the current short run (odometry stamp)
     peak: float = 0.0  # highest velocity achieved along the command during the run
     limit: float = math.inf  # the achieved limit, once a run lasted after_s
 
@@ -40,24 +40,24 @@ class ShortfallMonitor:
         """Compare the command in force with this odometry; the axis newly limited, if any."""
         measured = (odo.v_m_s, odo.omega_rad_s)
         for name, axis, c, m in zip(AXES, self._axes, command, measured, strict=True):
-            if self._update(axis, c, m, odo.stamp, odo.stall):
+            if self._update(axis, c, m, odo.stamp_s, odo.stall):
                 if name not in self.detected:
                     self.detected.append(name)
                 return name
         return None
 
-    def _update(self, axis: _Axis, c: float, m: float, stamp: float, stall: bool) -> bool:
+    def _update(self, axis: _Axis, c: float, m: float, stamp_s: float, stall: bool) -> bool:
         along = math.copysign(1.0, c) * m  # the velocity in the commanded direction
         short = c != 0.0 and not stall and self.floor_ratio * abs(c) <= along < self.ratio * abs(c)
         if not short:
-            axis.since, axis.peak = None, 0.0
+            axis.since_s, axis.peak = None, 0.0
             return False
-        if axis.since is None:
-            axis.since = stamp
+        if axis.since_s is None:
+            axis.since_s = stamp_s
         axis.peak = max(axis.peak, along)
-        if stamp - axis.since < self.after_s or axis.peak >= axis.limit:
+        if stamp_s - axis.since_s < self.after_s or axis.peak >= axis.limit:
             return False
-        axis.limit, axis.since, axis.peak = axis.peak, None, 0.0
+        axis.limit, axis.since_s, axis.peak = axis.peak, None, 0.0
         return True
 
     def limit(self, axis: int) -> float:

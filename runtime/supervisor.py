@@ -29,8 +29,8 @@ HOLD_REASONS = TRANSIENT + WAITING
 class Hold:
     """One episode of one hold reason: when it began and when the condition was last seen."""
 
-    since: float
-    last_bad: float
+    since_s: float
+    last_bad_s: float
     detail: str
 
 
@@ -69,11 +69,11 @@ class Supervisor:
         if bad and hold is None:
             self._enter(reason, now, detail)
         elif bad and hold is not None:
-            hold.last_bad, hold.detail = now, detail or hold.detail
+            hold.last_bad_s, hold.detail = now, detail or hold.detail
             self._check_persistence(reason, hold, now)
-        elif hold is not None and now - hold.last_bad >= self._resume_s(reason):
+        elif hold is not None and now - hold.last_bad_s >= self._resume_s(reason):
             del self.holds[reason]
-            log.info("hold over: %s (held %.1f s)", reason, now - hold.since)
+            log.info("hold over: %s (held %.1f s)", reason, now - hold.since_s)
 
     def _enter(self, reason: str, now: float, detail: str) -> None:
         self.holds[reason] = Hold(now, now, detail)
@@ -85,7 +85,7 @@ class Supervisor:
         return self.options.resume_after_s if reason in TRANSIENT else 0.0
 
     def _check_persistence(self, reason: str, hold: Hold, now: float) -> None:
-        held = now - hold.since
+        held = now - hold.since_s
         if reason in TRANSIENT and held >= self.options.hold_limit_s:
             self.fault(f"{reason} held {held:.1f} s: {hold.detail}")
 
@@ -128,8 +128,8 @@ class Supervisor:
         if since is not None and now - since > self.options.fault_exit_s:
             return f"ticks failing for {now - since:.1f} s"
         link = self.holds.get("link")
-        if link is not None and now - link.since > self.options.link_exit_s:
-            return f"base link down for {now - link.since:.1f} s ({link.detail})"
+        if link is not None and now - link.since_s > self.options.link_exit_s:
+            return f"base link down for {now - link.since_s:.1f} s ({link.detail})"
         return None
 
     # -- commands and the decision --------------------------------------------------------
@@ -156,7 +156,7 @@ class Supervisor:
         """The oldest current hold's reason."""
         if not self.holds:
             return None
-        return min(self.holds.items(), key=lambda item: item[1].since)[0]
+        return min(self.holds.items(), key=lambda item: item[1].since_s)[0]
 
     def report(self) -> Supervision:
         return Supervision(

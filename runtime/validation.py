@@ -75,7 +75,7 @@ def check_ranges(msg: StateMsg, lim: StateLimits) -> None:
         raise Invalid("estimate")
     u, omega = msg.velocity
     ok = abs(u) <= lim.v_max_m_s and abs(omega) <= lim.omega_max_rad_s
-    ok = ok and 0.0 <= msg.rho <= lim.rho_max and 0.0 <= msg.stamp < 1e11
+    ok = ok and 0.0 <= msg.rho <= lim.rho_max and 0.0 <= msg.stamp_s < 1e11
     ok = ok and _inside((heading, msg.alpha), -ANGLE_LIMIT, ANGLE_LIMIT)
     ok = ok and abs(msg.theta) < THETA_LIMIT
     ok = ok and 0 <= msg.seq < SEQ_LIMIT and 0 <= msg.peers <= MAX_TRACKED

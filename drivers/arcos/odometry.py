@@ -107,13 +107,13 @@ class WrapSafeOdometry:
 
 
 def odometry_from_sip(
-    stamp: float, sip: Sip, pose: Pose, factors: ConvFactors, sonar_mm: dict[int, float]
+    stamp_s: float, sip: Sip, pose: Pose, factors: ConvFactors, sonar_mm: dict[int, float]
 ) -> Odometry:
     """The driver-level snapshot; ``sonar_mm`` (updated in place) keeps ranges of earlier SIPs."""
     sonar_mm.update((num, r * factors.range_mm) for num, r in sip.sonar)
     battery = sip.battery_x10 if sip.battery_x10 is not None else sip.battery
     return Odometry(
-        stamp=stamp,
+        stamp_s=stamp_s,
         x_m=pose.x_m,
         y_m=pose.y_m,
         heading_rad=pose.heading_rad,

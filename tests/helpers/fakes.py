@@ -10,7 +10,7 @@ class RecordingBase(BaseDriver):
 
     def __init__(self) -> None:
         self.calls: list[tuple[str, float, float]] = []
-        self.stamp = 0.0
+        self.stamp_s = 0.0
 
     def open(self) -> None:
         self._is_open = True
@@ -26,4 +26,4 @@ class RecordingBase(BaseDriver):
         self.calls.append(("stop", 0.0, 0.0))
 
     def read(self) -> Odometry:
-        return Odometry(stamp=self.stamp, x_m=1.0, y_m=2.0, heading_rad=0.0)
+        return Odometry(stamp_s=self.stamp_s, x_m=1.0, y_m=2.0, heading_rad=0.0)

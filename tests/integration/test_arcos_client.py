@@ -67,7 +67,7 @@ def fresh_read(base: ArcosBase, timeout_s: float = 2.0) -> Odometry:
             odo = base.read()
         except (DriverTimeout, DriverLinkLost):
             return False
-        if odo.stamp > t0:
+        if odo.stamp_s > t0:
             box.append(odo)
         return bool(box)
 
@@ -118,7 +118,7 @@ def test_straight_line_follows_the_ramp(arcos_target: Target) -> None:
         o0 = fresh_read(base)
         t_cmd, o1 = drive_for(base, 0.3, 0.0, 2.0)
         moved = math.hypot(o1.x_m - o0.x_m, o1.y_m - o0.y_m)
-        predicted = ramp_distance(0.3, accel, o1.stamp - t_cmd)
+        predicted = ramp_distance(0.3, accel, o1.stamp_s - t_cmd)
         # a SIP period of timing slack at 0.3 m/s is 0.03 m; a real robot also lags its profile
         emulated = arcos_target.server is not None
         assert moved == pytest.approx(predicted, abs=0.035 if emulated else 0.08)
@@ -136,7 +136,7 @@ def test_turning_follows_the_ramp(arcos_target: Target) -> None:
         t_cmd, o1 = drive_for(base, 0.0, w, 1.5)
         turned = wrap_angle(o1.heading_rad - o0.heading_rad)
         emulated = arcos_target.server is not None
-        predicted = ramp_distance(w, alpha, o1.stamp - t_cmd)
+        predicted = ramp_distance(w, alpha, o1.stamp_s - t_cmd)
         assert turned == pytest.approx(predicted, abs=0.03 if emulated else 0.1)
         assert o1.omega_rad_s == pytest.approx(w, abs=0.01 if emulated else 0.05)
         assert math.hypot(o1.x_m - o0.x_m, o1.y_m - o0.y_m) < 0.03  # on the spot
@@ -217,7 +217,7 @@ def test_corrupt_and_dropped_packets_are_counted_not_raised() -> None:
         o0 = fresh_read(base)
         time.sleep(1.0)
         o1 = fresh_read(base)
-        assert o1.stamp > o0.stamp and base.status.link_stats["bad_packets"] > 0
+        assert o1.stamp_s > o0.stamp_s and base.status.link_stats["bad_packets"] > 0
         assert tcp.emulator.stats["corrupted_out"] > 0
 
 
@@ -226,11 +226,11 @@ def test_silent_stream_keeps_the_last_arrival_stamp(pty: PtyServer) -> None:
     now = [100.0]
     with ArcosBase(port=pty.path, clock=lambda: now[0]) as base:
         wait_for(lambda: base.status.latest is not None, 1.0, "a SIP")
-        assert base.read().stamp == 100.0
+        assert base.read().stamp_s == 100.0
         pty.silent = True
         time.sleep(0.3)  # let a SIP already on the wire land before moving the clock
         now[0] = 100.6
-        assert base.read().stamp == 100.0
+        assert base.read().stamp_s == 100.0
 
 
 def test_deadman_and_keepalive(tcp: TcpServer) -> None:
@@ -243,7 +243,7 @@ def test_deadman_and_keepalive(tcp: TcpServer) -> None:
         assert base.stats["deadman_stops"] == 1 and emu.stats["watchdog_trips"] == 0
         time.sleep(2.5)  # idle past the 2 s firmware watchdog: PULSE keeps the session healthy
         assert emu.stats["watchdog_trips"] == 0 and emu.is_open
-        assert fresh_read(base).stamp > 0
+        assert fresh_read(base).stamp_s > 0
 
 
 def raw_handshake(sock: socket.socket) -> None:
@@ -366,7 +366,7 @@ def test_manual_reconnect_without_auto(tcp: TcpServer) -> None:
         time.sleep(0.5)
         assert base.stats["reconnects"] == 0  # nothing happens by itself
         base.reconnect()
-        assert fresh_read(base).stamp > 0 and tcp.emulator.stats["sessions"] == 2
+        assert fresh_read(base).stamp_s > 0 and tcp.emulator.stats["sessions"] == 2
 
 
 def test_bench_records_a_clean_sip_stream() -> None:

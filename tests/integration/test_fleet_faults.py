@@ -216,7 +216,8 @@ def test_frozen_daemon_is_dropped_as_stale_and_holds_when_thawed(
 
 
 def send(obs: Observer, command: str, target: str | None = None) -> float:
-    payload = encode_command(FLEET, CommandMsg(command, target, sender="itest", stamp=time.time()))
+    cmd = CommandMsg(command, target, sender="itest", stamp_s=time.time())
+    payload = encode_command(FLEET, cmd)
     t = time.monotonic()
     obs.bus.put(cmd_key(FLEET, target), payload, kind="cmd")
     return t

@@ -16,8 +16,8 @@ from adacov.drivers.loopback import LoopbackBase
 class PoseBase(BaseDriver):
     """A base that reports a set odometry pose (its own frame) and can go stale."""
 
-    def __init__(self, x: float, y: float, psi: float, stamp: float = 3.0) -> None:
-        self.odo = Odometry(stamp=stamp, x_m=x, y_m=y, heading_rad=psi)
+    def __init__(self, x: float, y: float, psi: float, stamp_s: float = 3.0) -> None:
+        self.odo = Odometry(stamp_s=stamp_s, x_m=x, y_m=y, heading_rad=psi)
         self.stale = False
 
     def open(self) -> None:
@@ -48,12 +48,12 @@ def test_registered_as_a_light_driver() -> None:
 
 def test_samples_the_field_at_the_world_pose_of_the_odometry() -> None:
     # odometry frame at (1, 2) turned by +90 deg: 1 m forward in odometry is +y in the world
-    base = PoseBase(1.0, 0.5, 0.0, stamp=4.0)
+    base = PoseBase(1.0, 0.5, 0.0, stamp_s=4.0)
     light = FieldLight(base=base, field=plane, odom_origin=(1.0, 2.0, math.pi / 2), lux_per_unit=10)
     with light:
         r = light.read()
     x, y = 1.0 - 0.5, 2.0 + 1.0  # by hand: R(90 deg) (1, 0.5) = (-0.5, 1)
-    assert r.stamp == 4.0
+    assert r.stamp_s == 4.0
     assert r.lux == pytest.approx(10.0 * (1.0 + x + 2.0 * y + 0.5 * 4.0), rel=1e-12)
 
 

@@ -40,7 +40,7 @@ def state(robot: str, seq: int, **kw: object) -> StateMsg:
     base: dict[str, object] = dict(
         robot=robot,
         seq=seq,
-        stamp=5.0,  # the sender's clock: deliberately unrelated to the receiver's
+        stamp_s=5.0,  # the sender's clock: deliberately unrelated to the receiver's
         pose=(0.25, 0.5, 0.1),
         velocity=(0.0, 0.0),
         a_hat=(1.0, 1.0, 1.0, 1.0),

@@ -34,12 +34,12 @@ def test_deadlines_are_absolute_no_drift() -> None:
     for k in range(1000):
         tick = sched.wait()
         assert tick.index == k
-        assert tick.expected == pytest.approx(100.0 + 0.1 * k, abs=1e-9)
+        assert tick.expected_s == pytest.approx(100.0 + 0.1 * k, abs=1e-9)
         # each tick takes a jittery 1-9 ms of compute: the next deadline does not move
         clock.t += 0.001 + 0.008 * ((k * 7919) % 10) / 10
         sched.done(tick)
     # after 1000 ticks the loop is still on the grid: no accumulated drift
-    assert sched.wait().expected == pytest.approx(100.0 + 100.0, abs=1e-9)
+    assert sched.wait().expected_s == pytest.approx(100.0 + 100.0, abs=1e-9)
     assert sched.missed == 0 and sched.overruns == 0
 
 
@@ -51,10 +51,10 @@ def test_late_tick_skips_missed_periods_without_a_burst() -> None:
     sched.done(tick)
     late = sched.wait()
     assert late.missed == 2  # deadlines 1 and 2 skipped; runs once for deadline 3
-    assert late.index == 3 and late.expected == pytest.approx(100.3)
+    assert late.index == 3 and late.expected_s == pytest.approx(100.3)
     assert late.late_s == pytest.approx(0.05)
     nxt = sched.wait()  # the next one sleeps to deadline 4, not immediately
-    assert nxt.index == 4 and nxt.actual == pytest.approx(100.4)
+    assert nxt.index == 4 and nxt.actual_s == pytest.approx(100.4)
     assert clock.sleeps[-1] == pytest.approx(0.05)
     assert sched.missed == 2 and sched.overruns == 1
 
@@ -128,7 +128,7 @@ def test_phase_places_the_deadlines_on_the_wall_clock() -> None:
     sched.start(phase_s=0.025)
     tick = sched.wait()
     # the first deadline is the next wall-clock instant .x25: 88 ms later (.525)
-    assert tick.expected == pytest.approx(100.0 + 0.088, abs=1e-6)  # (1.8e9 s: 2e-7 steps)
-    assert (wall["t"] + tick.actual - 100.0) % 0.1 == pytest.approx(0.025, abs=1e-6)
+    assert tick.expected_s == pytest.approx(100.0 + 0.088, abs=1e-6)  # (1.8e9 s: 2e-7 steps)
+    assert (wall["t"] + tick.actual_s - 100.0) % 0.1 == pytest.approx(0.025, abs=1e-6)
     ticks = [sched.wait() for _ in range(3)]
-    assert [t.expected - tick.expected for t in ticks] == pytest.approx([0.1, 0.2, 0.3])
+    assert [t.expected_s - tick.expected_s for t in ticks] == pytest.approx([0.1, 0.2, 0.3])

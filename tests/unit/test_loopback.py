@@ -90,10 +90,10 @@ def test_frozen_base_goes_stale() -> None:
         base.freeze()
         frozen_at = clock.t
         clock.run(0.6)
-        assert base.read().stamp == pytest.approx(frozen_at)  # the age is the caller's to judge
+        assert base.read().stamp_s == pytest.approx(frozen_at)  # the age is the caller's to judge
         base.freeze(False)
         clock.run(0.1)
-        assert base.read().stamp == pytest.approx(clock.t)
+        assert base.read().stamp_s == pytest.approx(clock.t)
 
 
 def test_closed_base_refuses_and_close_is_idempotent() -> None:
@@ -122,10 +122,10 @@ def test_light_samples_field_at_true_pose() -> None:
         x, y, _ = base.true_pose
         assert x == pytest.approx(0.3)
         assert reading.lux == pytest.approx(50.0 * (2 * x + 3 * y + 1.0))
-        assert reading.stamp == clock.t
+        assert reading.stamp_s == clock.t
         light.freeze()
         clock.run(1.0)
-        assert light.read().stamp == reading.stamp
+        assert light.read().stamp_s == reading.stamp_s
 
 
 def test_light_noise_and_config_injection() -> None:

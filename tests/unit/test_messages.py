@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import re
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -32,7 +34,7 @@ def msg(robot: str = "r1", seq: int = 1, **kw: object) -> StateMsg:
     base: dict = dict(
         robot=robot,
         seq=seq,
-        stamp=12.5,
+        stamp_s=12.5,
         pose=(0.5, 0.5, 0.1),
         velocity=(0.1, -0.2),
         a_hat=(0.1, 0.2, 0.3, 0.4),
@@ -83,6 +85,33 @@ def test_state_round_trip() -> None:
     assert out == m
     assert out is not None and out.a_hat_array.tolist() == list(m.a_hat)
     assert not out.a_hat_array.flags.writeable
+
+
+def _doc_section(heading: str) -> str:
+    text = (Path(__file__).parents[2] / "docs" / "protocol.md").read_text()
+    return text.split(heading, 1)[1].split("\n## ", 1)[0]
+
+
+def _documented_fields(heading: str) -> list[str]:
+    """The field names of docs/protocol.md's table under ``heading`` (the wire's oracle)."""
+    section = _doc_section(heading)
+    names = re.findall(r"^\| ((?:`\w+`(?:, )?)+) \|", section, flags=re.M)
+    return [n for row in names for n in re.findall(r"`(\w+)`", row)]
+
+
+def test_state_wire_keys_are_the_documented_ones() -> None:
+    # the Python attribute is stamp_s; the wire key stays "stamp" (docs/protocol.md)
+    data = json.loads(encode_state("f", msg()))
+    assert list(data) == _documented_fields("## State message")
+    assert data["stamp"] == 12.5
+
+
+def test_command_wire_keys_are_the_documented_ones() -> None:
+    cmd = CommandMsg("estop", "r3", sender="op", seq=2, stamp_s=3.0)
+    data = json.loads(encode_command("f", cmd))
+    example = re.search(r"```json\n(.*?)```", _doc_section("## Command message"), flags=re.S)
+    assert example is not None and set(data) == set(json.loads(example[1]))
+    assert data["stamp"] == 3.0
 
 
 @pytest.mark.parametrize(
@@ -172,9 +201,9 @@ def test_non_bytes_payload_never_raises() -> None:
 def test_command_round_trip_and_reasons() -> None:
     v = CommandValidator("f")
     for c in COMMANDS:
-        cmd = CommandMsg(command=c, target=None, sender="op", seq=1, stamp=2.0)
+        cmd = CommandMsg(command=c, target=None, sender="op", seq=1, stamp_s=2.0)
         assert v.validate(cmd_key("f"), encode_command("f", cmd)) == cmd
-    one = CommandMsg(command="estop", target="r3", sender="op", seq=2, stamp=3.0)
+    one = CommandMsg(command="estop", target="r3", sender="op", seq=2, stamp_s=3.0)
     assert v.validate(cmd_key("f", "r3"), encode_command("f", one)) == one
     assert v.validate(cmd_key("f"), encode_command("f", one)) is None  # key/target mismatch
     assert v.validate(cmd_key("f"), encode_command("g", CommandMsg("stop"))) is None

@@ -66,9 +66,9 @@ def test_guard_inhibit_turns_drive_into_stop() -> None:
 def test_guard_passes_odometry_through_with_its_stamp() -> None:
     # the age is judged in one place, Robot._read: the guard must not hide an old stamp
     base = RecordingBase()
-    base.stamp = 9.6
+    base.stamp_s = 9.6
     odo = MotorGuard(base).read()
-    assert (odo.stamp, odo.x_m) == (9.6, 1.0)
+    assert (odo.stamp_s, odo.x_m) == (9.6, 1.0)
 
 
 def test_guard_stop_never_raises_when_the_link_is_gone() -> None:

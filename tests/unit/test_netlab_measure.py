@@ -15,7 +15,7 @@ def state(robot: str, peers: int, rho: float, x: float) -> StateMsg:
     return StateMsg(
         robot=robot,
         seq=1,
-        stamp=0.0,
+        stamp_s=0.0,
         pose=(x, 1.0, 0.0),
         velocity=(0.0, 0.0),
         a_hat=(1.0,),
@@ -67,5 +67,5 @@ def test_never_meshed_and_never_settled() -> None:
 def test_timeline_keeps_only_the_window() -> None:
     states = series({r: [2] * 5 for r in ROBOTS}, [0.001] * 5)
     tl = Timeline.build(states, 100.15, 100.35)  # steps 2 and 3: six states
-    assert tl.times[0] == pytest.approx(0.05) and len(tl.times) == 6
+    assert tl.times_s[0] == pytest.approx(0.05) and len(tl.times_s) == 6
     assert settled_time(tl, lambda snap: len(snap) == 3) == pytest.approx(0.07)

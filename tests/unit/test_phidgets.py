@@ -111,7 +111,7 @@ def test_1127_voltage_input_on_vint_port() -> None:
     clock.t += 0.5
     reading = sensor.read()
     assert reading.lux == pytest.approx(500.0)  # 200 lux per volt
-    assert reading.stamp == pytest.approx(100.0)
+    assert reading.stamp_s == pytest.approx(100.0)
     ch.fire("VoltageChange", 1.25)
     assert sensor.read().lux == pytest.approx(250.0)
     sensor.close()

@@ -31,7 +31,7 @@ def make_state(robot: str, seq: int, m: int = 4) -> StateMsg:
     return StateMsg(
         robot=robot,
         seq=seq,
-        stamp=1000.0 + seq * 0.1,
+        stamp_s=1000.0 + seq * 0.1,
         pose=(0.5 + 0.01 * seq, 1.0, 0.25),
         velocity=(0.1, -0.2),
         a_hat=tuple(0.1 + 0.01 * j + 0.001 * seq for j in range(m)),

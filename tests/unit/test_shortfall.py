@@ -34,7 +34,7 @@ class CappedBase(RecordingBase):
         w = math.copysign(min(abs(w), self.omega_cap), w)
         if self.stall_flag:
             v = w = 0.0
-        return Odometry(self.stamp, 0.0, 0.0, 0.0, v_m_s=v, omega_rad_s=w, stall=self.stall_flag)
+        return Odometry(self.stamp_s, 0.0, 0.0, 0.0, v_m_s=v, omega_rad_s=w, stall=self.stall_flag)
 
 
 def monitor() -> ShortfallMonitor:
@@ -43,7 +43,7 @@ def monitor() -> ShortfallMonitor:
 
 def run(guard: MotorGuard, base: RecordingBase, cmd: tuple[float, float], seconds: float) -> None:
     for k in range(round(seconds * 10)):
-        base.stamp = k / 10
+        base.stamp_s = k / 10
         guard.drive(*cmd)
         guard.read()
 

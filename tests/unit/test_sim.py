@@ -101,7 +101,7 @@ def test_trace_round_trip_and_from_states(short_run, tmp_path: Path) -> None:  #
         for j, rid in enumerate(trace.robot_ids):
             x, y = trace.positions[k, j]
             msg = StateMsg(
-                robot=rid, seq=k + 1, stamp=0.0, pose=(x, y, trace.headings[k, j]),
+                robot=rid, seq=k + 1, stamp_s=0.0, pose=(x, y, trace.headings[k, j]),
                 velocity=(0.0, 0.0), a_hat=tuple(trace.a_hat[k, j].astype(float)),
                 centroid=tuple(trace.centroids[k, j]), rho=trace.rho[k, j],
                 alpha=trace.alpha[k, j], theta=trace.theta[k, j], mode="running",

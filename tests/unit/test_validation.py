@@ -23,7 +23,7 @@ def msg(seq: int = 1, **kw: object) -> StateMsg:
     base: dict = dict(
         robot="r1",
         seq=seq,
-        stamp=1.7e9,
+        stamp_s=1.7e9,
         pose=(0.5, 0.5, 0.1),
         velocity=(0.1, -0.2),
         a_hat=(0.1, 0.2, 9.9, 10.0),
@@ -46,7 +46,7 @@ def within_physical_bounds(m: StateMsg) -> bool:
     """The oracle, written out field by field from docs/protocol.md's table."""
     x0, y0, x1, y1 = BOX
     angles = (m.pose[2], m.alpha)
-    numbers = (*m.pose, *m.velocity, *m.a_hat, *m.centroid, m.rho, m.alpha, m.theta, m.stamp)
+    numbers = (*m.pose, *m.velocity, *m.a_hat, *m.centroid, m.rho, m.alpha, m.theta, m.stamp_s)
     return (
         all(math.isfinite(v) for v in numbers)
         and x0 <= m.pose[0] <= x1

@@ -148,7 +148,7 @@ def measure(n: int, window_s: float, workdir: Path, secure: bool = False) -> dic
             out["latency_p50_ms"] = percentile(latencies, 50)
             out["latency_p99_ms"] = percentile(latencies, 99)
             # the same states as seen by a Python callback thread (one more thread wake-up)
-            at_thread = [1000 * (w - m.stamp) for w, m in window]
+            at_thread = [1000 * (w - m.stamp_s) for w, m in window]
             out["latency_callback_thread_p99_ms"] = percentile(at_thread, 99)
             out.update(pooled_loop_stats([m for _, m in window], 0.1))
             last = obs.fresh()
@@ -160,7 +160,7 @@ def measure(n: int, window_s: float, workdir: Path, secure: bool = False) -> dic
             out["missed_total"] = sum(m.loop.get("missed", 0.0) for m in last.values())
             out["states_per_s"] = len(window) / (t1 - t0)
             t_cmd = time.monotonic()
-            cmd = CommandMsg("estop", None, sender="bench", stamp=time.time())
+            cmd = CommandMsg("estop", None, sender="bench", stamp_s=time.time())
             obs.bus.put(cmd_key(f"bench{n}"), encode_command(f"bench{n}", cmd), kind="cmd")
             stopped = obs.wait_for(
                 lambda s: all(m.mode == "estop" and m.velocity == (0.0, 0.0) for m in s.values()),

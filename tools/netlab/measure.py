@@ -19,7 +19,7 @@ from adacov.tools.ops.view import fleet_metrics
 class Timeline:
     """Fleet-wide samples: at each state's arrival, the newest state of every robot so far."""
 
-    times: list[float]
+    times_s: list[float]
     latest: list[dict[str, StateMsg]]
 
     @classmethod
@@ -38,13 +38,13 @@ class Timeline:
 
 def first_time(tl: Timeline, ok: Any) -> float | None:
     """The first sample time at which ``ok(latest)`` holds."""
-    return next((t for t, snap in zip(tl.times, tl.latest, strict=True) if ok(snap)), None)
+    return next((t for t, snap in zip(tl.times_s, tl.latest, strict=True) if ok(snap)), None)
 
 
 def settled_time(tl: Timeline, ok: Any) -> float | None:
     """The time from which ``ok`` held at every sample to the end (None: not at the end)."""
     start = None
-    for t, snap in zip(tl.times, tl.latest, strict=True):
+    for t, snap in zip(tl.times_s, tl.latest, strict=True):
         start = (t if start is None else start) if ok(snap) else None
     return start
 

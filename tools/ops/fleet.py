@@ -136,7 +136,7 @@ def send(bus: Any, fleet: str, command: str, target: str | None, seq: int) -> No
     from adacov.runtime.messages import cmd_key
 
     sender = f"adacov-fleet@{socket.gethostname()}:{os.getpid()}"
-    msg = CommandMsg(command=command, target=target, sender=sender, seq=seq, stamp=time.time())
+    msg = CommandMsg(command=command, target=target, sender=sender, seq=seq, stamp_s=time.time())
     bus.put(cmd_key(fleet, target), encode_command(fleet, msg), kind="cmd")
 
 

@@ -63,7 +63,7 @@ class FleetSnapshot:
     """Every robot ever seen plus the fleet line: ρ̄ (26), c_a (27), H (1) over robots not lost."""
 
     fleet: str
-    time: float
+    time_s: float
     robots: list[RobotRow]
     rho_bar: float | None
     c_a: float | None
@@ -263,7 +263,7 @@ class FleetView:
         rho_bar, c_a, H = fleet_metrics(active, self.params)
         return FleetSnapshot(
             fleet=self.fleet,
-            time=now,
+            time_s=now,
             robots=rows,
             rho_bar=rho_bar,
             c_a=c_a,
