@@ -1,4 +1,5 @@
-"""Strict YAML for config files: size cap, UTF-8 text only, bounded nesting, no duplicate keys.
+"""Strict YAML for config files: size cap, UTF-8 text only, bounded nesting and aliases, no
+duplicate keys.
 
 Every failure is a ``ConfigError`` on one line, ``<file>: line L, column C: <problem>`` for a
 syntax error or ``<key path>: duplicate key (line L; first at line K)`` for a repeated key.
@@ -6,6 +7,7 @@ syntax error or ``<key path>: duplicate key (line L; first at line K)`` for a re
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -19,24 +21,38 @@ MAX_CONFIG_BYTES = 1 << 20
 #: Python's stack near ~1000 levels); the shipped configs nest 5 deep
 MAX_DEPTH = 32
 MERGE_TAG = "tag:yaml.org,2002:merge"
+#: aliases (``*name``, ``<<: *name``) in one file: a config reuses a section a few times; a
+#: "billion laughs" document needs many, each doubling what a reader of the result walks
+MAX_ALIASES = 64
+#: nodes of the document with every alias expanded (what ``json.dumps`` or a deep copy of the
+#: loaded value visits); the shipped configs have a few hundred
+MAX_EXPANDED_NODES = 20_000
 
 
 class _Loader(yaml.SafeLoader):
-    """SafeLoader whose composer refuses nesting deeper than MAX_DEPTH."""
+    """SafeLoader whose composer refuses nesting deeper than MAX_DEPTH and more than
+    MAX_ALIASES aliases."""
 
     depth = 0
+    aliases = 0
 
     def compose_node(self, parent: Any, index: Any) -> Any:
         self.depth += 1
         try:
+            event = self.peek_event()  # type: ignore[no-untyped-call]
             if self.depth > MAX_DEPTH:
-                mark = self.peek_event().start_mark  # type: ignore[no-untyped-call]
-                raise yaml.composer.ComposerError(
-                    None, None, f"nested deeper than {MAX_DEPTH} levels", mark
-                )
+                raise _too_much(f"nested deeper than {MAX_DEPTH} levels", event)
+            if isinstance(event, yaml.AliasEvent):
+                self.aliases += 1
+                if self.aliases > MAX_ALIASES:
+                    raise _too_much(f"more than {MAX_ALIASES} aliases", event)
             return super().compose_node(parent, index)
         finally:
             self.depth -= 1
+
+
+def _too_much(problem: str, event: Any) -> yaml.composer.ComposerError:
+    return yaml.composer.ComposerError(None, None, problem, event.start_mark)
 
 
 def read_text(path: Path) -> str:
@@ -87,6 +103,34 @@ def _scalar_key(node: Any, path: str) -> str:
     return str(node.value)
 
 
+def expanded_size(root: Any) -> float:
+    """Nodes of the tree with every alias expanded (inf when an alias sits inside its own
+    anchor), each shared node sized once; depth-first without recursion."""
+    sizes: dict[int, float] = {}
+    open_: set[int] = set()  # entered, children not all sized: met again below itself = cycle
+    stack: list[tuple[Any, bool]] = [(root, False)]
+    while stack:
+        node, children_done = stack.pop()
+        if children_done:
+            sizes[id(node)] = 1 + sum(sizes[id(k)] for k in _children(node))
+            open_.discard(id(node))
+        elif id(node) in open_:
+            return math.inf
+        elif id(node) not in sizes:
+            open_.add(id(node))
+            stack.append((node, True))
+            stack.extend((k, False) for k in _children(node))
+    return sizes[id(root)]
+
+
+def _children(node: Any) -> list[Any]:
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    return []
+
+
 def check_nodes(root: Any) -> None:
     """Walk the composed tree once (aliases are not walked twice): duplicate and non-string keys
     are errors named by their key path."""
@@ -117,6 +161,15 @@ def check_nodes(root: Any) -> None:
                 stack.append((value_node, where))
 
 
+def check_expansion(root: Any, source: str) -> None:
+    """Aliases must not expand the document past MAX_EXPANDED_NODES, nor contain themselves."""
+    size = expanded_size(root)
+    if size == math.inf:
+        raise ConfigError(source, "an alias inside its own anchor (the value would be endless)")
+    if size > MAX_EXPANDED_NODES:
+        raise ConfigError(source, f"aliases expand to more than {MAX_EXPANDED_NODES} YAML nodes")
+
+
 def parse_yaml(text: str, source: str) -> Any:
     """Compose, check and construct one YAML document; errors are one-line ConfigErrors."""
     try:
@@ -130,6 +183,8 @@ def parse_yaml(text: str, source: str) -> Any:
         if node is None:
             return None
         check_nodes(node)
+        if loader.aliases:
+            check_expansion(node, source)
         return loader.construct_document(node)
     except yaml.YAMLError as exc:
         raise ConfigError(source, f"invalid YAML: {yaml_message(exc)}") from exc

@@ -10,7 +10,12 @@ import pytest
 from adacov import drivers
 from adacov.runtime.config import ConfigError, driver_options, load_yaml
 from adacov.runtime.driver_ranges import rule_for
-from adacov.runtime.yaml_strict import MAX_CONFIG_BYTES, MAX_DEPTH
+from adacov.runtime.yaml_strict import (
+    MAX_ALIASES,
+    MAX_CONFIG_BYTES,
+    MAX_DEPTH,
+    MAX_EXPANDED_NODES,
+)
 
 
 def error_of(tmp_path: Path, content: bytes) -> ConfigError:
@@ -65,6 +70,42 @@ def test_merge_keys_may_override(tmp_path: Path) -> None:
     path = tmp_path / "m.yaml"
     path.write_text("base: &b {v: 1, w: 2}\nover:\n  <<: *b\n  v: 3\n")
     assert load_yaml(path)["over"] == {"v": 3, "w": 2}
+
+
+def laughs(levels: int, fan: int) -> bytes:
+    """A "billion laughs" document: level k is ``fan`` aliases of level k-1, fan**levels leaves
+    expanded from levels * fan aliases."""
+    lines = [f"l0: &l0 [{', '.join(['lol'] * fan)}]"]
+    lines += [f"l{k}: &l{k} [{', '.join([f'*l{k - 1}'] * fan)}]" for k in range(1, levels + 1)]
+    return ("\n".join(lines) + "\n").encode()
+
+
+def test_alias_bomb_under_the_alias_count_is_refused_by_its_expansion(tmp_path: Path) -> None:
+    levels, fan = 7, 9  # 63 aliases, 9**7 = 4.8 million leaves
+    assert levels * fan <= MAX_ALIASES and fan**levels > MAX_EXPANDED_NODES
+    err = error_of(tmp_path, laughs(levels, fan))
+    assert f"aliases expand to more than {MAX_EXPANDED_NODES} YAML nodes" in str(err)
+
+
+def test_alias_chain_beyond_the_count_names_the_line(tmp_path: Path) -> None:
+    # 2**40 leaves from 80 aliases: the count stops it while composing, at the first one too many
+    err = error_of(tmp_path, laughs(40, 2))
+    first_line_too_many = MAX_ALIASES // 2 + 1 + 1  # l0 is line 1; two aliases per line
+    assert f"more than {MAX_ALIASES} aliases" in str(err)
+    assert f"line {first_line_too_many}," in str(err)
+
+
+def test_recursive_alias_is_refused(tmp_path: Path) -> None:
+    err = error_of(tmp_path, b"a: &a {b: [1, *a]}\n")
+    assert "alias inside its own anchor" in str(err)
+
+
+def test_aliases_within_the_bounds_load_as_written(tmp_path: Path) -> None:
+    path = tmp_path / "ok.yaml"
+    path.write_bytes(laughs(3, 4))  # 12 aliases, 4**3 = 64 leaves
+    value = load_yaml(path)["l3"]
+    assert len(value) == 4 and all(len(x) == 4 and all(len(y) == 4 for y in x) for x in value)
+    assert value[3][3][3] == ["lol"] * 4
 
 
 def test_syntax_error_is_one_line_with_line_and_column(tmp_path: Path) -> None:

@@ -18,6 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from adacov.runtime.config import CONFIG_DIR
+from adacov.runtime.yaml_strict import MAX_ALIASES
 from adacov.tools.cli import main
 
 SEEDS = sorted((CONFIG_DIR / "robots").glob("*.yaml")) + sorted(
@@ -38,9 +39,18 @@ def _values(text: bytes) -> list[re.Match[bytes]]:
     return list(VALUE.finditer(text))
 
 
+def alias_chain(leaf: bytes, levels: int, fan: int) -> bytes:
+    """A flow list whose item k is ``fan`` aliases of item k-1: ``fan**levels`` leaves from
+    ``levels * fan`` aliases (the "billion laughs" in one value)."""
+    items = [b"&x0 " + leaf]
+    for k in range(1, levels + 1):
+        items.append(b"&x%d [" % k + b", ".join([b"*x%d" % (k - 1)] * fan) + b"]")
+    return b"[" + b", ".join(items) + b"]"
+
+
 @st.composite
 def mutation(draw: st.DrawFn, text: bytes) -> bytes:
-    kinds = ["flip", "delete", "swap", "nest", "huge", "wrong", "repeat", "flow"]
+    kinds = ["flip", "delete", "swap", "nest", "huge", "wrong", "repeat", "flow", "alias"]
     kind = draw(st.sampled_from(kinds))
     values = _values(text)
     flows = list(FLOW.finditer(text))
@@ -74,6 +84,8 @@ def mutation(draw: st.DrawFn, text: bytes) -> bytes:
     if kind == "nest":
         depth = draw(st.integers(1, 2000))
         new = b"[" * depth + a.group() + b"]" * depth
+    elif kind == "alias":
+        new = alias_chain(a.group(), draw(st.integers(1, 60)), draw(st.integers(1, 9)))
     else:
         new = draw(st.sampled_from(HUGE if kind == "huge" else WRONG))
     return text[: a.start()] + new + text[a.end() :]
@@ -172,6 +184,22 @@ def test_known_bad_configs(
     assert_one_line_or_ok(code, stderr)
     if path is not None:
         assert code == 2 and stderr.startswith(f"config error: {path}: "), stderr
+
+
+@pytest.mark.parametrize(
+    ("levels", "fan", "words"),
+    [(7, 9, "aliases expand to more than"), (40, 2, f"more than {MAX_ALIASES} aliases")],
+)
+def test_alias_bombs_are_one_config_error_line(
+    tmp_path: Path, levels: int, fan: int, words: str
+) -> None:
+    """9**7 leaves from 63 aliases (refused by the expansion), 2**40 from 80 (by the count)."""
+    config = tmp_path / P3AT.name
+    bomb = alias_chain(b"0.7", levels, fan).decode()
+    config.write_text(P3AT.read_text().replace("sigma2: 0.7", "sigma2: " + bomb, 1))
+    code, stderr = check_in_process(config, None)
+    assert_one_line_or_ok(code, stderr)
+    assert code == 2 and words in stderr, stderr
 
 
 SCENARIOS = sorted((CONFIG_DIR / "scenarios").glob("*.yaml"))
