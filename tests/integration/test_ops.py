@@ -96,6 +96,24 @@ def test_monitor_once_json_shows_every_robot(fleet: Fleet) -> None:
     assert snap["H"] is not None and snap["H"] > 0  # --config gives the region and basis
 
 
+@pytest.mark.parametrize("with_roster", [False, True])
+def test_monitor_once_seeing_no_robot_exits_1(tmp_path: Path, with_roster: bool) -> None:
+    """Nothing listens at the endpoint: the snapshot is still printed, then one line, exit 1
+    (with a roster its robots are rows, all ``missing``)."""
+    (port,) = free_ports(1)
+    args = [
+        "--config",
+        str(write_config(tmp_path / "f.yaml", fleet_config(n=2, ports=[0, 0], seeds=[]))),
+    ]
+    args = args if with_roster else ["--fleet", FLEET]
+    out = adacov("monitor", "--once", "--json", "--wait", "0.5", "--connect", endpoint(port), *args)
+    assert out.returncode == 1, (out.stdout, out.stderr)
+    statuses = [r["status"] for r in json.loads(out.stdout)["robots"]]
+    assert statuses == (["missing", "missing"] if with_roster else [])
+    lines = [ln for ln in out.stderr.splitlines() if "INSECURE" not in ln]
+    assert len(lines) == 1 and lines[0].startswith("adacov monitor: no robot of fleet "), lines
+
+
 def test_fleet_estop_then_clear_round_trip(fleet: Fleet) -> None:
     out = adacov("fleet", "estop", "--connect", fleet.seed, "--fleet", FLEET, "--timeout", "5")
     assert out.returncode == 0, out.stdout + out.stderr

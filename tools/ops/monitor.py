@@ -4,6 +4,8 @@ Joins the fleet as a peer, feeds every state and liveliness event into a ``Fleet
 it with rich. Robots whose liveliness token vanished stay in the table, marked ``lost`` in red.
 The coverage cost H needs the region and basis, which the state does not carry: pass ``--config``
 (a robot or fleet YAML with a ``coverage`` section); without it the H column reads "n/a".
+``--once`` prints its snapshot either way and exits 1 when it saw no robot at all (nothing
+reachable, or the wrong fleet), so a script can tell an empty bus from a fleet.
 """
 
 from __future__ import annotations
@@ -51,9 +53,22 @@ def run(args: argparse.Namespace) -> int:
     with Observer(bus, fleet, view=view):
         if args.once:
             time.sleep(max(0.0, args.wait))  # a collection window, not a wait for a clock
-            _print_once(view.snapshot(), as_json=args.json)
-            return 0
+            return _once(view.snapshot(), as_json=args.json, wait_s=args.wait)
         return _live(view, args.refresh_hz)
+
+
+def _once(snap: Any, *, as_json: bool, wait_s: float) -> int:
+    """Print the snapshot; 1 with one line on stderr when no robot was seen (only the
+    roster's ``missing`` rows, or none)."""
+    _print_once(snap, as_json=as_json)
+    if any(row.status != "missing" for row in snap.robots):
+        return 0
+    print(
+        f"adacov monitor: no robot of fleet {snap.fleet!r} seen in {wait_s:g} s "
+        "(nothing reachable at the connect endpoints, or another fleet)",
+        file=sys.stderr,
+    )
+    return 1
 
 
 def _print_once(snap: Any, *, as_json: bool) -> None:
