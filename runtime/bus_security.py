@@ -187,13 +187,13 @@ def check_certificates(sec: SecuritySettings, cn: str | None = None) -> Any:
 
 
 def certificates_ok(settings: Any, robot_id: str) -> bool:
-    """A daemon's start-up check of its ``bus.security`` files (runtime.zenoh_bus.BusSettings):
+    """A daemon's start-up check of its ``bus.security`` files (runtime.zenoh_config.BusSettings):
     a bad one is printed naming the file (the caller exits 3); plain links are logged insecure."""
     import logging
     import sys
 
     from adacov.runtime.pki import CertError
-    from adacov.runtime.zenoh_bus import warn_if_insecure
+    from adacov.runtime.zenoh_config import warn_if_insecure
 
     if settings.security is None:
         warn_if_insecure(settings, robot_id)

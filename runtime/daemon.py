@@ -28,6 +28,8 @@ from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from adacov.runtime import daemon_start
+
 if TYPE_CHECKING:
     from adacov.drivers.base import BaseDriver, Driver, LightSensor
     from adacov.runtime.bus_health import IsolationWatch
@@ -51,7 +53,6 @@ exit codes:
      down for daemon.link_exit_s; systemd restarts it)
 """
 log = logging.getLogger("adacov.daemon")
-FIRST_ODOM_POLL_S = 0.02  # how often the start-up wait asks the base (a SIP period is 0.1 s)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -103,12 +104,6 @@ def run(args: argparse.Namespace) -> int:
     return Daemon(cfg, epoch_unix=args.epoch).main()
 
 
-def monotonic_epoch(epoch_unix: float | None) -> float:
-    """A wall-clock time zero converted once to the monotonic clock the drivers run on."""
-    now_mono = time.monotonic()
-    return now_mono if epoch_unix is None else now_mono - (time.time() - epoch_unix)
-
-
 class Daemon:
     """Owns drivers, bus and robot for one process lifetime; ``main()`` returns the exit code."""
 
@@ -119,7 +114,7 @@ class Daemon:
         self.cfg = cfg
         self.clock: Callable[[], float] = time.monotonic
         self.wall_clock: Callable[[], float] = time.time  # only to place the loop's phase
-        self.epoch = monotonic_epoch(epoch_unix)
+        self.epoch = daemon_start.monotonic_epoch(epoch_unix)
         self.notifier = Notifier.from_env()
         self.stop_requested = threading.Event()
         self.sleep: Callable[[float], object] = self.stop_requested.wait  # a stop wakes it
@@ -154,18 +149,7 @@ class Daemon:
 
     def supervise(self, base: BaseDriver) -> tuple[MotorGuard, Supervisor]:
         """The motor interlock around ``base`` and the Supervisor deciding over it."""
-        from adacov.runtime.modes import MotorGuard
-        from adacov.runtime.shortfall import ShortfallMonitor
-        from adacov.runtime.supervisor import Supervisor
-
-        o = self.cfg.options
-        shortfall = ShortfallMonitor(
-            ratio=o.shortfall_ratio,
-            floor_ratio=o.shortfall_floor_ratio,
-            after_s=o.shortfall_after_s,
-        )
-        self.guard = MotorGuard(base, shortfall=shortfall)
-        self.supervisor = Supervisor(self.guard, o)
+        self.guard, self.supervisor = daemon_start.supervise(base, self.cfg.options)
         return self.guard, self.supervisor
 
     def _main(self) -> int:
@@ -193,29 +177,11 @@ class Daemon:
         finally:
             self._close_quietly(light, guard)
 
-    def base_name(self) -> str:
-        """The base as an operator knows it: its port when it has one."""
-        port = self.cfg.base_kwargs.get("port")
-        name = self.cfg.base_cls.__name__
-        return f"{name} on port {port}" if port else name
-
     def wait_first_odometry(self, guard: MotorGuard) -> None:
-        """Poll until the base delivers odometry; DriverTimeout naming the port after
-        ``first_odom_timeout_s`` (the first tick must not run before the first SIP)."""
-        from adacov.drivers.base import DriverTimeout
-
-        limit = self.cfg.options.first_odom_timeout_s
-        deadline = self.clock() + limit
-        while not self.stop_requested.is_set():
-            try:
-                guard.read()
-                return
-            except DriverTimeout as exc:
-                if self.clock() >= deadline:
-                    raise DriverTimeout(
-                        f"no odometry from {self.base_name()} within {limit:g} s ({exc})"
-                    ) from exc
-            self.sleep(FIRST_ODOM_POLL_S)
+        """Poll until the base delivers odometry (DriverTimeout after the configured limit)."""
+        daemon_start.wait_first_odometry(
+            guard, self.cfg, clock=self.clock, sleep=self.sleep, stop_requested=self.stop_requested
+        )
 
     def _with_bus(self, light: LightSensor) -> int:
         from adacov.runtime.zenoh_bus import ZenohBus

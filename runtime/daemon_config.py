@@ -35,7 +35,7 @@ from adacov.runtime.messages import valid_id
 from adacov.runtime.safety import SafetyParams
 from adacov.runtime.safety_config import safety_from_config
 from adacov.runtime.spacing import P3AT_RADIUS_M, check_spacing, fleet_starts
-from adacov.runtime.zenoh_bus import BusSettings
+from adacov.runtime.zenoh_config import BusSettings
 
 TOP_KEYS = (
     "fleet", "robot", "coverage", "truth", "base", "light", "bus", "daemon", "safety", "robots",

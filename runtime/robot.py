@@ -12,7 +12,6 @@ from __future__ import annotations
 import contextlib
 import functools
 import math
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -40,29 +39,13 @@ from adacov.runtime.messages import (
     state_expr,
     state_key,
 )
+from adacov.runtime.peers import PeerTable, peer_validator
 from adacov.runtime.safety import SafetyLayer, Surroundings
 from adacov.runtime.supervisor import Supervision
 from adacov.runtime.suspects import DisagreementMonitor
-from adacov.runtime.validation import (
-    DEFAULT_MAX_PAYLOAD_BYTES,
-    DEFAULT_SEQ_WINDOW,
-    MAX_TRACKED,
-    StateLimits,
-    StateValidator,
-)
+from adacov.runtime.validation import DEFAULT_MAX_PAYLOAD_BYTES, DEFAULT_SEQ_WINDOW
 
 Clock = Callable[[], float]
-#: a received pose may lie this far (relative to the region's size) outside the region
-BOUNDS_MARGIN_REL = 0.1
-#: a peer's base may be this much faster than this robot's limits (fleets may mix bases: the
-#: config fingerprint leaves the speed limits out), no more
-PEER_SPEED_SLACK = 2.0
-
-
-def peer_of(msg: StateMsg) -> Peer:
-    """A peer's accepted state as the coverage tick's ``Peer``: its position and a_hat, read-only
-    (the wire types stay out of the core; this is the one place they meet)."""
-    return Peer.from_xy(msg.pose[0], msg.pose[1], msg.a_hat_array)
 
 
 class RobotFault(RuntimeError):
@@ -92,15 +75,12 @@ class TickReport:
 class Robot:
     """Owns a base, a light sensor and a bus session; ``open()`` opens whichever is not yet open.
 
-    Pose in the region frame = ``odom_origin`` composed with the base's odometry. Peers are used
-    while their newest state is younger than ``stale_after_s`` and their liveliness token lives;
-    peers with another coverage fingerprint are ignored and listed in ``validator.foreign``.
-    A driver reading (odometry, light) older than ``reading_max_age_s`` (default
-    ``stale_after_s``) is a fault. ``deferred``: the newest state of each peer waits on the
-    bus, stamped with its arrival time, until ``receive()`` (the daemon's loop calls it once per
-    tick) instead of being validated on a bus thread as it arrives. Received states are checked
-    against the physical bounds of ``StateLimits`` (an estimate outside [beta, a_max] is dropped
-    as "estimate"); peers whose estimate keeps disagreeing are listed in ``suspects``.
+    Pose in the region frame = ``odom_origin`` composed with the base's odometry. Peers are
+    used while fresh (``stale_after_s``, runtime.peers.PeerTable) and alive; another coverage
+    fingerprint is listed in ``validator.foreign``. A driver reading older than
+    ``reading_max_age_s`` (default ``stale_after_s``) is a fault. ``deferred``: the newest
+    state of each peer waits on the bus, stamped at arrival, until ``receive()`` (once per
+    tick) instead of being validated on a bus thread. Disagreeing peers are in ``suspects``.
     """
 
     def __init__(
@@ -135,15 +115,8 @@ class Robot:
         self.reading_max_age_s = float(reading_max_age_s)
         self.odom_origin = (float(odom_origin[0]), float(odom_origin[1]), float(odom_origin[2]))
         self.fingerprint = params.fingerprint()
-        bounds = params.region.bounds
-        self.validator = StateValidator(
-            fleet,
-            params.basis.m,
-            bounds,
-            fingerprint=self.fingerprint,
-            limits=received_limits(params),
-            max_payload_bytes=max_payload_bytes,
-            seq_window=seq_window,
+        self.validator = peer_validator(
+            fleet, params, self.fingerprint, max_payload_bytes, seq_window
         )
         self.disagreement = DisagreementMonitor(suspect_after_s, params.beta)
         self.state = EstimatorState.initial(params.basis.m, params.beta)
@@ -152,21 +125,12 @@ class Robot:
         self.theta_prev: float | None = None  # theta of the last moving tick (continuity)
         self.park_switches = 0  # parked <-> moving transitions (chattering shows here)
         self.seq = 0
-        self.peers_seen = False
         self.publish_errors = 0
         # last_command, command_sender, isolated: the daemon sets them (StateMsg fields)
         self.bus_status: dict[str, Any] = {}
         self.last_msg: StateMsg | None = None
         self.bad_light = 0
-        # peers whose liveliness token went away, until it is back: a state of theirs still
-        # queued (deferred delivery) must not bring them back after the token said they died
-        self._gone: set[str] = set()
-        self.dropped_gone = 0
-        # robot -> (local receive time, newest accepted state); freshness is judged by the
-        # receiver's clock, never by the sender's stamp
-        self._peers: dict[str, tuple[float, StateMsg]] = {}
-        self._as_peer: dict[str, tuple[StateMsg, Peer]] = {}  # the tick's view of each
-        self._lock = threading.Lock()
+        self.peers = PeerTable(robot_id, self.validator, self.stale_after_s, clock)
         self._handles: list[Subscription] = []
         self._latest: LatestSubscription | None = None
         self._key = state_key(fleet, robot_id)
@@ -183,10 +147,10 @@ class Robot:
         self.bus.open()
         expr = state_expr(self.fleet)
         if self.deferred:
-            self._latest = self.bus.subscribe_latest(expr, self._on_state, clock=self.clock)
+            self._latest = self.bus.subscribe_latest(expr, self.peers.on_state, clock=self.clock)
             states: Subscription = self._latest
         else:
-            states = self.bus.subscribe(expr, self._on_state)
+            states = self.bus.subscribe(expr, self.peers.on_state)
         self._handles = [
             states,
             self.bus.watch_liveliness(alive_expr(self.fleet), self._on_alive),
@@ -213,37 +177,20 @@ class Robot:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # -- bus callbacks: validate and swap a dict entry under the lock, nothing else ----------
-    def _on_state(self, key: str, data: Any, received_s: float | None = None) -> None:
-        """A peer's state (payload bytes, or the message LocalBus hands over) and its arrival
-        time on this robot's clock (now, when delivered as it arrives)."""
-        t = self.clock() if received_s is None else received_s
-        with self._lock:
-            msg = self.validator.validate(key, data)
-            if msg is None:
-                return
-            if msg.robot == self.robot_id:  # another daemon claims our id: never our peer
-                self.validator.rejected["id"] += 1
-                return
-            if msg.robot in self._gone:  # sent before its daemon died; valid, but no peer
-                self.dropped_gone += 1
-                return
-            if msg.robot not in self._peers and len(self._peers) >= MAX_TRACKED:
-                self.validator.rejected["overflow"] += 1
-                return
-            self._peers[msg.robot] = (t, msg)
-            self.peers_seen = True
+    # -- peers ----------------------------------------------------------------------------
+    @property
+    def peers_seen(self) -> bool:
+        """Whether any peer's state was ever accepted."""
+        return self.peers.peers_seen
+
+    @property
+    def dropped_gone(self) -> int:
+        """Valid states dropped because their sender's liveliness token had gone."""
+        return self.peers.dropped_gone
 
     def _on_alive(self, key: str, alive: bool) -> None:
         robot = robot_of(key)
-        with self._lock:
-            # a new or vanished token is a new session: its seq may start again at 0
-            self.validator.forget(robot)
-            if alive:
-                self._gone.discard(robot)
-            else:
-                self._gone.add(robot)
-                self._peers.pop(robot, None)
+        self.peers.on_alive(robot, alive)
         if self._latest is not None and robot != self.robot_id:
             # a live peer's key always has its slot: a flood on made-up keys cannot push it out
             pin = self._latest.slots.pin if alive else self._latest.slots.unpin
@@ -256,32 +203,11 @@ class Robot:
 
     def fresh_peers(self) -> dict[str, Peer]:
         """Peers whose newest state arrived within ``stale_after_s`` of now (local clock)."""
-        now, limit = self.clock(), self.stale_after_s
-        with self._lock:
-            fresh: dict[str, Peer] = {}
-            stale = []
-            for r, (t, m) in self._peers.items():  # one pass: runs for every peer every tick
-                if now - t > limit:
-                    stale.append(r)
-                else:
-                    fresh[r] = self._peer(r, m)
-            for r in stale:
-                del self._peers[r]
-                self._as_peer.pop(r, None)
-            return fresh
-
-    def _peer(self, robot: str, msg: StateMsg) -> Peer:
-        """``peer_of(msg)``, converted once per accepted message (a peer that did not send a
-        new state since the last tick costs nothing)."""
-        held = self._as_peer.get(robot)
-        if held is None or held[0] is not msg:
-            held = self._as_peer[robot] = (msg, peer_of(msg))
-        return held[1]
+        return self.peers.fresh()
 
     def peer_states(self) -> dict[str, StateMsg]:
         """The newest accepted state of every peer currently held (fresh or not yet dropped)."""
-        with self._lock:
-            return {r: m for r, (_, m) in self._peers.items()}
+        return self.peers.states()
 
     # -- the tick -----------------------------------------------------------------------------
     def _halt(self) -> None:
@@ -417,32 +343,10 @@ class Robot:
         """The coverage command through the safety layer (unchanged without one)."""
         if self.safety is None:
             return u, omega
-        sonar = odo.extra.get("sonar_mm")
-        around = Surroundings(
-            pose=pose,
-            peers=self._peers_now(peers, now),
-            speed_m_s=odo.v_m_s,
-            sonar_m={i: r / 1000.0 for i, r in sonar.items()} if isinstance(sonar, dict) else None,
-            stall=odo.stall,
-            bumpers=odo.bumpers,
-        )
+        around = Surroundings.of(pose, self.peers.positions_ahead(peers, now, self.params.dt), odo)
         verdict = self.safety.apply(u, omega, around, now)
         self.intervention = verdict.intervention
         return verdict.v_m_s, verdict.omega_rad_s
-
-    def _peers_now(self, peers: dict[str, Peer], now: float) -> list[tuple[float, float]]:
-        """Fresh peers' positions moved on by their reported velocity over their age plus one
-        period: where they may be by the time this command acts (for the safety layer)."""
-        with self._lock:
-            held = {r: self._peers[r] for r in peers if r in self._peers}
-        out = []
-        for t, m in held.values():
-            lead = max(0.0, now - t) + self.params.dt
-            x, y, psi = m.pose
-            out.append(
-                (x + m.velocity[0] * math.cos(psi) * lead, y + m.velocity[0] * math.sin(psi) * lead)
-            )
-        return out
 
     def _message(
         self,
@@ -458,8 +362,7 @@ class Robot:
     ) -> StateMsg:
         self.seq += 1
         st = result.steering
-        with self._lock:  # the callbacks count rejections concurrently
-            rejected = dict(self.validator.rejected)
+        rejected = self.peers.rejected()  # the callbacks count rejections concurrently
         if self._latest is not None:  # dropped on the bus, before any decoding
             slots = self._latest.slots
             for reason, count in (("size", slots.oversize), ("overflow", slots.overflowed)):
@@ -493,18 +396,3 @@ class Robot:
             suspects=self.disagreement.suspects,
             **self.bus_status,
         )
-
-
-def received_limits(params: CoverageParams) -> StateLimits:
-    """The physical bounds of a peer's state: the region's box plus ``BOUNDS_MARGIN_REL`` of its
-    size, estimates in [beta, a_max], speeds up to ``PEER_SPEED_SLACK`` times this robot's."""
-    xmin, ymin, xmax, ymax = params.region.bounds
-    margin = BOUNDS_MARGIN_REL * max(xmax - xmin, ymax - ymin)
-    return StateLimits(
-        m=params.basis.m,
-        box=(xmin - margin, ymin - margin, xmax + margin, ymax + margin),
-        a_min=params.beta,
-        a_max=params.a_max,
-        v_max_m_s=PEER_SPEED_SLACK * params.v_max_m_s,
-        omega_max_rad_s=PEER_SPEED_SLACK * params.omega_max_rad_s,
-    )

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from shapely import Point, Polygon
 
-from adacov.drivers.base import wrap_angle
+from adacov.drivers.base import Odometry, wrap_angle
 
 #: the bumper bits of ARCOS STALL_BUMPERS (docs/arcos.md §10): front 9-15, rear 1-7
 FRONT_BUMPERS, REAR_BUMPERS = 0xFE00, 0x00FE
@@ -56,6 +56,15 @@ class Surroundings:
     sonar_m: Mapping[int, float] | None = None
     stall: bool = False
     bumpers: int = 0
+
+    @classmethod
+    def of(
+        cls, pose: tuple[float, float, float], peers: Sequence[tuple[float, float]], odo: Odometry
+    ) -> Surroundings:
+        """The surroundings a base's odometry reports (sonar ranges in mm in ``extra``)."""
+        sonar = odo.extra.get("sonar_mm")
+        sonar_m = {i: r / 1000.0 for i, r in sonar.items()} if isinstance(sonar, dict) else None
+        return cls(pose, peers, odo.v_m_s, sonar_m, odo.stall, odo.bumpers)
 
 
 @dataclass(frozen=True)

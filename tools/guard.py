@@ -41,7 +41,7 @@ def known_failure(exc: BaseException) -> tuple[int, str] | None:
         return EXIT_FAILED, describe_os_error(exc)
     zenoh = sys.modules.get("zenoh")  # only a tool that imported zenoh can fail with its error
     if zenoh is not None and isinstance(exc, zenoh.ZError):
-        from adacov.runtime.zenoh_bus import zenoh_error_text
+        from adacov.runtime.zenoh_config import zenoh_error_text
 
         return EXIT_FAILED, f"zenoh: {zenoh_error_text(exc)}"
     return None

@@ -12,8 +12,8 @@ from adacov.drivers.arcos.client import ArcosBase
 from adacov.drivers.arcos.emulator import TcpServer
 from adacov.drivers.arcos.emulator_world import World
 from adacov.drivers.field import FieldLight
-from adacov.runtime.bus import LocalBus, LocalHub
 from adacov.runtime.coverage_config import parse_coverage
+from adacov.runtime.local_bus import LocalBus, LocalHub
 from adacov.runtime.robot import Robot
 from adacov.runtime.safety import SafetyLayer, SafetyParams
 

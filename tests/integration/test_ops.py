@@ -15,7 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from adacov.runtime.zenoh_bus import BusSettings, ZenohBus
+from adacov.runtime.zenoh_bus import ZenohBus
+from adacov.runtime.zenoh_config import BusSettings
 from adacov.tools.demo.fleet import (
     Processes,
     adacov_cmd,

@@ -18,7 +18,8 @@ import pytest
 
 from adacov.runtime.commands import CommandMsg, encode_command
 from adacov.runtime.messages import alive_expr, alive_key, cmd_key, state_key
-from adacov.runtime.zenoh_bus import BusSettings, ZenohBus, make_config
+from adacov.runtime.zenoh_bus import ZenohBus
+from adacov.runtime.zenoh_config import BusSettings, make_config
 from adacov.tools.demo.fleet import endpoint, free_ports, make_fleet_ca, member_security
 
 pytestmark = pytest.mark.integration

@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from adacov.runtime.zenoh_bus import BusSettings, ZenohBus
+from adacov.runtime.zenoh_bus import ZenohBus
+from adacov.runtime.zenoh_config import BusSettings
 from adacov.tools.demo.fleet import adacov_cmd, endpoint, free_ports
 
 pytestmark = pytest.mark.integration

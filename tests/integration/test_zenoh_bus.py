@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from adacov.runtime.zenoh_bus import BusSettings, ZenohBus, make_config
+from adacov.runtime.zenoh_bus import ZenohBus
+from adacov.runtime.zenoh_config import BusSettings, make_config
 from adacov.tools.demo.fleet import endpoint, free_ports
 from adacov.tools.ops.observer import poll
 

@@ -30,7 +30,7 @@ def test_culled_run_is_the_same_run_bit_for_bit(tmp_path: Path) -> None:
 
 
 def test_a_state_goes_only_to_the_robots_whose_disc_holds_the_sender() -> None:
-    from adacov.runtime.bus import LocalBus
+    from adacov.runtime.local_bus import LocalBus
     from adacov.tools.sim.culling import CULL_FACTOR, CulledHub
 
     rng = np.random.default_rng(5)

@@ -14,7 +14,7 @@ import yaml
 from adacov.runtime.assembly import build_drivers
 from adacov.runtime.config import CONFIG_DIR, ConfigError, load_yaml
 from adacov.runtime.daemon_config import DaemonOptions, deep_merge, load_daemon_config
-from adacov.runtime.zenoh_bus import BusSettings
+from adacov.runtime.zenoh_config import BusSettings
 
 ROBOTS = CONFIG_DIR / "robots"
 LAB_POSES = [(0.6, 0.6, 0.0), (1.6, 0.6, 0.0), (0.6, 1.6, 0.0), (1.6, 1.6, 0.0)]

@@ -284,7 +284,7 @@ def test_quorum_keeps_a_lone_robot_still_until_peers_were_seen() -> None:
 
 
 def test_epoch_converts_wall_time_to_the_monotonic_clock() -> None:
-    from adacov.runtime.daemon import monotonic_epoch
+    from adacov.runtime.daemon_start import monotonic_epoch
 
     ago = monotonic_epoch(time.time() - 5.0)
     assert time.monotonic() - ago == pytest.approx(5.0, abs=0.05)

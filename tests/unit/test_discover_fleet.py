@@ -7,8 +7,8 @@ import argparse
 
 import pytest
 
-from adacov.runtime.bus import LocalBus, LocalHub
 from adacov.runtime.config import ConfigError
+from adacov.runtime.local_bus import LocalBus, LocalHub
 from adacov.runtime.messages import alive_key
 from adacov.tools.ops import bus as ops_bus
 

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from adacov.runtime.bus import LocalBus, LocalHub
 from adacov.runtime.commands import CommandValidator
 from adacov.runtime.coverage_config import parse_coverage
+from adacov.runtime.local_bus import LocalBus, LocalHub
 from adacov.runtime.messages import StateMsg, alive_key, cmd_expr, encode_state, state_key
 from adacov.tools.ops.fleet import CommandWaiter, send
 from adacov.tools.ops.observer import attach

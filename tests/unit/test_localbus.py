@@ -1,10 +1,11 @@
-"""LocalBus (runtime/bus.py): the semantics the zenoh bus has, in one process."""
+"""LocalBus (runtime/local_bus.py): the semantics the zenoh bus has, in one process."""
 
 from __future__ import annotations
 
 import pytest
 
-from adacov.runtime.bus import LocalBus, LocalHub, key_matches
+from adacov.runtime.bus import key_matches
+from adacov.runtime.local_bus import LocalBus, LocalHub
 
 
 class Clock:

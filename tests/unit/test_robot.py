@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from adacov.drivers.loopback import LoopbackBase, LoopbackLight
-from adacov.runtime.bus import LocalBus, LocalHub
 from adacov.runtime.coverage.params import CoverageParams
 from adacov.runtime.coverage_config import parse_coverage
+from adacov.runtime.local_bus import LocalBus, LocalHub
 from adacov.runtime.messages import encode_state, state_key
 from adacov.runtime.robot import Robot, RobotFault
 from adacov.runtime.validation import StateValidator

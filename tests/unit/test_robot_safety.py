@@ -9,7 +9,7 @@ from test_robot import Clock, make, params
 
 from adacov.drivers.base import Odometry
 from adacov.drivers.loopback import LoopbackBase
-from adacov.runtime.bus import LocalHub
+from adacov.runtime.local_bus import LocalHub
 from adacov.runtime.safety import SafetyLayer, SafetyParams
 
 SQUARE = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]

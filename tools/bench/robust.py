@@ -39,7 +39,7 @@ def run_mode(mode: str, quick: bool) -> dict[str, Any]:
     scen = load_scenario("lab")
     scen.params = dataclasses.replace(scen.params, trim_f=1)
     fleet = build_fleet(scen, seed=0)
-    from adacov.runtime.bus import LocalBus
+    from adacov.runtime.local_bus import LocalBus
 
     faulty, _ = make_robot(scen, 7, 0, "faulty", fleet.clock, LocalBus(fleet.hub))
     _faulty_message(faulty, mode, np.random.default_rng(1))

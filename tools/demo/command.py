@@ -74,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace, out: Path, switch_at: float, procs: Any, stop: Any) -> int:
     from adacov.runtime.daemon_config import load_daemon_config
-    from adacov.runtime.zenoh_bus import BusSettings, ZenohBus
+    from adacov.runtime.zenoh_bus import ZenohBus
+    from adacov.runtime.zenoh_config import BusSettings
     from adacov.tools.demo import fleet as df
     from adacov.tools.demo.view import DemoView
     from adacov.tools.ops.observer import Observer

@@ -180,7 +180,8 @@ def observer_bus(
 ) -> Any:
     """A peer session listening on ``port``: the seed every daemon of a local fleet connects to;
     with ``certs`` (a folder of make_fleet_ca) over mutual TLS as ``identity``."""
-    from adacov.runtime.zenoh_bus import BusSettings, ZenohBus
+    from adacov.runtime.zenoh_bus import ZenohBus
+    from adacov.runtime.zenoh_config import BusSettings
 
     security = None if certs is None else member_security(certs, fleet, identity, robots)
     listen = (endpoint(port, secure=security is not None),)

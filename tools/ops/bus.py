@@ -85,7 +85,7 @@ class OpsConfig:
     fleet_given: bool = True  # False: no --fleet and no config fleet (discover_fleet may pick)
 
     def bus_settings(self) -> Any:
-        from adacov.runtime.zenoh_bus import BusSettings, make_config
+        from adacov.runtime.zenoh_config import BusSettings, make_config
 
         settings = BusSettings(
             mode="peer",
@@ -183,7 +183,7 @@ def _zenoh_file(name: str | None) -> Path | None:
     if name is None:
         return None
     from adacov.runtime.config import ConfigError
-    from adacov.runtime.zenoh_bus import BusSettings, check_zenoh_config
+    from adacov.runtime.zenoh_config import BusSettings, check_zenoh_config
 
     path = Path(name)
     if not path.is_file():
@@ -215,7 +215,8 @@ def _as_list(value: Any) -> list[str]:
 
 def open_bus(cfg: OpsConfig) -> Any:
     """An opened ZenohBus for ``cfg`` (the caller closes it, e.g. ``with open_bus(cfg) as bus``)."""
-    from adacov.runtime.zenoh_bus import ZenohBus, warn_if_insecure
+    from adacov.runtime.zenoh_bus import ZenohBus
+    from adacov.runtime.zenoh_config import warn_if_insecure
 
     settings = cfg.bus_settings()
     warn_if_insecure(settings, "this tool")

@@ -44,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def router_config(args: argparse.Namespace) -> Any:
     """The router's zenoh config; raises ConfigError (bad config, plain endpoint with TLS on)."""
     from adacov.runtime.config import load_yaml
-    from adacov.runtime.zenoh_bus import BusSettings, make_config
+    from adacov.runtime.zenoh_config import BusSettings, make_config
     from adacov.tools.ops.bus import _security
 
     raw = load_yaml(args.config) if getattr(args, "config", None) else {}
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    from adacov.runtime.zenoh_bus import configured_endpoints, warn_if_insecure, zenoh_error_text
+    from adacov.runtime.zenoh_config import configured_endpoints, warn_if_insecure, zenoh_error_text
     from adacov.tools.ops.bus import check_tool_certificates
 
     try:

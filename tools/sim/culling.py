@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from adacov.runtime.bus import LocalBus, LocalHub
+from adacov.runtime.local_bus import LocalBus, LocalHub
 
 #: safety factors of the disc: on the cell radius, and ticks of motion at the fleet's top speed
 CULL_FACTOR = 1.25

@@ -211,7 +211,7 @@ def make_robot(scen: Scenario, seed: int, i: int, robot_id: str, clock: SimClock
 
 def build_fleet(scen: Scenario, seed: int) -> Fleet:
     """One LoopbackBase + LoopbackLight + LocalBus per robot, all on one clock and hub."""
-    from adacov.runtime.bus import LocalBus
+    from adacov.runtime.local_bus import LocalBus
     from adacov.tools.sim.culling import CulledHub
 
     clock = SimClock()

@@ -23,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from adacov.runtime.bus import Kind, LocalBus, LocalHub
+from adacov.runtime.bus import Kind
+from adacov.runtime.local_bus import LocalBus, LocalHub
 from adacov.runtime.messages import alive_key, robot_of
 from adacov.tools.sim.recorder import ROW_FIXED, Recorder, rejected_total, report_row
 from adacov.tools.sim.scenario import Scenario, SimClock, make_robot, robot_ids

@@ -1,0 +1,165 @@
+"""The peer table: each peer's newest accepted state, judged by this robot's receive time.
+
+States arrive on a bus thread (or, deferred, on the loop's thread); the table validates them,
+keeps the newest per robot under one lock and hands the tick the fresh ones as core ``Peer``s.
+Freshness is judged by the receiver's clock, never by the sender's stamp (docs/protocol.md).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.coverage.tick import Peer
+from adacov.runtime.messages import StateMsg
+from adacov.runtime.validation import MAX_TRACKED, StateLimits, StateValidator
+
+#: a received pose may lie this far (relative to the region's size) outside the region
+BOUNDS_MARGIN_REL = 0.1
+#: a peer's base may be this much faster than this robot's limits (fleets may mix bases: the
+#: config fingerprint leaves the speed limits out), no more
+PEER_SPEED_SLACK = 2.0
+
+
+def peer_of(msg: StateMsg) -> Peer:
+    """A peer's accepted state as the coverage tick's ``Peer``: its position and a_hat, read-only
+    (the wire types stay out of the core; this is the one place they meet)."""
+    return Peer.from_xy(msg.pose[0], msg.pose[1], msg.a_hat_array)
+
+
+def received_limits(params: CoverageParams) -> StateLimits:
+    """The physical bounds of a peer's state: the region's box plus ``BOUNDS_MARGIN_REL`` of its
+    size, estimates in [beta, a_max], speeds up to ``PEER_SPEED_SLACK`` times this robot's."""
+    xmin, ymin, xmax, ymax = params.region.bounds
+    margin = BOUNDS_MARGIN_REL * max(xmax - xmin, ymax - ymin)
+    return StateLimits(
+        m=params.basis.m,
+        box=(xmin - margin, ymin - margin, xmax + margin, ymax + margin),
+        a_min=params.beta,
+        a_max=params.a_max,
+        v_max_m_s=PEER_SPEED_SLACK * params.v_max_m_s,
+        omega_max_rad_s=PEER_SPEED_SLACK * params.omega_max_rad_s,
+    )
+
+
+def peer_validator(
+    fleet: str, params: CoverageParams, fingerprint: str, max_payload_bytes: int, seq_window: int
+) -> StateValidator:
+    """The validator of a robot's received states: its fleet, region, basis and coverage
+    fingerprint, the physical bounds of ``received_limits`` and the bus's size and seq limits."""
+    return StateValidator(
+        fleet,
+        params.basis.m,
+        params.region.bounds,
+        fingerprint=fingerprint,
+        limits=received_limits(params),
+        max_payload_bytes=max_payload_bytes,
+        seq_window=seq_window,
+    )
+
+
+class PeerTable:
+    """Peers' newest accepted states; a peer is fresh while its newest state is younger than
+    ``stale_after_s`` on ``clock``. A peer whose liveliness token went away is ``gone`` until
+    the token is back: a state of its still queued must not bring it back."""
+
+    def __init__(
+        self,
+        robot_id: str,
+        validator: StateValidator,
+        stale_after_s: float,
+        clock: Callable[[], float],
+    ) -> None:
+        self.robot_id, self.validator = robot_id, validator
+        self.stale_after_s, self.clock = stale_after_s, clock
+        self.peers_seen = False
+        self.dropped_gone = 0
+        self._gone: set[str] = set()
+        # robot -> (local receive time, newest accepted state)
+        self._held: dict[str, tuple[float, StateMsg]] = {}
+        self._as_peer: dict[str, tuple[StateMsg, Peer]] = {}  # the tick's view of each
+        self._lock = threading.Lock()
+
+    # -- bus callbacks: validate and swap a dict entry under the lock, nothing else ----------
+    def on_state(self, key: str, data: Any, received_s: float | None = None) -> None:
+        """A peer's state (payload bytes, or the message LocalBus hands over) and its arrival
+        time on this robot's clock (now, when delivered as it arrives)."""
+        t = self.clock() if received_s is None else received_s
+        with self._lock:
+            msg = self.validator.validate(key, data)
+            if msg is None:
+                return
+            if msg.robot == self.robot_id:  # another daemon claims our id: never our peer
+                self.validator.rejected["id"] += 1
+                return
+            if msg.robot in self._gone:  # sent before its daemon died; valid, but no peer
+                self.dropped_gone += 1
+                return
+            if msg.robot not in self._held and len(self._held) >= MAX_TRACKED:
+                self.validator.rejected["overflow"] += 1
+                return
+            self._held[msg.robot] = (t, msg)
+            self.peers_seen = True
+
+    def on_alive(self, robot: str, alive: bool) -> None:
+        """A liveliness token came or went: either way a new session (its seq may restart)."""
+        with self._lock:
+            self.validator.forget(robot)
+            if alive:
+                self._gone.discard(robot)
+            else:
+                self._gone.add(robot)
+                self._held.pop(robot, None)
+
+    # -- the tick's side ------------------------------------------------------------------
+    def fresh(self) -> dict[str, Peer]:
+        """Peers whose newest state arrived within ``stale_after_s`` of now; drops the rest."""
+        now, limit = self.clock(), self.stale_after_s
+        with self._lock:
+            fresh: dict[str, Peer] = {}
+            stale = []
+            for r, (t, m) in self._held.items():  # one pass: runs for every peer every tick
+                if now - t > limit:
+                    stale.append(r)
+                else:
+                    fresh[r] = self._peer(r, m)
+            for r in stale:
+                del self._held[r]
+                self._as_peer.pop(r, None)
+            return fresh
+
+    def _peer(self, robot: str, msg: StateMsg) -> Peer:
+        """``peer_of(msg)``, converted once per accepted message (a peer that did not send a
+        new state since the last tick costs nothing)."""
+        held = self._as_peer.get(robot)
+        if held is None or held[0] is not msg:
+            held = self._as_peer[robot] = (msg, peer_of(msg))
+        return held[1]
+
+    def states(self) -> dict[str, StateMsg]:
+        """The newest accepted state of every peer currently held (fresh or not yet dropped)."""
+        with self._lock:
+            return {r: m for r, (_, m) in self._held.items()}
+
+    def rejected(self) -> dict[str, int]:
+        """The validator's rejection counts, read under the lock the callbacks count under."""
+        with self._lock:
+            return dict(self.validator.rejected)
+
+    def positions_ahead(
+        self, robots: Iterable[str], now: float, extra_s: float
+    ) -> list[tuple[float, float]]:
+        """These peers' positions moved on by their reported velocity over their age plus
+        ``extra_s``: where they may be by the time a command acts (for the safety layer)."""
+        with self._lock:
+            held = [self._held[r] for r in robots if r in self._held]
+        out = []
+        for t, m in held:
+            lead = max(0.0, now - t) + extra_s
+            x, y, psi = m.pose
+            v = m.velocity[0]
+            out.append((x + v * math.cos(psi) * lead, y + v * math.sin(psi) * lead))
+        return out
