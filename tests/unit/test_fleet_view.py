@@ -351,3 +351,23 @@ def test_a_bad_config_exits_2_before_any_session(tmp_path, capsys) -> None:  # t
             main([*argv, "--config", str(bad), "--connect", "tcp/127.0.0.1:9"])
         assert exc.value.code == 2
         assert "coverage.region" in capsys.readouterr().err
+
+
+def test_suspects_are_shown_with_who_suspects_them_among_robots_not_lost() -> None:
+    from rich.console import Console
+
+    clock = FakeClock()
+    view = FleetView(FLEET, clock=clock)
+    feed(view, clock, state("r1", 1, suspects=("r4",)))
+    feed(view, clock, state("r2", 1, suspects=("r4", "r3")))
+    feed(view, clock, state("r3", 1, suspects=("r2",)))
+    view.on_liveliness(alive_key(FLEET, "r3"), False)  # a lost robot's view no longer counts
+    snap = view.snapshot()
+    assert snap.suspected == {"r3": ["r2"], "r4": ["r1", "r2"]}
+    assert json.loads(snap.to_json())["suspected"] == {"r3": ["r2"], "r4": ["r1", "r2"]}
+    text = lines(snap).splitlines()
+    assert text[1].endswith("suspects r4") and text[2].endswith("suspects r4,r3")
+    assert text[-1].endswith("suspected: r3 by r2; r4 by r1,r2")
+    console = Console(record=True, width=300, color_system="truecolor", file=io.StringIO())
+    console.print(render(snap))
+    assert "\x1b[33mr4,r3" in console.export_text(styles=True, clear=False)

@@ -21,6 +21,7 @@ SECTIONS: dict[str, str] = {
     "core": "adacov.tools.bench.command:run_core",
     "arcos": "adacov.tools.bench.arcos:run",
     "fleet": "adacov.tools.bench.fleet:run",
+    "flood": "adacov.tools.bench.flood:run",
     "robust": "adacov.tools.bench.robust:run",
     "netlab": "adacov.tools.bench.netlab:run",
     "scale": "adacov.tools.bench.scale:run",
@@ -36,7 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--security",
         action="store_true",
-        help="fleet: latency, CPU and RSS of each size over plain TCP and over mutual TLS",
+        help="fleet: latency, CPU and RSS of each size over plain TCP and over mutual TLS; "
+        "flood: a secured fleet flooded by a robot's certificate after the plain one",
     )
     parser.add_argument(
         "--sizes",
@@ -206,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
             out["sections"][name] = f"unavailable: {exc}"
             continue
         start = time.perf_counter()
-        result = func(args.quick, **_fleet_options(args)) if name == "fleet" else func(args.quick)
+        result = func(args.quick, **_options(name, args))
         out["sections"][name] = f"ok in {time.perf_counter() - start:.1f} s"
         if name == "core":
             out.update(result["json"])
@@ -221,7 +223,12 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fleet_options(args: argparse.Namespace) -> dict[str, Any]:
+def _options(section: str, args: argparse.Namespace) -> dict[str, Any]:
+    """The keyword options a section takes (fleet: security, sizes; flood: security)."""
+    if section == "flood":
+        return {"security": bool(args.security)}
+    if section != "fleet":
+        return {}
     sizes = tuple(int(n) for n in args.sizes.split(",")) if args.sizes else None
     return {"security": bool(args.security), "sizes": sizes}
 

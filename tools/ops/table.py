@@ -41,6 +41,7 @@ def render(snap: FleetSnapshot, heading: str | None = None) -> Any:
         table.add_column(col, justify="right")
     table.add_column("safety")
     table.add_column("holds")
+    table.add_column("suspects")
     for r in snap.robots:
         pose = r.pose or (None, None, None)
         rej = sum(r.rejected.values())
@@ -62,6 +63,7 @@ def render(snap: FleetSnapshot, heading: str | None = None) -> Any:
             f"{rej} ({reasons})" if rej else "0",
             safety_text(r, rich=True),
             holds_text(r, rich=True),
+            f"[yellow]{','.join(r.suspects)}[/]" if r.suspects else "-",
         )
     table.caption = fleet_line(snap)
     return table
@@ -100,7 +102,13 @@ def fleet_line(snap: FleetSnapshot) -> str:
         f"ρ̄ = {_num(snap.rho_bar, '.4f')} m   c_a = {_num(snap.c_a, '.4g')}   H = {H}   "
         f"rejected by monitor: {own}"
         + (f"   foreign config: {', '.join(snap.foreign)}" if snap.foreign else "")
+        + (f"   suspected: {suspected_text(snap)}" if snap.suspected else "")
     )
+
+
+def suspected_text(snap: FleetSnapshot) -> str:
+    """``loop-5 by loop-1,loop-2; ...``: robots whose estimate their peers find disagreeing."""
+    return "; ".join(f"{s} by {','.join(by)}" for s, by in snap.suspected.items())
 
 
 def robot_line(r: RobotRow) -> str:
@@ -111,6 +119,7 @@ def robot_line(r: RobotRow) -> str:
         f"  {r.robot}: {r.status:7s} {r.mode or '-':8s} ({r.pose[0]:.2f}, {r.pose[1]:.2f}) "
         f"ρ {_num(r.rho, '.3f')} nbrs {','.join(r.neighbours) or '-'} {r.rate_hz:.1f} Hz"
         f" safety {safety_text(r)} holds {holds_text(r)}"
+        + (f" suspects {','.join(r.suspects)}" if r.suspects else "")
     )
 
 

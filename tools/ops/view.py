@@ -56,6 +56,7 @@ class RobotRow:
     link: str = "up"  # the base's link
     shortfall: tuple[float, float] | None = None  # achieved (v, omega) limits, once found short
     quorum: int = 0  # peers needed before the first motion
+    suspects: tuple[str, ...] = ()  # peers whose estimate this robot finds disagreeing
 
 
 @dataclass
@@ -71,6 +72,9 @@ class FleetSnapshot:
     alive: int
     rejected: dict[str, int]
     foreign: dict[str, str]
+    # robot -> the robots (not lost) that list it as a suspect: one bad estimate shows as a
+    # robot suspected by several of its peers (runtime.suspects)
+    suspected: dict[str, list[str]] = field(default_factory=dict)
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), default=_json_default, allow_nan=False)
@@ -246,6 +250,7 @@ class FleetView:
         row.safety = dict(msg.safety)
         row.hold, row.holds, row.link = msg.hold, dict(msg.holds), msg.link
         row.shortfall, row.quorum = msg.shortfall, msg.quorum
+        row.suspects = msg.suspects
         return row
 
     def snapshot(self, now: float | None = None) -> FleetSnapshot:
@@ -271,7 +276,18 @@ class FleetView:
             alive=sum(1 for r in rows if r.status == "ok"),
             rejected=dict(rejected),
             foreign=foreign,
+            suspected=suspected_by(rows),
         )
+
+
+def suspected_by(rows: list[RobotRow]) -> dict[str, list[str]]:
+    """Each suspect and who suspects it, among the robots whose state is current (ok, stale)."""
+    out: dict[str, list[str]] = {}
+    for row in rows:
+        if row.status in ("ok", "stale"):
+            for suspect in row.suspects:
+                out.setdefault(suspect, []).append(row.robot)
+    return dict(sorted(out.items()))
 
 
 def fleet_metrics(
