@@ -13,6 +13,7 @@ import pytest
 from adacov.runtime.coverage_config import parse_coverage
 from adacov.runtime.messages import StateMsg, encode_state, state_key
 from adacov.tools.cli import main
+from adacov.tools.plots.paper import unwrapped
 from adacov.tools.plots.recorded import estimate_figure, fig4_figure, lowpass
 from adacov.tools.record.mcap_io import CONFIG_METADATA, McapRecorder
 from adacov.tools.sim.trace import RunTrace
@@ -180,3 +181,19 @@ def test_truth_switches_move_onto_the_recording_clock() -> None:
     assert np.array_equal(values[1], truth.a(6.0)) and np.array_equal(values[0], truth.a(0.0))
     times, values = shifted_switches(truth, -10.0)  # began after the last switch
     assert times == [0.0] and np.array_equal(values[0], truth.a(6.0))
+
+
+def test_theta_is_drawn_unwrapped_and_the_data_stay() -> None:
+    """Panel (b) of lyapunov.png: a bearing that turns steadily through the +-pi cut (wrapped as
+    a restart from rest stores it) is drawn as the continuous angle; a gap stays a gap."""
+    t = np.linspace(0.0, 10.0, 101)
+    true = np.column_stack((0.5 * t, 3.0 - 0.6 * t))  # robot 0 passes pi, robot 1 passes -pi
+    stored = np.angle(np.exp(1j * true))  # in (-pi, pi]: 2 pi steps at the cut
+    stored[40, 0] = np.nan
+    before = stored.copy()
+    drawn = unwrapped(stored)
+    assert np.array_equal(stored, before, equal_nan=True)  # the data are not changed
+    assert np.isnan(drawn[40, 0]) and np.isfinite(np.delete(drawn[:, 0], 40)).all()
+    ok = np.isfinite(drawn)
+    assert np.allclose(drawn[ok], true[ok])
+    assert np.nanmax(np.abs(np.diff(stored, axis=0))) > 6.0  # there was a jump to remove

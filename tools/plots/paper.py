@@ -32,16 +32,33 @@ def _panel_V(ax: Any, trace: RunTrace) -> None:
     ax.set_title("(a) Lyapunov-like function V of (17) and its parts")
 
 
+def unwrapped(theta: np.ndarray) -> np.ndarray:
+    """(T, n) theta with each robot's 2 pi steps between finite samples removed (np.unwrap per
+    column over its finite samples; NaN stays NaN). For the plot only: a robot that starts again
+    from rest takes theta in (-pi, pi] afresh (docs/algorithm.md), which would read as a jump."""
+    out = np.array(theta, dtype=np.float64, copy=True)
+    for col in out.T:
+        ok = np.isfinite(col)
+        col[ok] = np.unwrap(col[ok])
+    return out
+
+
 def _panel_theta(ax: Any, trace: RunTrace) -> None:
-    ax.plot(trace.t, trace.theta, lw=0.4, alpha=0.5, color="tab:blue")
+    ax.plot(trace.t, unwrapped(trace.theta), lw=0.4, alpha=0.5, color="tab:blue")
     ax.plot(
         trace.t,
         np.nanmean(np.abs(trace.theta), axis=1),
         color="tab:red",
         label=r"mean $|\theta_i|$",
     )
-    ax.set_ylabel(r"$\theta_i$ [rad]")
-    ax.set_title(r"(b) $\theta_i$ (Theorem 2: $\to 0$ while moving; a parked robot keeps its own)")
+    ax.set_ylabel(r"$\theta_i$ [rad], unwrapped")
+    ax.set_title(
+        r"(b) $\theta_i$ (Theorem 2: $\to 0$ while moving; a parked robot keeps its own),"
+        "\n"
+        r"drawn unwrapped: a restart from rest takes $\theta$ in $(-\pi, \pi]$ again (a $2\pi$ step"
+        " in the data)",
+        fontsize=9,
+    )
 
 
 def _panel_a_err(ax: Any, trace: RunTrace) -> None:
