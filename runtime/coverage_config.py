@@ -48,7 +48,9 @@ RHO_MIN_MAX_REL = 0.1
 #: the estimator's lower and upper bound and the W-MSR trimming (docs/algorithm.md)
 ESTIMATOR_KEYS = (
     "Gamma", "xi", "zeta", "delta", "beta", "a_max", "trim_f", "f_term", "projection",
+    "window_s",
 )  # fmt: skip
+WINDOW_MAX_S = 3600.0  # window_s: an hour of readings (36000 terms at 10 Hz) is plenty
 A_MAX_LIMIT = 1e9  # a_max (density units): any light sensor's full scale is far below
 GAIN_MAX = 1e3  # gamma, k, h, zeta, delta, beta (paper: 3, 1, 1, 1, 1, 0.1)
 ADAPT_GAIN_MAX = 1e6  # xi and the entries of Gamma (paper: 1000, 1)
@@ -90,6 +92,7 @@ def parse_coverage(
     es = section(mapping, "estimator", path)
     check_keys(es, ESTIMATOR_KEYS, es_path)
     beta = _gain(es, "beta", es_path, 0.1)
+    dt = number(mapping, "dt", path, 0.1, lo=DT_S[0], hi=DT_S[1])
     lim_path = join(path, "limits")
     lim = section(mapping, "limits", path)
     check_keys(lim, ["v_m_s", "omega_rad_s"], lim_path)
@@ -106,19 +109,27 @@ def parse_coverage(
         zeta=number(es, "zeta", es_path, 1.0, lo=0.0, hi=GAIN_MAX),
         delta=number(es, "delta", es_path, 1.0, lo=0.0, hi=GAIN_MAX),
         beta=beta,
-        dt=number(mapping, "dt", path, 0.1, lo=DT_S[0], hi=DT_S[1]),
+        dt=dt,
         f_term=boolean(es, "f_term", es_path, True),
         projection=string(es, "projection", es_path, "active_set", choices=PROJECTIONS),
         v_max_m_s=_limit(lim, "v_m_s", lim_path, 0.4, V_MAX_M_S),
         omega_max_rad_s=_limit(lim, "omega_rad_s", lim_path, 1.5, OMEGA_MAX_RAD_S),
         a_max=_a_max(es, es_path, beta),
         trim_f=_count(es.get("trim_f", 1), join(es_path, "trim_f")),
+        window_s=_window(es, es_path, dt),
     )
     degree = DEFAULT_MAX_DEGREE if n_robots is None else max(int(n_robots) - 1, 0)
     msg = consensus_gain_warning(params.zeta * float(params.Gamma.max()), params.dt, degree)
     if msg is not None:
         warnings.warn(f"{es_path}.zeta: {msg}", RuntimeWarning, stacklevel=2)
     return params
+
+
+def _window(es: Mapping[str, Any], path: str, dt: float) -> float:
+    """The square-wave window ``window_s`` in [dt, 3600] s; null (the default): none."""
+    if es.get("window_s") is None:
+        return math.inf
+    return number(es, "window_s", path, lo=dt, hi=WINDOW_MAX_S)
 
 
 def _a_max(es: Mapping[str, Any], path: str, beta: float) -> float:

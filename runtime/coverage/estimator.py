@@ -47,18 +47,26 @@ class EstimatorGains(Protocol):
     @property
     def dt(self) -> float: ...
     @property
+    def window_s(self) -> float: ...
+    @property
     def f_term(self) -> bool: ...
     @property
     def projection(self) -> str: ...
 
 
+#: one tick's term of (11)-(12) inside the square-wave window: (K(p_i), phi), None when w = 0
+WindowEntry = tuple[FloatArray, float] | None
+
+
 @dataclass(frozen=True, eq=False)
 class EstimatorState:
-    """Robot i's estimate a_hat (m,), Lambda (m, m) of (11)/(29) and lambda (m,) of (12)/(28)."""
+    """Robot i's estimate a_hat (m,), Lambda (m, m) of (11)/(29) and lambda (m,) of (12)/(28);
+    with a square-wave window, the terms still inside it, oldest first."""
 
     a_hat: FloatArray
     Lambda: FloatArray
     lam: FloatArray
+    window: tuple[WindowEntry, ...] = ()
 
     @classmethod
     def initial(cls, m: int, beta: float) -> EstimatorState:
@@ -66,10 +74,40 @@ class EstimatorState:
         return cls(np.full(m, float(beta)), np.zeros((m, m)), np.zeros(m))
 
 
+def window_ticks(params: EstimatorGains) -> int:
+    """Ticks inside the square-wave window (at least 1), 0 when there is none."""
+    if not math.isfinite(params.window_s):
+        return 0
+    return max(1, round(params.window_s / params.dt))
+
+
 def _excitation(
     params: EstimatorGains, state: EstimatorState, K_p: FloatArray, phi_meas: float | None
+) -> tuple[FloatArray, FloatArray, tuple[WindowEntry, ...]]:
+    """(11)-(12) with w(t, tau) = e^{-delta (t - tau)}: the forgetting form of (28)-(29); with
+    a window of N ticks, the term N ticks old is taken out again (the square wave of II-D)."""
+    Lambda, lam = _accumulate(params, state, K_p, phi_meas)
+    N = window_ticks(params)
+    if N == 0:
+        return Lambda, lam, ()
+    entry: WindowEntry = None
+    if phi_meas is not None and math.isfinite(phi_meas):
+        entry = (np.array(K_p, dtype=np.float64), float(phi_meas))
+    window = (*state.window, entry)
+    if len(window) > N:
+        old, window = window[0], window[1:]
+        if old is not None:
+            # its weight now: dt e^{-delta N dt}; the downdate leaves rounding of 1e-16 Lambda
+            w_old = params.dt * math.exp(-params.delta * N * params.dt)
+            Lambda -= w_old * np.multiply.outer(old[0], old[0])
+            lam -= (w_old * old[1]) * old[0]
+    return Lambda, lam, window
+
+
+def _accumulate(
+    params: EstimatorGains, state: EstimatorState, K_p: FloatArray, phi_meas: float | None
 ) -> tuple[FloatArray, FloatArray]:
-    """(11)-(12) with w(t, tau) = e^{-delta (t - tau)}: the forgetting form of (28)-(29)."""
+    """Lambda, lambda decayed by e^{-delta dt} and the new reading's term added."""
     decay = math.exp(-params.delta * params.dt)
     Lambda = state.Lambda * decay
     lam = state.lam * decay
@@ -284,7 +322,7 @@ def estimator_step(
     beta <= a <= a_max ("active_set"), the unconstrained one clipped element-wise ("clip"), or
     nothing ("off").
     """
-    Lambda, lam = _excitation(params, state, K_p, phi_meas)
+    Lambda, lam, window = _excitation(params, state, K_p, phi_meas)
     a = state.a_hat
     dt = params.dt
     inv_gamma = 1.0 / params.Gamma
@@ -314,7 +352,7 @@ def estimator_step(
         a_new = project_active_set(
             system(), c, beta, start=a <= beta, upper=upper, start_upper=a >= upper
         )
-    return EstimatorState(a_new, Lambda, lam)
+    return EstimatorState(a_new, Lambda, lam, window)
 
 
 def explicit_euler_step(
@@ -331,13 +369,13 @@ def explicit_euler_step(
     Kept for the tests that show why it is not used: at xi = 1000, dt = 0.1 it diverges, or with
     the clip flips every tick between beta and huge values. No clip when projection is "off".
     """
-    Lambda, lam = _excitation(params, state, K_p, phi_meas)
+    Lambda, lam, window = _excitation(params, state, K_p, phi_meas)
     a = state.a_hat
     rate = -params.xi * (Lambda @ a - lam) - _drift(params, a, g, velocity, neighbour_a)
     a_new = a + params.dt * params.Gamma * rate
     if params.projection != "off":
         a_new = np.clip(a_new, params.beta, params.a_max)
-    return EstimatorState(a_new, Lambda, lam)
+    return EstimatorState(a_new, Lambda, lam, window)
 
 
 def consensus_gain_warning(zeta: float, dt: float, max_degree: int) -> str | None:

@@ -46,6 +46,9 @@ class CoverageParams:
     a_max: float = math.inf
     #: W-MSR: per entry, up to trim_f neighbour values above and below a_i are left out of (9)
     trim_f: int = 1
+    #: the paper's square-wave weighting (II-D): Lambda and lambda keep only the last window_s
+    #: seconds of readings (times e^{-delta (t - tau)}); inf: every reading, exponential forgetting
+    window_s: float = math.inf
 
     def fingerprint(self) -> str:
         """16 hex chars of sha256 over canonical JSON of region, basis, gains and dt.
@@ -69,6 +72,8 @@ class CoverageParams:
             },
             "dt": self.dt,
         }
+        if math.isfinite(self.window_s):  # absent when off: older fingerprints stay valid
+            doc["estimator"]["window_s"] = self.window_s  # type: ignore[index]
         text = json.dumps(doc, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
