@@ -2,17 +2,20 @@
 
 Robots 0, 2, 4, ... tick in this process and the others in a spawned worker (``shares``), each
 on its own LocalHub and clock, through the same per-robot code as ``sim.command.simulate``. After
-every step the two exchange the state payloads their robots published (the bytes, decoded again
-on the other side like any remote payload) and the worker's recorder rows. A ghost session per
-remote robot republishes its payloads on the local hub and holds its liveliness token, so a
-robot cannot tell a remote peer from a local one. Within a step a robot sees the states its own
-process's robots published before it this step and every other state from the step before (an
-unsynchronised fleet, as with one process); the run is deterministic for a seed.
+every step the two exchange the state messages their robots published (as their field values:
+one pickle per step, where the JSON codec cost 20x more and was run once per receiver) and the
+worker's recorder rows. A ghost session per remote robot publishes each message on the local hub,
+which hands it to every receiver as it hands a local one (validated once per process), and holds
+its liveliness token, so a robot cannot tell a remote peer from a local one. Within a step a robot
+sees the states its own process's robots published before it this step and every other state
+from the step before (an unsynchronised fleet, as with one process); the run is deterministic
+for a seed.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import multiprocessing
 import pickle
 import time
@@ -25,7 +28,7 @@ import numpy as np
 
 from adacov.runtime.bus import Kind
 from adacov.runtime.local_bus import LocalBus, LocalHub
-from adacov.runtime.messages import alive_key, robot_of
+from adacov.runtime.messages import StateMsg, alive_key, encode_state, robot_of
 from adacov.tools.sim.recorder import ROW_FIXED, Recorder, rejected_total, report_row
 from adacov.tools.sim.scenario import Scenario, SimClock, make_robot, robot_ids
 
@@ -50,10 +53,16 @@ SAFE_SEND_BYTES = 48 * 1024
 START_TIMEOUT_S = 120.0
 
 
-class _TeeBus(LocalBus):
-    """A LocalBus that also keeps every state payload it publishes, for the other process."""
+#: what crosses the pipe for one state: (key, the payload bytes of a ``put``, or the field
+#: values of a published StateMsg)
+Sent = tuple[str, bytes | tuple[Any, ...]]
+_FIELDS = tuple(f.name for f in dataclasses.fields(StateMsg))
 
-    def __init__(self, hub: LocalHub, outbox: list[tuple[str, bytes]]) -> None:
+
+class _TeeBus(LocalBus):
+    """A LocalBus that also keeps every state it publishes, for the other process."""
+
+    def __init__(self, hub: LocalHub, outbox: list[Sent]) -> None:
         super().__init__(hub)
         self.outbox = outbox
 
@@ -63,10 +72,13 @@ class _TeeBus(LocalBus):
             self.outbox.append((key, payload))
 
     def publish(self, key: str, msg: Any, encode: Callable[[Any], bytes]) -> None:
-        """In-process receivers get the message; the other process gets its payload, decoded
-        there like a remote one."""
+        """In-process receivers get the message; the other process gets its field values (not
+        what the receivers cached on it), rebuilt there into an equal message."""
         super().publish(key, msg, encode)
-        self.outbox.append((key, encode(msg)))
+        if type(msg) is StateMsg:
+            self.outbox.append((key, tuple([getattr(msg, f) for f in _FIELDS])))
+        else:
+            self.outbox.append((key, encode(msg)))
 
 
 class _Part:
@@ -74,10 +86,11 @@ class _Part:
 
     def __init__(self, scen: Scenario, seed: int, rank: int) -> None:
         self.clock = SimClock()
+        self.fleet = scen.fleet
         self.hub = LocalHub(clock=self.clock, latency_s=scen.latency_s, loss=scen.loss, seed=seed)
         self.ids = robot_ids(len(scen.start_poses(seed)))
         self.own = shares(len(self.ids))[rank]
-        self.outbox: list[tuple[str, bytes]] = []
+        self.outbox: list[Sent] = []
         self.robots, self.bases = [], []
         for i in self.own:
             robot, base = make_robot(
@@ -95,8 +108,8 @@ class _Part:
         for robot in self.robots:
             robot.open()
 
-    def step(self, k: int, dt: float) -> tuple[list[tuple[str, bytes]], np.ndarray]:
-        """Tick this process's robots at step k; (their state payloads, recorder rows)."""
+    def step(self, k: int, dt: float) -> tuple[list[Sent], np.ndarray]:
+        """Tick this process's robots at step k; (their states, recorder rows)."""
         self.clock.t = k * dt
         self.hub.pump()
         reports = [robot.tick() for robot in self.robots]
@@ -107,10 +120,18 @@ class _Part:
         self.outbox.clear()
         return sent, rows
 
-    def deliver(self, payloads: list[tuple[str, bytes]]) -> None:
-        """The other process's states of this step, as their ghosts' puts on the local hub."""
-        for key, payload in payloads:
-            self.ghosts[robot_of(key)].put(key, payload)
+    def deliver(self, states: list[Sent]) -> None:
+        """The other process's states of this step, published by their ghosts on the local hub
+        (a payload put as bytes stays bytes)."""
+        for key, data in states:
+            ghost = self.ghosts[robot_of(key)]
+            if isinstance(data, bytes):
+                ghost.put(key, data)
+            else:
+                ghost.publish(key, StateMsg(*data), self._encode)
+
+    def _encode(self, msg: StateMsg) -> bytes:
+        return encode_state(self.fleet, msg)
 
     def rejected(self) -> dict[str, int]:
         return rejected_total(self.robots)
