@@ -29,6 +29,19 @@ def test_culled_run_is_the_same_run_bit_for_bit(tmp_path: Path) -> None:
     np.testing.assert_array_equal(culled.a_hat, full.a_hat)
 
 
+def test_culled_split_run_is_the_same_split_run_bit_for_bit(tmp_path: Path) -> None:
+    # two processes: each hub culls by discs built from both processes' positions
+    scen = _scenario(tmp_path, robots=30, duration_s=4.0)
+    culled, s_culled = simulate(scen, 0, workers=2, culling=True)
+    full, s_full = simulate(scen, 0, workers=2, culling=False)
+    assert s_culled["workers"] == 2 and s_culled["culling"] and not s_full["culling"]
+    # cull_misses is 1 here (a cell that doubled when two neighbours drove off at the start
+    # outgrew its disc): a miss only says a state may have been missing; the arrays decide
+    np.testing.assert_array_equal(culled.positions, full.positions)
+    np.testing.assert_array_equal(culled.a_hat, full.a_hat)
+    np.testing.assert_array_equal(culled.theta, full.theta)
+
+
 def test_a_state_goes_only_to_the_robots_whose_disc_holds_the_sender() -> None:
     from adacov.runtime.local_bus import LocalBus
     from adacov.tools.sim.culling import CULL_FACTOR, CulledHub

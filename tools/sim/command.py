@@ -71,28 +71,29 @@ def simulate(
     processes (``sim.split``): a robot then sees the states of the robots before it in its own
     process this step and every other one from the step before. ``wall_s`` and ``cpu_s`` (of
     every process) cover the stepping loop only (not Lloyd, not the plots). ``culling``
-    (default: from CULL_MIN_ROBOTS robots on, one process only) sends a robot's state only to
-    the robots whose cell it can cut (``sim.culling``).
+    (default: from CULL_MIN_ROBOTS robots on) sends a robot's state only to the robots whose
+    cell it can cut (``sim.culling``), in one process or two.
     """
     from adacov.tools.sim.recorder import Recorder
 
     workers = default_workers(scen, seed) if workers is None else workers
     if workers not in (1, 2):
         raise ValueError(f"workers must be 1 or 2, got {workers}")
-    if len(scen.start_poses(seed)) < 2:
+    n = len(scen.start_poses(seed))
+    if n < 2:
         workers = 1  # one robot cannot be split
+    cull = culling if culling is not None else n >= CULL_MIN_ROBOTS
     if workers == 2:
         from adacov.tools.sim.split import simulate_split
 
         def recorder_for(fleet: Any, ticks: int) -> Recorder:
             return Recorder(scen, fleet, ticks)
 
-        rec, wall_s, cpu_s = simulate_split(scen, seed, recorder_for, progress)
+        rec, wall_s, cpu_s, misses = simulate_split(scen, seed, recorder_for, progress, cull)
         trace, summary = rec.finish(seed, wall_s, cpu_s)
-        summary["workers"] = 2
+        summary.update(workers=2, culling=cull, cull_misses=misses)
         return trace, summary
     fleet = build_fleet(scen, seed)
-    cull = culling if culling is not None else len(fleet.robots) >= CULL_MIN_ROBOTS
     dt = scen.params.dt
     ticks = int(round(scen.duration_s / dt))
     rec = Recorder(scen, fleet, ticks)
@@ -120,13 +121,9 @@ def simulate(
 
 def serve_discs(hub: Any, reports: list[Any], dt: float) -> None:
     """The culling hub's discs for the next step, from this step's cells (sim.culling)."""
-    import numpy as np
+    from adacov.tools.sim.culling import report_discs
 
-    from adacov.tools.sim.culling import cell_radius
-
-    P = np.array([r.pose[:2] for r in reports])
-    R = np.array([cell_radius(r.result.cell, *r.pose[:2]) for r in reports])
-    u_max = max((abs(r.result.steering.u) for r in reports), default=0.0)
+    P, R, u_max = report_discs(reports)
     hub.update(P, R, u_max, dt)
 
 

@@ -15,6 +15,7 @@ had been served (its cell may then have lacked a peer); the tests check it stays
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -34,17 +35,33 @@ class CulledHub(LocalHub):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._robot_of: dict[int, int] = {}  # id(bus) -> robot index
-        self._allowed: list[set[int]] | None = None  # sender index -> receiving bus ids
+        self._allowed: list[list[int]] | None = None  # sender index -> receiving robot indices
         self._disc: list[set[int]] | None = None  # the same from this step's discs alone
         self._served: Array | None = None  # the disc radius each robot was served
         self._sending: LocalBus | None = None
         self._buses: list[LocalBus] = []
+        # (sender, key) -> (per robot index its matching subscriptions, the untracked ones):
+        # the hub's full route split once, so a culled put costs its disc, not the fleet
+        self._split: dict[tuple[int, str], tuple[list[list[Any]], list[Any]]] = {}
         self.misses = 0
 
     def track(self, bus: LocalBus) -> None:
         """Register robot ``len(tracked)``'s bus (in fleet order)."""
         self._robot_of[id(bus)] = len(self._buses)
         self._buses.append(bus)
+        self._split = {}
+
+    def _subscriptions_changed(self) -> None:
+        super()._subscriptions_changed()
+        self._split = {}
+
+    def _attach(self, bus: LocalBus) -> None:
+        super()._attach(bus)
+        self._split = {}
+
+    def _detach(self, bus: LocalBus) -> None:
+        super()._detach(bus)
+        self._split = {}
 
     def update(self, positions: Array, cell_radii: Array, u_max: float, dt: float) -> None:
         """The discs for the next step, from this step's positions and cell radii."""
@@ -61,12 +78,11 @@ class CulledHub(LocalHub):
         disc: list[set[int]] = [set() for _ in P]
         for i, senders in enumerate(near):  # robot i wants the states of robots in its disc
             for s in senders:
-                disc[s].add(id(self._buses[i]))
+                disc[s].add(i)
         # one more state to the robots a sender just left (the discs of the last step only)
         before = self._disc if self._disc is not None else [set() for _ in P]
-        self._allowed = [now | then for now, then in zip(disc, before, strict=True)]
+        self._allowed = [sorted(now | then) for now, then in zip(disc, before, strict=True)]
         self._disc, self._served = disc, r
-        self._routes = {}
 
     def _put(self, sender: LocalBus, key: str, payload: bytes, kind: Any) -> None:
         self._sending = sender if kind == "state" else None
@@ -80,9 +96,31 @@ class CulledHub(LocalHub):
         index = self._robot_of.get(id(sender))
         if liveliness or self._allowed is None or index is None or self._sending is not sender:
             return targets
-        allowed = self._allowed[index]
-        robots = self._robot_of
-        return [t for t in targets if id(t.owner) in allowed or id(t.owner) not in robots]
+        by_robot, others = self._split_route(sender, key, targets)
+        return [t for i in self._allowed[index] for t in by_robot[i]] + others
+
+    def _split_route(
+        self, sender: LocalBus, key: str, targets: list[Any]
+    ) -> tuple[list[list[Any]], list[Any]]:
+        route = (id(sender), key)
+        held = self._split.get(route)
+        if held is None:
+            by_robot: list[list[Any]] = [[] for _ in self._buses]
+            others = []
+            for t in targets:
+                i = self._robot_of.get(id(t.owner))
+                (others if i is None else by_robot[i]).append(t)
+            held = self._split[route] = (by_robot, others)
+        return held
+
+
+def report_discs(reports: Sequence[Any]) -> tuple[Array, Array, float]:
+    """(positions (n, 2), cell radii (n,), the fastest |u|) of robots' TickReports: what
+    ``CulledHub.update`` takes for the next step."""
+    P = np.array([r.pose[:2] for r in reports], dtype=np.float64).reshape(-1, 2)
+    R = np.array([cell_radius(r.result.cell, *r.pose[:2]) for r in reports], dtype=np.float64)
+    u_max = max((abs(r.result.steering.u) for r in reports), default=0.0)
+    return P, R, u_max
 
 
 def cell_radius(cell: Array, x: float, y: float) -> float:

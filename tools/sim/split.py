@@ -29,6 +29,7 @@ import numpy as np
 from adacov.runtime.bus import Kind
 from adacov.runtime.local_bus import LocalBus, LocalHub
 from adacov.runtime.messages import StateMsg, alive_key, encode_state, robot_of
+from adacov.tools.sim.culling import CulledHub, report_discs
 from adacov.tools.sim.recorder import ROW_FIXED, Recorder, rejected_total, report_row
 from adacov.tools.sim.scenario import Scenario, SimClock, make_robot, robot_ids
 
@@ -84,51 +85,71 @@ class _TeeBus(LocalBus):
 class _Part:
     """This process's share of the fleet: its robots on tee buses, a ghost per remote robot."""
 
-    def __init__(self, scen: Scenario, seed: int, rank: int) -> None:
+    def __init__(self, scen: Scenario, seed: int, rank: int, culling: bool = False) -> None:
         self.clock = SimClock()
-        self.fleet = scen.fleet
-        self.hub = LocalHub(clock=self.clock, latency_s=scen.latency_s, loss=scen.loss, seed=seed)
-        self.ids = robot_ids(len(scen.start_poses(seed)))
+        self.fleet, self.dt = scen.fleet, scen.params.dt
+        hub_type = CulledHub if culling else LocalHub
+        self.hub = hub_type(clock=self.clock, latency_s=scen.latency_s, loss=scen.loss, seed=seed)
+        self.culling = culling
+        starts = scen.start_poses(seed)
+        self.ids = robot_ids(len(starts))
         self.own = shares(len(self.ids))[rank]
         self.outbox: list[Sent] = []
         self.robots, self.bases = [], []
-        for i in self.own:
-            robot, base = make_robot(
-                scen, seed, i, self.ids[i], self.clock, _TeeBus(self.hub, self.outbox)
-            )
-            self.robots.append(robot)
-            self.bases.append(base)
         self.ghosts: dict[str, LocalBus] = {}
-        for i, rid in enumerate(self.ids):
-            if i not in self.own:
-                ghost = LocalBus(self.hub)
-                ghost.open()
-                ghost.declare_token(alive_key(scen.fleet, rid))
-                self.ghosts[rid] = ghost
+        self.index = {rid: i for i, rid in enumerate(self.ids)}
+        mine = set(self.own)
+        for i, rid in enumerate(self.ids):  # tracked by the culling hub in fleet order
+            if i in mine:
+                bus: LocalBus = _TeeBus(self.hub, self.outbox)
+                robot, base = make_robot(scen, seed, i, rid, self.clock, bus)
+                self.robots.append(robot)
+                self.bases.append(base)
+            else:
+                bus = self.ghosts[rid] = LocalBus(self.hub)
+                bus.open()
+                bus.declare_token(alive_key(scen.fleet, rid))
+            if culling:
+                self.hub.track(bus)
         for robot in self.robots:
             robot.open()
+        # every robot's position at the last step (the other process's from its states) and
+        # this process's cell radii: the culling discs; a ghost receives nothing (radius 0)
+        self.positions = np.array([p[:2] for p in starts], dtype=np.float64)
+        self.radii = np.zeros(len(starts))
+        self.u_max = 0.0
+        self.stepped = False
 
-    def step(self, k: int, dt: float) -> tuple[list[Sent], np.ndarray]:
-        """Tick this process's robots at step k; (their states, recorder rows)."""
+    def step(self, k: int, dt: float) -> tuple[list[Sent], np.ndarray, float]:
+        """Tick this process's robots at step k; (their states, recorder rows, fastest |u|)."""
         self.clock.t = k * dt
         self.hub.pump()
         reports = [robot.tick() for robot in self.robots]
         rows = np.array(
             [report_row(r, b.true_pose) for r, b in zip(reports, self.bases, strict=True)]
         )
+        if self.culling:
+            P, R, self.u_max = report_discs(reports)
+            self.positions[self.own], self.radii[self.own] = P, R
+        self.stepped = True
         sent = list(self.outbox)
         self.outbox.clear()
-        return sent, rows
+        return sent, rows, self.u_max
 
-    def deliver(self, states: list[Sent]) -> None:
+    def deliver(self, states: list[Sent], u_max: float = 0.0) -> None:
         """The other process's states of this step, published by their ghosts on the local hub
-        (a payload put as bytes stays bytes)."""
+        (a payload put as bytes stays bytes); then, when culling, the discs of the next step
+        from both processes' positions of this one (``u_max``: the other's fastest |u|)."""
         for key, data in states:
             ghost = self.ghosts[robot_of(key)]
             if isinstance(data, bytes):
                 ghost.put(key, data)
-            else:
-                ghost.publish(key, StateMsg(*data), self._encode)
+                continue
+            msg = StateMsg(*data)
+            ghost.publish(key, msg, self._encode)
+            self.positions[self.index[msg.robot]] = msg.pose[:2]
+        if self.culling and self.stepped:
+            self.hub.update(self.positions, self.radii, max(self.u_max, u_max), self.dt)
 
     def _encode(self, msg: StateMsg) -> bytes:
         return encode_state(self.fleet, msg)
@@ -143,20 +164,21 @@ class _Part:
             ghost.close()
 
 
-def _worker(scen: Scenario, seed: int, ticks: int, conn: Any) -> None:
+def _worker(scen: Scenario, seed: int, ticks: int, culling: bool, conn: Any) -> None:
     """The spawned process: build rank 1, then per step receive, tick, send; errors are sent."""
     try:
-        part = _Part(scen, seed, rank=1)
+        part = _Part(scen, seed, rank=1, culling=culling)
         conn.send(("ready", None))
         dt = scen.params.dt
         cpu0 = time.process_time()
         for k in range(ticks):
-            theirs = conn.recv()  # the leader's states of step k - 1 (empty at k = 0)
+            theirs = conn.recv()  # the leader's (states, fastest |u|) of step k - 1
             if theirs is None:  # the leader stopped early
                 break
-            part.deliver(theirs)
+            part.deliver(*theirs)
             conn.send(("step", part.step(k, dt)))
-        conn.send(("done", (part.rejected(), time.process_time() - cpu0)))
+        misses = getattr(part.hub, "misses", 0)
+        conn.send(("done", (part.rejected(), time.process_time() - cpu0, misses)))
         part.close()
     except BaseException:
         with contextlib.suppress(OSError):  # the leader may be gone already
@@ -179,22 +201,26 @@ def simulate_split(
     seed: int,
     recorder_for: Callable[[Any, int], Recorder],
     progress: Callable[[int, int], None] | None = None,
-) -> tuple[Recorder, float, float]:
-    """Run the scenario over two processes; returns (filled recorder, wall s, CPU s).
+    culling: bool = False,
+) -> tuple[Recorder, float, float, int]:
+    """Run the scenario over two processes; returns (filled recorder, wall s, CPU s, culling
+    misses of both processes).
 
     ``recorder_for(fleet_info, ticks)`` makes the Recorder; ``fleet_info.robots`` carries every
     robot's id and (at the end) the rejection counts of both processes. CPU time is both
-    processes' over the stepping loop.
+    processes' over the stepping loop. ``culling``: each process's hub culls deliveries
+    (``sim.culling``) by discs from both processes' positions.
     """
     from types import SimpleNamespace
 
     dt = scen.params.dt
     ticks = int(round(scen.duration_s / dt))
-    part = _Part(scen, seed, rank=0)  # first: a bad scenario fails before any process starts
+    # first: a bad scenario fails before any process starts
+    part = _Part(scen, seed, rank=0, culling=culling)
     n = len(part.ids)
     ctx = multiprocessing.get_context("spawn")  # never fork a process that may hold threads
     here, there = ctx.Pipe()
-    worker = ctx.Process(target=_worker, args=(scen, seed, ticks, there), daemon=True)
+    worker = ctx.Process(target=_worker, args=(scen, seed, ticks, culling, there), daemon=True)
     worker.start()
     there.close()
     holders = [
@@ -208,26 +234,26 @@ def simulate_split(
         wall0, cpu0 = time.perf_counter(), time.process_time()
         rows = np.zeros((n, ROW_FIXED + scen.params.basis.m))
         theirs_at = np.array(shares(n)[1], dtype=np.intp)
-        here.send([])  # step 0: nothing from this side yet
+        here.send(([], 0.0))  # step 0: nothing from this side yet
         for k in range(ticks):
-            mine, my_rows = part.step(k, dt)  # the worker ticks step k meanwhile
+            mine, my_rows, my_u = part.step(k, dt)  # the worker ticks step k meanwhile
             # sent before waiting: the worker starts step k + 1 while this side records step k.
             # A message beyond what the socket buffers surely hold waits for the worker's, so
             # the two never block in send() at once
-            blob = pickle.dumps(mine, protocol=pickle.HIGHEST_PROTOCOL)
+            blob = pickle.dumps((mine, my_u), protocol=pickle.HIGHEST_PROTOCOL)
             early = len(blob) <= SAFE_SEND_BYTES and k + 1 < ticks
             if early:
                 here.send_bytes(blob)
-            theirs, their_rows = _expect(here, "step")
+            theirs, their_rows, their_u = _expect(here, "step")
             if not early and k + 1 < ticks:
                 here.send_bytes(blob)
-            part.deliver(theirs)
+            part.deliver(theirs, their_u)
             rows[part.own] = my_rows
             rows[theirs_at] = their_rows
             rec.record_rows(k, rows)
             if progress is not None and (k % 10 == 9 or k == ticks - 1):
                 progress(k + 1, ticks)
-        rejected_there, cpu_there = _expect(here, "done")
+        rejected_there, cpu_there, misses_there = _expect(here, "done")
         wall_s, cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0 + cpu_there
     except EOFError as exc:
         raise RuntimeError(f"simulation worker exited (code {worker.exitcode})") from exc
@@ -244,4 +270,4 @@ def simulate_split(
         here.close()
     total = dict(Counter(part_rejected) + Counter(rejected_there))
     holders[0].validator.rejected = total  # Recorder.finish sums them: the total rides on one
-    return rec, wall_s, cpu_s
+    return rec, wall_s, cpu_s, getattr(part.hub, "misses", 0) + misses_there
