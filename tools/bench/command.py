@@ -23,6 +23,7 @@ SECTIONS: dict[str, str] = {
     "fleet": "adacov.tools.bench.fleet:run",
     "flood": "adacov.tools.bench.flood:run",
     "robust": "adacov.tools.bench.robust:run",
+    "robust-fleet": "adacov.tools.bench.robust_fleet:run",
     "netlab": "adacov.tools.bench.netlab:run",
     "scale": "adacov.tools.bench.scale:run",
 }
