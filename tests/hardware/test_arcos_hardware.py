@@ -1,4 +1,5 @@
-"""The portable ARCOS client tests (tests/test_arcos_client.py PORTABLE) against a real P3-AT.
+"""The portable ARCOS client tests (tests/integration/test_arcos_client.py PORTABLE) against a
+real P3-AT.
 
 Skipped unless ADACOV_ARCOS_PORT names the robot's port; the tests that drive need
 ADACOV_ARCOS_MOTION=1 too (give the robot 1 m of free floor ahead and let it turn on the spot).

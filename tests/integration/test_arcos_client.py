@@ -10,36 +10,27 @@ from __future__ import annotations
 import math
 import os
 import socket
-import subprocess
-import sys
 import time
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass
-from pathlib import Path
+from collections.abc import Iterator
 
 import pytest
+from helpers.arcos import (
+    ACCEL_M_S2,
+    Target,
+    drive_for,
+    fresh_read,
+    ramp_distance,
+    wait_for,
+)
 
 from adacov.drivers.arcos.client import ArcosBase
 from adacov.drivers.arcos.emulator import PtyServer, TcpServer
 from adacov.drivers.base import (
-    DriverLinkLost,
-    DriverTimeout,
     DriverUnavailable,
-    Odometry,
     wrap_angle,
 )
 
 pytestmark = pytest.mark.integration
-REPO = Path(__file__).resolve().parents[1]
-# docs/arcos.md §9: AMRISim's p3at-sh model (so the emulator) accelerates at 0.3 m/s², 100 deg/s²
-ACCEL_M_S2 = 0.3
-ALPHA_RAD_S2 = math.radians(100.0)
-
-
-@dataclass
-class Target:
-    url: str
-    server: PtyServer | TcpServer | None  # None: a real robot
 
 
 @pytest.fixture(params=["pty", "tcp"])
@@ -47,48 +38,6 @@ def arcos_target(request: pytest.FixtureRequest) -> Iterator[Target]:
     server: PtyServer | TcpServer = PtyServer() if request.param == "pty" else TcpServer(port=0)
     with server:
         yield Target(server.path if isinstance(server, PtyServer) else server.url, server)
-
-
-def wait_for(predicate: Callable[[], object], timeout_s: float, what: str) -> None:
-    end = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.02)
-
-
-def fresh_read(base: ArcosBase, timeout_s: float = 2.0) -> Odometry:
-    """The next odometry newer than now (polls with a deadline)."""
-    t0 = base._clock()
-    box: list[Odometry] = []
-
-    def got() -> bool:
-        try:
-            odo = base.read()
-        except (DriverTimeout, DriverLinkLost):
-            return False
-        if odo.stamp_s > t0:
-            box.append(odo)
-        return bool(box)
-
-    wait_for(got, timeout_s, "a fresh SIP")
-    return box[0]
-
-
-def drive_for(base: ArcosBase, v: float, w: float, seconds: float) -> tuple[float, Odometry]:
-    """Run a 10 Hz loop of drive + read; returns the time of the first command and the last read."""
-    t_cmd = base._clock()
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        base.drive(v, w)
-        time.sleep(0.1)
-    return t_cmd, fresh_read(base)
-
-
-def ramp_distance(v: float, accel: float, t: float) -> float:
-    """Distance after t seconds ramping from rest to v at a constant acceleration, then cruising."""
-    t_ramp = v / accel
-    return 0.5 * accel * t * t if t < t_ramp else v * (t - t_ramp / 2.0)
 
 
 # --- portable tests (emulator here, a real robot in tests/hardware) --------------------------
@@ -315,60 +264,6 @@ def test_nothing_answers(pty: PtyServer) -> None:
         ArcosBase(port="/dev/nonexistent-arcos").open()
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def start_emulator_process(port: int) -> subprocess.Popen[str]:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "adacov.tools.cli", "arcos-emulator", "--tcp", f"127.0.0.1:{port}"],
-        cwd=REPO, stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    assert proc.stdout is not None
-    line = proc.stdout.readline()  # the process prints its URL once it listens
-    assert line.strip() == f"socket://127.0.0.1:{port}", line
-    return proc
-
-
-def test_emulator_killed_and_restarted_client_reconnects() -> None:
-    port = free_port()
-    proc = start_emulator_process(port)
-    try:
-        with ArcosBase(port=f"socket://127.0.0.1:{port}") as base:
-            _, before = drive_for(base, 0.3, 0.0, 0.6)
-            proc.kill()
-            proc.wait(5)
-            with pytest.raises(DriverLinkLost):
-                wait_for(lambda: base.read() is None, 2.0, "the link loss")
-            with pytest.raises(DriverLinkLost):
-                base.drive(0.1, 0.0)
-            proc = start_emulator_process(port)
-            wait_for(lambda: base.stats["reconnects"] >= 1, 8.0, "the reconnect")
-            resumed = fresh_read(base)
-            # the new emulator starts at 0; the client re-bases, so the pose continues
-            assert resumed.x_m == pytest.approx(before.x_m, abs=0.05)
-            _, after = drive_for(base, 0.3, 0.0, 1.5)
-            assert after.x_m - resumed.x_m > 0.1
-    finally:
-        proc.kill()
-        proc.wait(5)
-
-
-def test_manual_reconnect_without_auto(tcp: TcpServer) -> None:
-    with ArcosBase(port=tcp.url, reconnect=False) as base:
-        fresh_read(base)
-        tcp.drop_connection()
-        wait_for(lambda: base._link_error is not None, 3.0, "the link loss")
-        with pytest.raises(DriverLinkLost):
-            base.read()
-        time.sleep(0.5)
-        assert base.stats["reconnects"] == 0  # nothing happens by itself
-        base.reconnect()
-        assert fresh_read(base).stamp_s > 0 and tcp.emulator.stats["sessions"] == 2
-
-
 def test_bench_records_a_clean_sip_stream() -> None:
     from adacov.drivers.arcos.protocol import SIP_TYPES, PacketParser
     from adacov.tools.bench.arcos import parser_throughput, record_sip_stream
@@ -400,42 +295,3 @@ def test_constructor_validates_and_does_no_io() -> None:
         ArcosBase(port="socket://127.0.0.1:1", command_timeout_s=0)
     with pytest.raises(ValueError, match="pyserial URL"):
         ArcosBase(port="")
-
-
-def _relative(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple:
-    from adacov.drivers.arcos.odometry import compose, inverse
-
-    return compose(inverse(a), b)
-
-
-@pytest.mark.parametrize("behaviour", ["keep", "reset"])
-def test_pose_at_open_is_the_origin_and_a_reconnect_keeps_it_continuous(behaviour: str) -> None:
-    """docs/arcos.md §10.2: a server that keeps its odometry across sessions and one that resets
-    it at OPEN both give pose (0, 0, 0) at the driver's open, and the pose goes on through a
-    dropped link. Oracle: the emulator's own world pose, which no session changes."""
-    with TcpServer(port=0, odometry_at_open=behaviour) as tcp:
-        emu = tcp.emulator
-        with ArcosBase(port=tcp.url) as first:
-            drive_for(first, 0.3, 0.4, 1.5)  # the robot leaves its power-up pose
-        wait_for(lambda: not emu.motion.moving, 2.0, "the robot to stop after CLOSE")
-        with ArcosBase(port=tcp.url, reconnect=True) as base:
-            odo = fresh_read(base)
-            with tcp.lock:
-                at_open = emu.world_pose
-            assert (odo.x_m, odo.y_m, odo.heading_rad) == pytest.approx((0, 0, 0), abs=2e-3)
-            drive_for(base, 0.3, -0.3, 1.0)
-            # Stopped before the unplug: motion while the link is down is seen by no SIP, so a
-            # server that resets at OPEN cannot report it (the driver re-bases on the new
-            # session's first SIP); what must hold is that the reconnect does not jump the pose.
-            base.stop()
-            wait_for(lambda: not emu.motion.moving, 10.0, "the robot to stop after stop()")
-            fresh_read(base)
-            tcp.drop_connection()  # a serial unplug: the session ends, the driver reconnects
-            wait_for(lambda: base.stats["reconnects"] >= 1, 5.0, "the reconnect")
-            odo = fresh_read(base)
-            with tcp.lock:
-                truth = _relative(at_open, emu.world_pose)
-            assert emu.stats["sessions"] >= 3
-            assert (odo.x_m, odo.y_m) == pytest.approx(truth[:2], abs=5e-3)
-            assert wrap_angle(odo.heading_rad - truth[2]) == pytest.approx(0.0, abs=5e-3)
-            assert math.hypot(*truth[:2]) > 0.15  # it did move between open and the end
