@@ -7,6 +7,7 @@ Freshness is judged by the receiver's clock, never by the sender's stamp (docs/p
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 from collections.abc import Callable, Iterable
@@ -24,10 +25,19 @@ BOUNDS_MARGIN_REL = 0.1
 PEER_SPEED_SLACK = 2.0
 
 
+#: where an in-process message keeps its Peer: built by its first receiver, shared by the rest
+_PEER = "_as_peer"
+
+
 def peer_of(msg: StateMsg) -> Peer:
     """A peer's accepted state as the coverage tick's ``Peer``: its position and a_hat, read-only
-    (the wire types stay out of the core; this is the one place they meet)."""
-    return Peer.from_xy(msg.pose[0], msg.pose[1], msg.a_hat_array)
+    (the wire types stay out of the core; this is the one place they meet). Built once per
+    message: the n - 1 in-process receivers of one message (LocalBus hands the frozen object
+    over) share it, as they share ``a_hat_array``; the Peer is immutable and its arrays too."""
+    peer = msg.__dict__.get(_PEER)
+    if peer is None:
+        peer = msg.__dict__[_PEER] = Peer.from_xy(msg.pose[0], msg.pose[1], msg.a_hat_array)
+    return peer
 
 
 def received_limits(params: CoverageParams) -> StateLimits:
@@ -35,14 +45,23 @@ def received_limits(params: CoverageParams) -> StateLimits:
     size, estimates in [beta, a_max], speeds up to ``PEER_SPEED_SLACK`` times this robot's."""
     xmin, ymin, xmax, ymax = params.region.bounds
     margin = BOUNDS_MARGIN_REL * max(xmax - xmin, ymax - ymin)
-    return StateLimits(
-        m=params.basis.m,
-        box=(xmin - margin, ymin - margin, xmax + margin, ymax + margin),
-        a_min=params.beta,
-        a_max=params.a_max,
-        v_max_m_s=PEER_SPEED_SLACK * params.v_max_m_s,
-        omega_max_rad_s=PEER_SPEED_SLACK * params.omega_max_rad_s,
+    return _interned(
+        StateLimits(
+            m=params.basis.m,
+            box=(xmin - margin, ymin - margin, xmax + margin, ymax + margin),
+            a_min=params.beta,
+            a_max=params.a_max,
+            v_max_m_s=PEER_SPEED_SLACK * params.v_max_m_s,
+            omega_max_rad_s=PEER_SPEED_SLACK * params.omega_max_rad_s,
+        )
     )
+
+
+@functools.lru_cache(maxsize=64)
+def _interned(limits: StateLimits) -> StateLimits:
+    """One object per distinct limits: a message checked by one in-process receiver is known
+    checked by the others by identity (``StateValidator``), without comparing field by field."""
+    return limits
 
 
 def peer_validator(

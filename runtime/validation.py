@@ -159,7 +159,8 @@ class StateValidator:
     def _check(self, key: str, data: bytes | StateMsg) -> StateMsg:
         if type(data) is StateMsg:  # handed over in-process: already a message
             fleet, msg = self.fleet, data
-            if msg.__dict__.get(_CHECKED) == self.limits:  # immutable, already in these limits
+            checked = msg.__dict__.get(_CHECKED)  # immutable, already within these limits?
+            if checked is self.limits or (checked is not None and checked == self.limits):
                 return self._accept(key, msg)
         else:
             if not isinstance(data, bytes | bytearray | memoryview):

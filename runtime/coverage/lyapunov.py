@@ -54,11 +54,17 @@ class VisitedError:
         self.count[:] = 0.0
 
     def add(self, K: FloatArray, phi: FloatArray, visited: npt.ArrayLike | None = None) -> None:
-        """One sample per robot: K (n, m) at the robots, phi (n,) the true density there."""
+        """One sample per robot: K (n, m) at the robots, phi (n,) the true density there;
+        ``visited`` (n,) bool: which robots' samples count (default all)."""
         k = K / phi[:, None]
-        w = np.ones(len(phi)) if visited is None else np.asarray(visited, dtype=np.float64)
-        self.P += w[:, None, None] * np.einsum("ni,nj->nij", k, k)
-        self.count += w
+        w = None if visited is None else np.asarray(visited, dtype=bool)
+        if w is None or w.all():  # the usual case: no (n, m, m) weighting pass, no gather
+            self.P += np.einsum("ni,nj->nij", k, k)
+            self.count += 1.0
+        else:
+            rows = np.flatnonzero(w)
+            self.P[rows] += np.einsum("ni,nj->nij", k[rows], k[rows])
+            self.count[rows] += 1.0
 
     def value(self, a_hats: npt.ArrayLike, a: npt.ArrayLike) -> FloatArray:
         """Per robot relative RMS prediction error over the visited points (NaN before any)."""
