@@ -10,7 +10,8 @@ from __future__ import annotations
 import abc
 import functools
 import threading
-from collections.abc import Callable
+from collections import Counter
+from collections.abc import Callable, Iterable
 from types import TracebackType
 from typing import Any, Literal, Self
 
@@ -116,6 +117,30 @@ class LatestSubscription(Subscription):
     """A deferred subscription (``Bus.subscribe_latest``): its ``slots`` and ``undeclare()``."""
 
     slots: LatestPerKey
+    active: bool
+
+
+def dispatch_deferred(
+    deferred: Iterable[tuple[LatestSubscription, DeferredCallback]],
+    errors: Counter[str] | None = None,
+) -> int:
+    """Hand each deferred subscription's held samples (the newest per key, with its arrival
+    time) to its callback on this thread; returns how many ran. Samples of an undeclared one are
+    dropped. A callback's exception is counted in ``errors["subscriber"]``, never raised into the
+    loop; without ``errors`` (the in-process simulator) it is raised."""
+    done = 0
+    for sub, callback in deferred:
+        for key, data, t in sub.slots.drain():
+            if not sub.active:
+                break
+            try:
+                callback(key, data, t)
+            except Exception:
+                if errors is None:
+                    raise
+                errors["subscriber"] += 1
+            done += 1
+    return done
 
 
 class Bus(abc.ABC):

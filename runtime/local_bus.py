@@ -27,6 +27,7 @@ from adacov.runtime.bus import (
     LatestSubscription,
     LivelinessCallback,
     Subscription,
+    dispatch_deferred,
     key_matches,
 )
 
@@ -242,13 +243,7 @@ class LocalBus(Bus):
         return sub
 
     def dispatch(self) -> int:
-        done = 0
-        for sub, callback in self._deferred:
-            for key, data, t in sub.slots.drain():
-                if sub.active:
-                    callback(key, data, t)
-                    done += 1
-        return done
+        return dispatch_deferred(self._deferred)  # a simulated robot's bug surfaces here
 
     def declare_token(self, key: str) -> Subscription:
         self._require_open()

@@ -28,6 +28,7 @@ from adacov.runtime.bus import (
     LivelinessCallback,
     SourcedCallback,
     Subscription,
+    dispatch_deferred,
 )
 from adacov.runtime.zenoh_config import BusSettings, make_config, zenoh_error_text
 
@@ -265,17 +266,7 @@ class ZenohBus(Bus):
         return sub
 
     def dispatch(self) -> int:
-        done = 0
-        for sub, callback in self._deferred:
-            for key, data, t in sub.slots.drain():
-                if not sub.active:
-                    break
-                try:
-                    callback(key, data, t)
-                except Exception:  # counted, never raised into the loop
-                    self.errors["subscriber"] += 1
-                done += 1
-        return done
+        return dispatch_deferred(self._deferred, self.errors)
 
     def declare_token(self, key: str) -> Subscription:
         handle = self.session.liveliness().declare_token(key)

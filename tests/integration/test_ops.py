@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from helpers.disk import tiny_filesystem
 
 from adacov.runtime.zenoh_bus import ZenohBus
 from adacov.runtime.zenoh_config import BusSettings
@@ -214,28 +215,10 @@ def test_a_killed_robot_is_marked_lost_and_named_by_fleet_start(fleet: Fleet) ->
     assert running is not None
 
 
-@contextlib.contextmanager
-def tiny_filesystem(where: Path, size: str = "64k") -> Iterator[Path]:
-    """A tmpfs of ``size`` mounted at ``where`` (root only; skipped otherwise), unmounted after."""
-    where.mkdir()
-    mounted = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    if mounted.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
-    try:
-        yield where
-    finally:
-        subprocess.run(["umount", "-l", str(where)], check=False)
-
-
 def test_recorder_on_a_full_disk_stops_with_one_line_and_a_valid_mcap(fleet: Fleet) -> None:
     from mcap.reader import make_reader
 
-    with tiny_filesystem(fleet.tmp / "tiny") as disk:
+    with tiny_filesystem(fleet.tmp / "tiny", "64k") as disk:
         out = disk / "full.mcap"
         rec = adacov(
             "record", "--out", str(out), "--connect", fleet.seed, "--config", str(fleet.config),

@@ -6,35 +6,17 @@ from __future__ import annotations
 import contextlib
 import logging
 import subprocess
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import zenoh
+from helpers.disk import tiny_filesystem
 
 from adacov.runtime.zenoh_bus import ZenohBus
 from adacov.runtime.zenoh_config import BusSettings
 from adacov.tools.demo.fleet import adacov_cmd, endpoint, free_ports
 
 pytestmark = pytest.mark.integration
-
-
-@contextlib.contextmanager
-def tiny_filesystem(where: Path, size: str = "16k") -> Iterator[Path]:
-    """A tmpfs of ``size`` mounted at ``where`` (root only; skipped otherwise), unmounted after."""
-    where.mkdir()
-    mounted = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    if mounted.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
-    try:
-        yield where
-    finally:
-        subprocess.run(["umount", "-l", str(where)], check=False)
 
 
 def adacov(*args: str) -> subprocess.CompletedProcess[str]:
@@ -49,7 +31,7 @@ def assert_one_failure_line(proc: subprocess.CompletedProcess[str], tool: str, w
 
 
 def test_sim_and_plot_on_a_full_disk(tmp_path: Path) -> None:
-    with tiny_filesystem(tmp_path / "tiny") as disk:
+    with tiny_filesystem(tmp_path / "tiny", "16k") as disk:
         sim = adacov("sim", "paper", "--robots", "4", "--duration", "3", "--out", str(disk / "s"))
         assert_one_failure_line(sim, "sim", "No space left on device")
         ok = adacov("sim", "paper", "--robots", "4", "--duration", "3", "--no-plots", "--out",

@@ -213,3 +213,32 @@ def test_publish_hands_the_message_object_over() -> None:
     encoded: list = []
     a.publish("s/1", msg, lambda m: encoded.append(m) or b"never")  # type: ignore[func-returns-value]
     assert got == [msg] and got[0] is msg and encoded == []  # nothing encoded in-process
+
+
+def test_dispatch_deferred_counts_a_failing_callback_or_raises_it() -> None:
+    from collections import Counter
+
+    from adacov.runtime.bus import LatestPerKey, LatestSubscription, dispatch_deferred
+
+    class Held(LatestSubscription):
+        def __init__(self) -> None:
+            self.slots, self.active = LatestPerKey(lambda: 5.0), True
+
+        def undeclare(self) -> None:
+            self.active = False
+
+    def fail(key: str, data: object, t: float) -> None:
+        raise RuntimeError(key)
+
+    ok: list[tuple[str, object, float]] = []
+    good, bad, gone = Held(), Held(), Held()
+    for sub, key in ((good, "s/a"), (bad, "s/b"), (gone, "s/c")):
+        sub.slots.offer(key, b"x")
+    gone.undeclare()
+    errors: Counter[str] = Counter()
+    deferred = [(good, lambda k, d, t: ok.append((k, d, t))), (bad, fail), (gone, fail)]
+    assert dispatch_deferred(deferred, errors) == 2  # the undeclared one's sample is dropped
+    assert ok == [("s/a", b"x", 5.0)] and errors == {"subscriber": 1}
+    bad.slots.offer("s/b", b"y")
+    with pytest.raises(RuntimeError, match="s/b"):  # in-process: a bug surfaces
+        dispatch_deferred([(bad, fail)])
