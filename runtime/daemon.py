@@ -215,6 +215,7 @@ class Daemon:
             clock=self.clock,
             lux_per_unit=cfg.lux_per_unit,
             stale_after_s=cfg.options.stale_after_s,
+            peer_hold_s=cfg.options.peer_hold_s,
             reading_max_age_s=cfg.options.odom_max_age_s,  # the one place odometry age is judged
             odom_origin=cfg.odom_origin,
             deferred=True,  # the loop drains the newest state per peer, stamped at arrival

@@ -45,6 +45,7 @@ MAX_QUORUM = 1000  # far above any fleet this runtime is meant for
 DAEMON_KEYS = (
     "autostart",
     "stale_after_s",
+    "peer_hold_s",
     "odom_max_age_s",
     "overrun_limit_s",
     "peer_loss_hold",
@@ -83,6 +84,9 @@ class DaemonOptions:
     # a peer whose last state is older is not used; 5 s rides out most stalls of TCP on a lossy
     # radio (docs/protocol.md, "Lossy links")
     stale_after_s: float = 5.0
+    # a peer older than stale_after_s whose liveliness token lives stays, with its last state and
+    # its age, up to this (the safety layer widens it by its possible motion since)
+    peer_hold_s: float = 15.0
     odom_max_age_s: float = 0.5  # older odometry holds the motors (judged only in Robot)
     overrun_limit_s: float = 0.5  # a tick starting this much later than due holds
     peer_loss_hold: bool = True  # hold position when every peer seen so far is gone
@@ -124,10 +128,17 @@ class DaemonOptions:
                     join(path, "phase_ms"), f"must be in [0, {period_ms:g}) ms, got {phase!r}"
                 )
             phase = float(phase)
+        stale = _seconds(mapping, "stale_after_s", path, 5.0)
+        hold = _seconds(mapping, "peer_hold_s", path, max(15.0, stale))
+        if hold < stale:
+            raise ConfigError(
+                join(path, "peer_hold_s"), f"must be >= stale_after_s ({stale:g}), got {hold:g}"
+            )
         return cls(
             phase_ms=phase,
             autostart=boolean(mapping, "autostart", path, False),
-            stale_after_s=_seconds(mapping, "stale_after_s", path, 5.0),
+            stale_after_s=stale,
+            peer_hold_s=hold,
             odom_max_age_s=_seconds(mapping, "odom_max_age_s", path, 0.5),
             overrun_limit_s=_seconds(mapping, "overrun_limit_s", path, 0.5),
             peer_loss_hold=boolean(mapping, "peer_loss_hold", path, True),

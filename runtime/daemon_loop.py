@@ -124,7 +124,7 @@ class ControlLoop:
             self.supervisor.command(cmd.command, cmd.sender)
 
     def status_text(self) -> str:
-        text = self.supervisor.status_text(self.peer_count)
+        text = self.supervisor.status_text(self.peer_count, self.robot.peers_held)
         foreign = len(self.robot.validator.foreign)
         if foreign:
             text += f", {foreign} ignored (foreign config fingerprint)"

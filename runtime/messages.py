@@ -108,6 +108,8 @@ class StateMsg:
     rejected: dict[str, int] = field(default_factory=dict)
     phi_meas: float | None = None
     peers: int = 0
+    # of ``peers``, those older than daemon.stale_after_s, kept by their live liveliness token
+    peers_held: int = 0
     holds: dict[str, int] = field(default_factory=dict)  # hold episodes so far, by reason
     hold: str | None = None  # why the motors are held right now (None: not held)
     link: str = "up"  # the base's link: "up" or "down" (reconnecting)
@@ -183,6 +185,7 @@ def _state_from(data: dict[str, Any]) -> StateMsg:
         rejected={text(k): integer(v) for k, v in rejected.items()},
         phi_meas=opt_real(data.get("phi_meas")),
         peers=integer(data.get("peers", 0)),
+        peers_held=integer(data.get("peers_held", 0)),
         **_supervision_from(data),
         **_safety_from(data),
         suspects=_texts(data.get("suspects", [])),

@@ -81,9 +81,11 @@ def peer_validator(
 
 
 class PeerTable:
-    """Peers' newest accepted states; a peer is fresh while its newest state is younger than
-    ``stale_after_s`` on ``clock``. A peer whose liveliness token went away is ``gone`` until
-    the token is back: a state of its still queued must not bring it back."""
+    """Peers' newest accepted states; a peer is used while its newest state is younger than
+    ``stale_after_s`` on ``clock``, or, while its liveliness token lives, younger than
+    ``hold_s`` (its last state with its age: a transport stall is not a topology change). A
+    peer whose liveliness token went away is ``gone`` until the token is back: a state of its
+    still queued must not bring it back."""
 
     def __init__(
         self,
@@ -91,12 +93,16 @@ class PeerTable:
         validator: StateValidator,
         stale_after_s: float,
         clock: Callable[[], float],
+        hold_s: float | None = None,
     ) -> None:
         self.robot_id, self.validator = robot_id, validator
         self.stale_after_s, self.clock = stale_after_s, clock
+        self.hold_s = stale_after_s if hold_s is None else max(hold_s, stale_after_s)
         self.peers_seen = False
         self.dropped_gone = 0
+        self.held = 0  # peers of the last fresh() older than stale_after_s, kept by their token
         self._gone: set[str] = set()
+        self._alive: set[str] = set()  # robots whose liveliness token lives
         # robot -> (local receive time, newest accepted state)
         self._held: dict[str, tuple[float, StateMsg]] = {}
         self._as_peer: dict[str, tuple[StateMsg, Peer]] = {}  # the tick's view of each
@@ -129,21 +135,27 @@ class PeerTable:
             self.validator.forget(robot)
             if alive:
                 self._gone.discard(robot)
+                self._alive.add(robot)
             else:
                 self._gone.add(robot)
+                self._alive.discard(robot)
                 self._held.pop(robot, None)
 
     # -- the tick's side ------------------------------------------------------------------
     def fresh(self) -> dict[str, Peer]:
-        """Peers whose newest state arrived within ``stale_after_s`` of now; drops the rest."""
+        """Peers whose newest state arrived within ``stale_after_s`` of now, or within
+        ``hold_s`` while their token lives (counted in ``held``); drops the rest."""
         now, limit = self.clock(), self.stale_after_s
         with self._lock:
             fresh: dict[str, Peer] = {}
             stale = []
+            self.held = 0
             for r, (t, m) in self._held.items():  # one pass: runs for every peer every tick
-                if now - t > limit:
+                age = now - t
+                if age > limit and (r not in self._alive or age > self.hold_s):
                     stale.append(r)
                 else:
+                    self.held += age > limit
                     fresh[r] = self._peer(r, m)
             for r in stale:
                 del self._held[r]
@@ -169,16 +181,21 @@ class PeerTable:
             return dict(self.validator.rejected)
 
     def positions_ahead(
-        self, robots: Iterable[str], now: float, extra_s: float
-    ) -> list[tuple[float, float]]:
+        self, robots: Iterable[str], now: float, extra_s: float, v_bound_m_s: float = 0.0
+    ) -> tuple[list[tuple[float, float]], list[float]]:
         """These peers' positions moved on by their reported velocity over their age plus
-        ``extra_s``: where they may be by the time a command acts (for the safety layer)."""
+        ``extra_s`` (where they may be by the time a command acts), and the radius of doubt
+        around each: a peer held beyond ``stale_after_s`` may have changed its command since,
+        so it may be anywhere within ``(|v| + v_bound_m_s)`` per second of that excess age
+        (for the safety layer)."""
         with self._lock:
             held = [self._held[r] for r in robots if r in self._held]
-        out = []
+        out, radii = [], []
         for t, m in held:
-            lead = max(0.0, now - t) + extra_s
+            age = max(0.0, now - t)
+            lead = age + extra_s
             x, y, psi = m.pose
             v = m.velocity[0]
             out.append((x + v * math.cos(psi) * lead, y + v * math.sin(psi) * lead))
-        return out
+            radii.append((abs(v) + v_bound_m_s) * max(0.0, age - self.stale_after_s))
+        return out, radii

@@ -76,7 +76,8 @@ class Robot:
     """Owns a base, a light sensor and a bus session; ``open()`` opens whichever is not yet open.
 
     Pose in the region frame = ``odom_origin`` composed with the base's odometry. Peers are
-    used while fresh (``stale_after_s``, runtime.peers.PeerTable) and alive; another coverage
+    used while fresh (``stale_after_s``) or, with a live token, held up to ``peer_hold_s``
+    (runtime.peers.PeerTable); another coverage
     fingerprint is listed in ``validator.foreign``. A driver reading older than
     ``reading_max_age_s`` (default ``stale_after_s``) is a fault. ``deferred``: the newest
     state of each peer waits on the bus, stamped at arrival, until ``receive()`` (once per
@@ -103,6 +104,7 @@ class Robot:
         max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES,
         seq_window: int = DEFAULT_SEQ_WINDOW,
         suspect_after_s: float = 5.0,
+        peer_hold_s: float | None = None,
     ) -> None:
         reading_max_age_s = stale_after_s if reading_max_age_s is None else reading_max_age_s
         if not (lux_per_unit > 0 and stale_after_s > 0 and reading_max_age_s > 0):
@@ -130,7 +132,7 @@ class Robot:
         self.bus_status: dict[str, Any] = {}
         self.last_msg: StateMsg | None = None
         self.bad_light = 0
-        self.peers = PeerTable(robot_id, self.validator, self.stale_after_s, clock)
+        self.peers = PeerTable(robot_id, self.validator, self.stale_after_s, clock, peer_hold_s)
         self._handles: list[Subscription] = []
         self._latest: LatestSubscription | None = None
         self._key = state_key(fleet, robot_id)
@@ -187,6 +189,12 @@ class Robot:
     def dropped_gone(self) -> int:
         """Valid states dropped because their sender's liveliness token had gone."""
         return self.peers.dropped_gone
+
+    @property
+    def peers_held(self) -> int:
+        """Of the last ``fresh_peers()``, how many are kept on a state older than
+        ``stale_after_s`` because their liveliness token lives."""
+        return self.peers.held
 
     def _on_alive(self, key: str, alive: bool) -> None:
         robot = robot_of(key)
@@ -343,7 +351,8 @@ class Robot:
         """The coverage command through the safety layer (unchanged without one)."""
         if self.safety is None:
             return u, omega
-        around = Surroundings.of(pose, self.peers.positions_ahead(peers, now, self.params.dt), odo)
+        ahead, doubt = self.peers.positions_ahead(peers, now, self.params.dt, self.params.v_max_m_s)
+        around = Surroundings.of(pose, ahead, odo, doubt)
         verdict = self.safety.apply(u, omega, around, now)
         self.intervention = verdict.intervention
         return verdict.v_m_s, verdict.omega_rad_s
@@ -388,6 +397,7 @@ class Robot:
             rejected=rejected,
             phi_meas=phi,
             peers=len(peers),
+            peers_held=min(self.peers_held, len(peers)),
             stall=odo.stall,
             bumpers=odo.bumpers,
             intervention=self.intervention,

@@ -56,15 +56,22 @@ class Surroundings:
     sonar_m: Mapping[int, float] | None = None
     stall: bool = False
     bumpers: int = 0
+    # per peer (in the order of ``peers``; missing: 0): how far from that point it may be, for
+    # a peer whose last state is old (runtime.peers.PeerTable.positions_ahead)
+    peer_doubt_m: Sequence[float] = ()
 
     @classmethod
     def of(
-        cls, pose: tuple[float, float, float], peers: Sequence[tuple[float, float]], odo: Odometry
+        cls,
+        pose: tuple[float, float, float],
+        peers: Sequence[tuple[float, float]],
+        odo: Odometry,
+        doubt_m: Sequence[float] = (),
     ) -> Surroundings:
         """The surroundings a base's odometry reports (sonar ranges in mm in ``extra``)."""
         sonar = odo.extra.get("sonar_mm")
         sonar_m = {i: r / 1000.0 for i, r in sonar.items()} if isinstance(sonar, dict) else None
-        return cls(pose, peers, odo.v_m_s, sonar_m, odo.stall, odo.bumpers)
+        return cls(pose, peers, odo.v_m_s, sonar_m, odo.stall, odo.bumpers, doubt_m)
 
 
 @dataclass(frozen=True)
@@ -85,12 +92,14 @@ def separation_scale(p: SafetyParams, s: Surroundings, direction: int) -> float:
     tx, ty = direction * math.cos(psi), direction * math.sin(psi)
     stopping = s.speed_m_s**2 / (2.0 * p.brake_m_s2)  # the distance still covered braking now
     scale = 1.0
-    for px, py in s.peers:
+    for i, (px, py) in enumerate(s.peers):
         d = math.hypot(px - x, py - y)
-        if d == 0.0:
-            return 0.0  # on top of us (a bad position): no direction is away from it
+        doubt = s.peer_doubt_m[i] if i < len(s.peer_doubt_m) else 0.0
+        if d <= doubt:
+            return 0.0  # on top of us, or it may be anywhere around us: no direction is away
         if (tx * (px - x) + ty * (py - y)) > 0.0:  # moving toward it
-            scale = min(scale, _ramp(d - stopping, p.separation_safe_m, p.separation_slow_m))
+            gap = d - doubt - stopping  # to the nearest point it may be at
+            scale = min(scale, _ramp(gap, p.separation_safe_m, p.separation_slow_m))
     return scale
 
 

@@ -67,6 +67,11 @@ STATE_SCHEMA: dict[str, Any] = {
         "rejected": {"type": "object", "additionalProperties": {"type": "integer"}},
         "phi_meas": _OPT_NUM,
         "peers": {"type": "integer", "minimum": 0},
+        "peers_held": {
+            "type": "integer",
+            "minimum": 0,
+            "description": "of peers, those older than stale_after_s kept by their live token",
+        },
         "holds": {
             "type": "object",
             "additionalProperties": {"type": "integer", "minimum": 0},

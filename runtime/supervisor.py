@@ -167,9 +167,12 @@ class Supervisor:
             shortfall=self.guard.achieved_limits,
         )
 
-    def status_text(self, peer_count: int) -> str:
-        """STATUS= for systemd: mode, peers, the hold and the fault reason."""
+    def status_text(self, peer_count: int, held: int = 0) -> str:
+        """STATUS= for systemd: mode, peers (how many of them held on their last state), the
+        hold and the fault reason."""
         text = f"{self.modes.mode}, {peer_count} peers"
+        if held:
+            text += f" ({held} held on an old state)"
         reason = self.hold_reason
         if reason is not None:
             text += f", holding: {reason} ({self.holds[reason].detail})"

@@ -78,7 +78,7 @@ def check_ranges(msg: StateMsg, lim: StateLimits) -> None:
     ok = ok and 0.0 <= msg.rho <= lim.rho_max and 0.0 <= msg.stamp_s < 1e11
     ok = ok and _inside((heading, msg.alpha), -ANGLE_LIMIT, ANGLE_LIMIT)
     ok = ok and abs(msg.theta) < THETA_LIMIT
-    ok = ok and 0 <= msg.seq < SEQ_LIMIT and 0 <= msg.peers <= MAX_TRACKED
+    ok = ok and 0 <= msg.seq < SEQ_LIMIT and 0 <= msg.peers_held <= msg.peers <= MAX_TRACKED
     ok = ok and msg.mode in STATE_MODES
     if not (ok and _lists_ok(msg) and _extras_ok(msg, lim)):
         raise Invalid("range")

@@ -107,6 +107,8 @@ def test_fleet_file_needs_a_known_robot(robot: str | None, path: str) -> None:
         ({"truth": {"kind": "nope"}}, "truth.kind", "light_sources"),
         ({"daemon": {"phase_ms": 100.0}}, "daemon.phase_ms", "[0, 100)"),
         ({"daemon": {"phase_ms": "early"}}, "daemon.phase_ms", "number or null"),
+        ({"daemon": {"peer_hold_s": 2.0}}, "daemon.peer_hold_s", ">= stale_after_s (5)"),
+        ({"daemon": {"peer_hold_s": 0}}, "daemon.peer_hold_s", "> 0"),
     ],
 )
 def test_errors_name_the_key(tmp_path: Path, changes: dict[str, Any], path: str, text: str) -> None:

@@ -36,6 +36,7 @@ class ScriptedRobot:
     disagreement: Any = field(default_factory=lambda: type("D", (), {"suspects": ()})())
     received: int = 0
     bus_status: dict = field(default_factory=dict)
+    peers_held: int = 0  # of the last fresh_peers(), those kept on an old state
 
     def receive(self) -> int:
         self.received += 1

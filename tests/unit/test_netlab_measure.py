@@ -3,6 +3,8 @@ of ρ̄, peer-count changes after the fleet first meshed (hand-built state seque
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 
 from adacov.runtime.messages import StateMsg
@@ -69,3 +71,15 @@ def test_timeline_keeps_only_the_window() -> None:
     tl = Timeline.build(states, 100.15, 100.35)  # steps 2 and 3: six states
     assert tl.times_s[0] == pytest.approx(0.05) and len(tl.times_s) == 6
     assert settled_time(tl, lambda snap: len(snap) == 3) == pytest.approx(0.07)
+
+
+def test_held_fraction_counts_states_that_held_a_peer() -> None:
+    states = series({r: [2] * 10 for r in ROBOTS}, [0.5] * 10)
+    # r1 held one peer on an old state in 3 of its 10 states (a stall the hold rode out)
+    states = [
+        (t, replace(m, peers_held=1) if m.robot == "r1" and 3 <= k // 3 < 6 else m)
+        for k, (t, m) in enumerate(states)
+    ]
+    row = table_row(states, ROBOTS, None, 100.0, 101.0)
+    assert row["held_fraction"] == {"r1": 0.3, "r2": 0.0, "r3": 0.0}
+    assert row["peer_changes"] == {"r1": 0, "r2": 0, "r3": 0}

@@ -128,7 +128,8 @@ def format_row(r: dict[str, Any]) -> str:
         f"{s(r['all_peers_s'])} s | rho<0.01 from {s(r['rho_settled_s'])} s | end "
         f"{s(r['end_rho_bar_m'], '.4f')} / {s(r['end_H'], '.1f')} | changes "
         f"{min(changes)}-{max(changes)} ({r['changes_per_min']:.1f}/min max) | short "
-        f"{max(r['short_fraction'].values()):.0%}"
+        f"{max(r['short_fraction'].values()):.0%} | held "
+        f"{max(r.get('held_fraction', {'-': 0.0}).values()):.0%}"
     )
 
 

@@ -41,10 +41,13 @@ class Variant:
     proto: str = "tcp"
     lease_ms: int = 3000
     stale_after_s: float = 1.0
-    seeds: str = "router"  # router: the router only; all: the router and every other robot
+    peer_hold_s: float | None = None  # daemon.peer_hold_s (None: stale_after_s, no hold)
+    seeds: str = "router"  # router: the router only; all: the router and every other robot;
+    # lower: the router and the robots listed before this one (each pair dialled one way only)
     zenoh: dict[str, Any] = field(default_factory=dict)  # merged into every session's config
     shipped: bool = False  # start from configs/zenoh/robot.json5 and router.json5
     sysctl: dict[str, str] = field(default_factory=dict)  # set in every namespace
+    env: dict[str, str] = field(default_factory=dict)  # of every daemon and the router
 
 
 #: Linux's thin-stream rule: the first 6 retransmission timeouts of a socket with < 4 packets in
@@ -53,7 +56,9 @@ THIN = {"net.ipv4.tcp_thin_linear_timeouts": "1"}
 #: what configs/ ship since issue 12: robot.json5 and router.json5, lease 10 s, the daemon's
 #: stale_after_s 5 s, every robot seeded with the router and the three others, and the
 #: thin-stream sysctl of configs/systemd/90-adacov-tcp.conf
-NEW: dict[str, Any] = {"shipped": True, "lease_ms": 10000, "stale_after_s": 5.0, "seeds": "all"}
+NEW: dict[str, Any] = {
+    "shipped": True, "lease_ms": 10000, "stale_after_s": 5.0, "peer_hold_s": 15.0, "seeds": "all"
+}  # fmt: skip
 #: each variant's settings over ``Variant``'s defaults, the fleet files as they were before
 #: issue 12 (``old``: one seed, TCP, lease 3 s, stale 1 s)
 VARIANT_SETTINGS: dict[str, dict[str, Any]] = {
@@ -77,6 +82,13 @@ VARIANT_SETTINGS: dict[str, dict[str, Any]] = {
     "new": {**NEW, "sysctl": THIN},
     "new-tls": {**NEW, "proto": "tls", "sysctl": THIN},
     "new-stale3": {**NEW, "stale_after_s": 3.0},
+    # zenoh's receiving runtime with 4 worker threads instead of its one: a link whose close
+    # blocks (SO_LINGER on a lossy path) holds up one worker, not every link's reception
+    "new-rx4": {**NEW, "sysctl": THIN, "env": {"ZENOH_RUNTIME": "(rx: (worker_threads: 4))"}},
+    # each pair of robots dialled one way only: no second, idle link whose lease expires
+    "new-oneway": {**NEW, "sysctl": THIN, "seeds": "lower"},
+    # the new config without the hold of stale peers (daemon.peer_hold_s = stale_after_s)
+    "new-nohold": {**NEW, "sysctl": THIN, "peer_hold_s": 5.0},
 }  # fmt: skip
 VARIANTS = {name: Variant(name, **kw) for name, kw in VARIANT_SETTINGS.items()}
 
@@ -111,12 +123,14 @@ def fleet_file(directory: Path, v: Variant, duration_s: float) -> Path:
         switch_at_s=10 * duration_s + 1000,
         v_max_m_s=0.8,
         omega_max_rad_s=2.5,
-        daemon={"stale_after_s": v.stale_after_s},
+        daemon={"stale_after_s": v.stale_after_s, "peer_hold_s": v.peer_hold_s or v.stale_after_s},
     )
     for robot, over in cfg["robots"].items():
         seeds = router_endpoints(v.proto)
-        if v.seeds == "all":
-            seeds += [e for r in ROBOT_SIDE if r != robot for e in robot_endpoints(r, v.proto)]
+        if v.seeds in ("all", "lower"):
+            others = list(ROBOT_SIDE)
+            others = others[: others.index(robot)] if v.seeds == "lower" else others
+            seeds += [e for r in others if r != robot for e in robot_endpoints(r, v.proto)]
         over["bus"] = {"listen": robot_endpoints(robot, v.proto), "connect": seeds}
     zfile = zenoh_file(directory, v, "robot")
     # a transport bench: TLS, when the variant has it, comes from its zenoh file, no ACL
@@ -189,9 +203,10 @@ class LabFleet:
         cmd = df.adacov_cmd("router")
         cmd += [a for e in router_endpoints(self.v.proto) for a in ("--listen", e)]
         cmd += ["--zenoh-config", str(zenoh_file(self.tmp, self.v, "router"))]
-        self.start("router", "a", cmd)
+        self.start("router", "a", cmd, dict(self.v.env))
 
     def start_robot(self, robot: str, epoch: float, env: dict[str, str] | None = None) -> None:
+        env = {**self.v.env, **(env or {})}
         self.start(robot, ROBOT_SIDE[robot], df.daemon_cmd(self.config, robot, epoch), env)
 
     def start_recorder(self) -> None:

@@ -2,7 +2,9 @@
 
 Each row of the issue's table: when every robot first saw all the others (``all_peers_s``),
 from when on the fleet's ρ̄ stayed below the tolerance (``rho_settled_s``), ρ̄ and H at the end, and
-how often each robot's peer count changed after it first saw everyone (the flapping).
+how often each robot's peer count changed after it first saw everyone (the flapping), and in
+what fraction of its states it held some peer on an old state (``peers_held``: the stalls the
+hold rode out).
 """
 
 from __future__ import annotations
@@ -80,6 +82,14 @@ def peer_flaps(
     return changes, short, window[-1][0] - window[0][0]
 
 
+def held_fraction(
+    states: Iterable[tuple[float, StateMsg]], robot: str, t0: float, t1: float
+) -> float:
+    """The fraction of ``robot``'s states in [t0, t1] that held some peer on an old state."""
+    mine = [m.peers_held for t, m in states if m.robot == robot and t0 <= t <= t1]
+    return sum(1 for h in mine if h) / len(mine) if mine else 0.0
+
+
 def table_row(
     states: list[tuple[float, StateMsg]],
     robots: Sequence[str],
@@ -102,4 +112,5 @@ def table_row(
         "peer_changes": {r: f[0] for r, f in flaps.items()},
         "short_fraction": {r: round(f[1], 3) for r, f in flaps.items()},
         "changes_per_min": max((60.0 * f[0] / f[2] if f[2] > 0 else 0.0) for f in flaps.values()),
+        "held_fraction": {r: round(held_fraction(states, r, t0, t1), 3) for r in robots},
     }
