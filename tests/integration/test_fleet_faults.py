@@ -189,7 +189,7 @@ def test_foreign_fingerprint_is_ignored_and_reported(
         assert procs.wait("loop-9", 10.0) == 0
 
 
-def test_frozen_daemon_is_dropped_as_stale_and_holds_when_thawed(
+def test_frozen_daemon_is_held_then_dropped_at_its_lease_and_holds_when_thawed(
     fleet4: tuple[Processes, Observer, Path],
 ) -> None:
     procs, obs, _ = fleet4
@@ -198,9 +198,15 @@ def test_frozen_daemon_is_dropped_as_stale_and_holds_when_thawed(
     wait_peers(obs, ids, 3)
     procs.signal(frozen, signal.SIGSTOP)  # a hung host: its token stays until the lease ends
     try:
-        dropped = obs.wait_for(lambda s: all(r in s and s[r].peers == 2 for r in others), 10.0)
-        # by staleness (stale_after_s), while its token still lives (the 10 s lease)
-        assert dropped is not None and obs.alive.get(frozen) is not False
+        # past stale_after_s its token still lives (the 10 s lease): held on its last state
+        held_on = obs.wait_for(
+            lambda s: all(r in s and s[r].peers == 3 and s[r].peers_held == 1 for r in others),
+            15.0,
+        )
+        assert held_on is not None and obs.alive.get(frozen) is not False
+        # then the lease ends, its token goes, and the others drop it at once
+        dropped = obs.wait_for(lambda s: all(r in s and s[r].peers == 2 for r in others), 20.0)
+        assert dropped is not None and all(dropped[r].peers_held == 0 for r in others)
     finally:
         procs.signal(frozen, signal.SIGCONT)
     # thawed, it finds its loop was stalled beyond the overrun limit: a hold, motors stopped,
