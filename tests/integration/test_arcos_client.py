@@ -24,7 +24,7 @@ from helpers.arcos import (
 )
 
 from adacov.drivers.arcos.client import ArcosBase
-from adacov.drivers.arcos.emulator import PtyServer, TcpServer
+from adacov.drivers.arcos.emulator import GOT_SYNC0, GOT_SYNC1, SYNCED, PtyServer, TcpServer
 from adacov.drivers.base import (
     DriverUnavailable,
     wrap_angle,
@@ -100,11 +100,15 @@ def test_close_stops_the_robot(arcos_target: Target) -> None:
     assert not base.is_open
     if arcos_target.server is not None:
         emu = arcos_target.server.emulator
-        wait_for(lambda: not emu.is_open, 1.0, "the emulator to end the session")
+        wait_for(lambda: not emu.is_open, 10.0, "the emulator to end the session")
         assert emu.motion.v_target == 0.0 and emu.motion.omega_target == 0.0
         assert not emu.motion.enabled
     with ArcosBase(port=arcos_target.url) as again:
-        time.sleep(1.0)  # the decel ramp (0.6 m/s² on the P3-AT) is over by now
+        # the decel ramp (0.6 m/s² on the P3-AT) runs on: wait for the base to stand still
+        if arcos_target.server is not None:
+            wait_for(lambda: not emu.motion.moving, 10.0, "the decel ramp to end")
+        else:
+            wait_for(lambda: abs(fresh_read(again).v_m_s) < 0.005, 10.0, "the robot at rest")
         assert fresh_read(again).v_m_s == pytest.approx(0.0, abs=0.005)
 
 
@@ -136,12 +140,12 @@ def test_drive_is_clamped_to_robot_and_configured_limits(tcp: TcpServer) -> None
     with ArcosBase(port=tcp.url) as base:
         assert base.v_max_m_s == 0.7  # the emulator's CONFIG TransVelMax beats the 0.75 default
         base.drive(5.0, -10.0)
-        wait_for(lambda: motion.v_target > 0, 1.0, "VEL to arrive")
+        wait_for(lambda: motion.v_target > 0, 10.0, "VEL to arrive")
         assert motion.v_target == pytest.approx(0.7)
         assert motion.omega_target == pytest.approx(-math.radians(round(math.degrees(1.74))))
     with ArcosBase(port=tcp.url, v_max_m_s=0.25, omega_max_rad_s=0.5) as base:
         base.drive(1.0, 1.0)
-        wait_for(lambda: motion.v_target > 0, 1.0, "VEL to arrive")
+        wait_for(lambda: motion.v_target > 0, 10.0, "VEL to arrive")
         assert motion.v_target == pytest.approx(0.25)
         assert motion.omega_target == pytest.approx(math.radians(29))
         with pytest.raises(ValueError):
@@ -164,7 +168,8 @@ def test_corrupt_and_dropped_packets_are_counted_not_raised() -> None:
     tcp = TcpServer(port=0, corrupt_rate=0.2, drop_rate=0.1, seed=3)
     with tcp, ArcosBase(port=tcp.url) as base:
         o0 = fresh_read(base)
-        time.sleep(1.0)
+        stats = base.status  # link_stats is a fresh snapshot per read
+        wait_for(lambda: stats.link_stats["bad_packets"] > 0, 30.0, "a corrupted packet")
         o1 = fresh_read(base)
         assert o1.stamp_s > o0.stamp_s and base.status.link_stats["bad_packets"] > 0
         assert tcp.emulator.stats["corrupted_out"] > 0
@@ -174,10 +179,12 @@ def test_silent_stream_keeps_the_last_arrival_stamp(pty: PtyServer) -> None:
     # the driver stamps SIPs on arrival and leaves their age to the caller (Robot judges it)
     now = [100.0]
     with ArcosBase(port=pty.path, clock=lambda: now[0]) as base:
-        wait_for(lambda: base.status.latest is not None, 1.0, "a SIP")
+        wait_for(lambda: base.status.latest is not None, 10.0, "a SIP")
         assert base.read().stamp_s == 100.0
-        pty.silent = True
-        time.sleep(0.3)  # let a SIP already on the wire land before moving the clock
+        pty.silent = True  # the setter holds the server's lock
+        dropped = pty.emulator.stats["dropped_out"]
+        # three SIP periods of silence on the emulator's side: a SIP it wrote before has landed
+        wait_for(lambda: pty.emulator.stats["dropped_out"] >= dropped + 3, 10.0, "silence")
         now[0] = 100.6
         assert base.read().stamp_s == 100.0
 
@@ -186,11 +193,14 @@ def test_deadman_and_keepalive(tcp: TcpServer) -> None:
     emu = tcp.emulator
     with ArcosBase(port=tcp.url, command_timeout_s=0.5) as base:
         base.drive(0.3, 0.0)
-        wait_for(lambda: emu.motion.v_target > 0, 1.0, "VEL to arrive")
+        wait_for(lambda: emu.motion.v_target > 0, 10.0, "VEL to arrive")
         wait_for(lambda: emu.motion.v_target == 0.0, 30.0, "the dead-man STOP")
         # the driver's own dead-man stopped it, not the 2 s firmware watchdog (events, not time)
         assert base.stats["deadman_stops"] == 1 and emu.stats["watchdog_trips"] == 0
-        time.sleep(2.5)  # idle past the 2 s firmware watchdog: PULSE keeps the session healthy
+        # idle past the 2 s firmware watchdog: 13 keep-alives (PULSE every 0.2 s when nothing
+        # else goes out) are 2.6 s of idling as the emulator received them
+        pulses = emu.stats["packets_in"]
+        wait_for(lambda: emu.stats["packets_in"] >= pulses + 13, 30.0, "13 keep-alives")
         assert emu.stats["watchdog_trips"] == 0 and emu.is_open
         assert fresh_read(base).stamp_s > 0
 
@@ -233,11 +243,11 @@ def test_robot_left_open_is_closed_and_resynced(pty: PtyServer) -> None:
     try:
         from adacov.drivers.arcos.protocol import Cmd, encode_command
 
-        for cmd in (Cmd.SYNC0, Cmd.SYNC1, Cmd.SYNC2):
+        for cmd, state in ((Cmd.SYNC0, GOT_SYNC0), (Cmd.SYNC1, GOT_SYNC1), (Cmd.SYNC2, SYNCED)):
             os.write(fd, encode_command(cmd))
-            time.sleep(0.05)
+            wait_for(lambda s=state: pty.emulator.state == s, 5.0, f"the emulator in {state}")
         os.write(fd, encode_command(Cmd.OPEN, 1))
-        wait_for(lambda: pty.emulator.is_open, 1.0, "the first session to open")
+        wait_for(lambda: pty.emulator.is_open, 10.0, "the first session to open")
     finally:
         os.close(fd)  # a client that went away without CLOSE: SIPs keep coming
     with ArcosBase(port=pty.path) as base:

@@ -97,8 +97,10 @@ def test_tcp_drop_connection_and_silence() -> None:
         recv = sock_recv(sock)
         handshake(sock.sendall, recv)
         read_until(recv, p.PacketParser(), 1, lambda t: t in p.SIP_TYPES)
-        server.silent = True
-        time.sleep(0.05)  # let a SIP already in the socket drain
+        server.silent = True  # the setter holds the server's lock
+        dropped = server.emulator.stats["dropped_out"]
+        # a SIP period of silence on the emulator's side: what it wrote before is in the socket
+        wait_for(lambda: server.emulator.stats["dropped_out"] > dropped, "silence")
         while select.select([sock], [], [], 0.3)[0]:
             assert sock.recv(4096)  # still connected, only stale bytes arrive
         server.silent = False
@@ -120,7 +122,8 @@ def test_pty_server_acts_like_a_serial_cable() -> None:
         cfg = read_until(lambda: port.read(4096), p.PacketParser(), 1, lambda t: t == 0x20)
         assert p.decode_config(cfg[0].payload).sip_cycle == 100
         port.close()  # unplugging a serial cable does not end the session
-        time.sleep(0.3)
+        sent = server.emulator.stats["sips_sent"]
+        wait_for(lambda: server.emulator.stats["sips_sent"] >= sent + 3, "SIPs into the void")
         assert server.emulator.state == OPEN
         port = serial.serial_for_url(server.path, baudrate=9600, timeout=0.1)
         port.reset_input_buffer()

@@ -10,7 +10,6 @@ import math
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -79,8 +78,12 @@ def test_manual_reconnect_without_auto(tcp: TcpServer) -> None:
         wait_for(lambda: base._link_error is not None, 3.0, "the link loss")
         with pytest.raises(DriverLinkLost):
             base.read()
-        time.sleep(0.5)
-        assert base.stats["reconnects"] == 0  # nothing happens by itself
+        # without auto-reconnect the reader thread ends at the loss instead of retrying
+        reader = base._thread
+        assert reader is not None
+        wait_for(lambda: not reader.is_alive(), 10.0, "the reader thread to end")
+        assert base.stats["reconnects"] == 0 and base.stats["reconnect_failures"] == 0
+        assert tcp.emulator.stats["sessions"] == 1  # nothing happens by itself
         base.reconnect()
         assert fresh_read(base).stamp_s > 0 and tcp.emulator.stats["sessions"] == 2
 

@@ -14,11 +14,24 @@ from adacov.drivers.arcos.emulator_world import World
 from adacov.drivers.field import FieldLight
 from adacov.runtime.coverage_config import parse_coverage
 from adacov.runtime.local_bus import LocalBus, LocalHub
+from adacov.runtime.messages import StateMsg
 from adacov.runtime.robot import Robot
 from adacov.runtime.safety import SafetyLayer, SafetyParams
 
 pytestmark = pytest.mark.integration
 ROOM = [(0.0, 0.0), (3.0, 0.0), (3.0, 3.0), (0.0, 3.0)]
+
+
+def drove_on_after_a_stall(msgs: list[StateMsg]) -> bool:
+    """A stall, a back-off after it, then forward driving again with free wheels."""
+    stalled = [i for i, m in enumerate(msgs) if m.stall]
+    if not stalled:
+        return False
+    after = msgs[stalled[-1] + 1 :]
+    backoff = next((i for i, m in enumerate(after) if m.intervention == "backoff"), None)
+    return backoff is not None and any(
+        m.velocity[0] > 0 and not m.stall and m.intervention is None for m in after[backoff:]
+    )
 
 
 def test_an_injected_stall_stops_the_drive_and_is_reported() -> None:
@@ -40,11 +53,11 @@ def test_an_injected_stall_stops_the_drive_and_is_reported() -> None:
             safety=SafetyLayer(SafetyParams(backoff_m=0.05, backoff_v_m_s=0.1), ROOM),
         )  # fmt: skip
         with robot:
-            msgs = []
-            end = time.monotonic() + 5.0
-            while time.monotonic() < end:
+            msgs: list[StateMsg] = []
+            end = time.monotonic() + 60.0  # generous: the loop ends on the outcome, not a clock
+            while time.monotonic() < end and not drove_on_after_a_stall(msgs):
                 msgs.append(robot.tick().msg)
-                time.sleep(0.1)
+                time.sleep(0.1)  # the robot's 10 Hz period
         stalled = [m for m in msgs if m.stall]
         assert stalled, "the stall never reached the state"
         assert all(m.velocity == (0.0, 0.0) and m.intervention == "stall" for m in stalled)

@@ -140,7 +140,9 @@ def test_recorder_killed_mid_run_keeps_all_but_the_last_second(fleet: Fleet) -> 
     )
     try:
         assert poll(lambda: out.exists() and len(read_mcap(out).messages) >= 30 * len(ROBOTS), 30.0)
-        time.sleep(1.0)  # a run in progress, not a wait for a clock: the kill lands mid-stream
+        # the kill lands mid-stream: after ten more states per robot went into the file
+        grown = len(read_mcap(out).messages) + 10 * len(ROBOTS)
+        assert poll(lambda: len(read_mcap(out).messages) >= grown, 30.0)
         seen = {r: m.seq for r, m in fleet.observer.fresh(math.inf).items()}
         rec.send_signal(signal.SIGKILL)
         rec.wait(5.0)
