@@ -31,6 +31,7 @@ from adacov.runtime.bus import (
     dispatch_deferred,
 )
 from adacov.runtime.zenoh_config import BusSettings, make_config, zenoh_error_text
+from adacov.runtime.zenoh_slots import RingSlots
 
 log = logging.getLogger("adacov.bus")
 
@@ -238,29 +239,14 @@ class ZenohBus(Bus):
         clock: Callable[[], float],
         spare_keys: int = DEFAULT_SPARE_KEYS,
     ) -> LatestSubscription:
-        """Runs on zenoh's receiving thread itself (``Callback(indirect=False)``): measures the
-        payload, stamps its arrival with ``clock`` and keeps it in its key's slot, nothing more.
-        An oversized payload (counted in ``slots.oversize``) or one on a key beyond the spare slots
-        (``slots.overflowed``) is never copied out of zenoh."""
-        import zenoh
-
-        slots = LatestPerKey(clock, spare_keys)
-        limit = self.settings.max_payload_bytes
-
-        def arrive(sample: Any) -> None:
-            key = str(sample.key_expr)
-            if len(sample.payload) > limit:
-                slots.count_oversize()
-            elif not slots.admits(key):
-                slots.count_overflow()
-            else:
-                slots.offer(key, sample.payload.to_bytes())
-
-        handler = zenoh.handlers.Callback(self._guard("subscriber", arrive), indirect=False)
-        handle = self.session.declare_subscriber(
-            key_expr, handler, allowed_origin=zenoh.Locality.REMOTE
+        """No Python runs per received sample: zenoh's ring buffers hold the newest sample of
+        each pinned key and the newest few of the others (``runtime.zenoh_slots``) until
+        ``dispatch`` drains them. An oversized payload (``slots.oversize``) or one on a key
+        beyond the spare slots (``slots.overflowed``) is never copied out of zenoh."""
+        slots = RingSlots(
+            self.session, key_expr, clock, spare_keys, self.settings.max_payload_bytes
         )
-        sub = _ZLatest(handle, slots=slots)
+        sub = _ZLatest(slots, slots=slots)
         self._deferred.append((sub, callback))
         self._subs.append(sub)
         return sub

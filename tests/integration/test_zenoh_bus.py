@@ -175,23 +175,32 @@ def test_latest_subscription_is_drained_by_dispatch_on_the_callers_thread(
     assert b.errors["subscriber"] == 1  # the raising sample was counted, the next delivered
 
 
-def test_latest_subscription_stamps_arrival_on_zenohs_thread(
+def test_latest_subscription_stamps_the_drain_before_the_arrival(
     pair: tuple[ZenohBus, ZenohBus],
 ) -> None:
-    """The clock is read when the sample arrives, not when the loop drains it: a loop that
-    stalls after the arrival still sees the arrival time."""
+    """No Python runs on arrival, so the time given is the drain before it (the sample came
+    after that drain emptied the rings): never later than the arrival, so a loop that stalls
+    after the arrival judges the state at least as old as it is."""
     a, b = pair
-    phase = ["before"]
-    got: list[tuple[bytes, object]] = []
+    now = [0.0]
+    got: list[tuple[bytes, float]] = []
     sub = b.subscribe_latest(
-        "adacov/t/state/*", lambda k, p, t: got.append((p, t)), clock=lambda: phase[0]
+        "adacov/t/state/*", lambda k, p, t: got.append((p, t)), clock=lambda: now[0]
     )
     sub.slots.pin("adacov/t/state/a")
-    phase[0] = "arrival"
-    assert poll(lambda: a.put("adacov/t/state/a", b"x") or bool(sub.slots._slots), 5.0)
-    phase[0] = "drained later"  # the loop was frozen meanwhile
-    b.dispatch()
-    assert got and got[-1] == (b"x", "arrival")
+    drains = 0
+
+    def arrived() -> bool:
+        nonlocal drains
+        drains += 1
+        now[0] = float(drains)  # this drain's time; the stamp is the one before
+        a.put("adacov/t/state/a", b"x")
+        return b.dispatch() > 0
+
+    assert poll(arrived, 5.0)
+    # the clock read at the drain before the one that delivered it (the subscription's own
+    # start, 0.0, before the first drain)
+    assert got[-1] == (b"x", float(drains - 1))
 
 
 def test_oversized_payloads_are_dropped_uncopied(tmp_path: Path) -> None:
@@ -206,7 +215,9 @@ def test_oversized_payloads_are_dropped_uncopied(tmp_path: Path) -> None:
             "adacov/t/state/*", lambda k, p, t: got.append(p), clock=lambda: 0.0
         )
         big = b"y" * 5000  # over b's limit, under zenoh's (limit + headers)
-        assert poll(lambda: a.put("adacov/t/state/a", big) or sub.slots.oversize > 0, 5.0)
+        assert poll(
+            lambda: a.put("adacov/t/state/a", big) or b.dispatch() >= 0 and sub.slots.oversize, 5.0
+        )
         assert poll(lambda: a.put("adacov/t/state/a", b"small") or b.dispatch() > 0, 5.0)
         assert big not in got and b"small" in got
 
