@@ -217,6 +217,12 @@ def raw_handshake(sock: socket.socket) -> None:
     sock.sendall(encode_command(Cmd.OPEN, 1) + encode_command(Cmd.ENABLE, 1))
 
 
+def came_to_rest(speeds: list[tuple[float, int]]) -> bool:
+    """Got going (>= 295 mm/s of the 300 commanded), then a SIP at 0 mm/s."""
+    going = next((i for i, (_, v) in enumerate(speeds) if v >= 295), None)
+    return going is not None and any(v == 0 for _, v in speeds[going:])
+
+
 def test_silent_client_trips_the_emulator_watchdog(tcp: TcpServer) -> None:
     from adacov.drivers.arcos.protocol import Cmd, PacketParser, decode_sip, encode_command
 
@@ -226,16 +232,16 @@ def test_silent_client_trips_the_emulator_watchdog(tcp: TcpServer) -> None:
         t_last = time.monotonic()  # the client goes silent after this packet
         parser = PacketParser()
         speeds: list[tuple[float, int]] = []
-        while time.monotonic() - t_last < 3.5:
+        # read until the robot got going and came back to rest (a generous cap, not a bound)
+        while time.monotonic() - t_last < 60.0 and not came_to_rest(speeds):
             for packet in parser.feed(sock.recv(4096)):
                 if packet.type in (0x32, 0x33):
                     sip = decode_sip(packet.payload)
                     speeds.append((time.monotonic() - t_last, (sip.lvel + sip.rvel) // 2))
-    assert max(v for _, v in speeds) >= 295  # it did get going
-    stopped = [t for t, v in speeds if v == 0 and t > 0.5]
-    # watchdog at 2.0 s, then 0.3 m/s at 0.6 m/s² decel takes 0.5 s
-    assert stopped and 2.3 < stopped[0] < 3.0
-    assert tcp.emulator.stats["watchdog_trips"] == 1
+    assert came_to_rest(speeds) and tcp.emulator.stats["watchdog_trips"] == 1
+    # watchdog at 2.0 s (timed exactly on an injected clock in test_arcos_emulator_motion), then
+    # 0.3 m/s at 0.6 m/s² decel takes 0.5 s: a load can only make the stop come later
+    assert next(t for t, v in speeds if v == 0 and t > 0.5) > 2.3
 
 
 def test_robot_left_open_is_closed_and_resynced(pty: PtyServer) -> None:

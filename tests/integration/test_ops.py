@@ -90,7 +90,8 @@ def test_monitor_once_json_shows_every_robot(fleet: Fleet) -> None:
     assert sorted(rows) == list(ROBOTS)
     for r in rows.values():
         assert r["status"] == "ok" and r["mode"] == "running"  # the loopback file autostarts
-        assert 7.0 < r["rate_hz"] < 13.0 and r["age_s"] < 1.0
+        # a rate and an age are shown (their arithmetic: test_fleet_view on an injected clock)
+        assert r["rate_hz"] > 0 and r["age_s"] is not None and r["age_s"] >= 0
         assert r["period_p99_ms"] is not None and r["battery_v"] is not None
         assert set(r["neighbours"]) <= set(ROBOTS) - {r["robot"]}
     assert snap["alive"] == len(ROBOTS) and snap["rejected"] == {}
