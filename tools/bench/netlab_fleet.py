@@ -316,6 +316,8 @@ class StatusListener:
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def __enter__(self) -> StatusListener:
+        # a kept work folder holds the socket of the run before (--keep with several runs)
+        self.path.unlink(missing_ok=True)
         self._sock.bind(str(self.path))
         self._sock.settimeout(0.2)
         self._thread.start()
