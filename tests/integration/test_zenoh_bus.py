@@ -7,6 +7,7 @@ import json
 import threading
 from collections.abc import Iterator
 from pathlib import Path
+from time import monotonic
 
 import pytest
 
@@ -201,6 +202,40 @@ def test_latest_subscription_stamps_the_drain_before_the_arrival(
     # the clock read at the drain before the one that delivered it (the subscription's own
     # start, 0.0, before the first drain)
     assert got[-1] == (b"x", float(drains - 1))
+
+
+def test_a_flood_on_other_keys_cannot_push_a_pinned_key_out(
+    pair: tuple[ZenohBus, ZenohBus],
+) -> None:
+    """500 samples on made-up keys after a pinned key's one, all reliable on one link: the
+    pinned key's sample is delivered, and no drain hands over more than 8 other keys."""
+    a, b = pair
+    real, marker = "adacov/t/state/real", "adacov/t/state/marker"
+    got: list[tuple[str, bytes]] = []
+    sub = b.subscribe_latest(
+        "adacov/t/state/*", lambda k, p, t: got.append((k, p)), clock=monotonic
+    )
+    sub.slots.pin(real)
+    sub.slots.pin(marker)
+    assert poll(lambda: a.put(real, b"warm") or b.dispatch() > 0, 5.0)
+    a.put(real, b"r1", kind="cmd")
+    for i in range(500):
+        a.put(f"adacov/t/state/ghost-{i}", b"junk", kind="cmd")
+    a.put(marker, b"end", kind="cmd")  # after every other one on this link
+    drains: list[list[tuple[str, bytes]]] = []
+
+    def ended() -> bool:
+        start = len(got)
+        b.dispatch()
+        drains.append(got[start:])
+        return (marker, b"end") in got
+
+    assert poll(ended, 10.0)
+    assert (real, b"r1") in got
+    ghosts = [[k for k, _ in d if k not in (real, marker)] for d in drains]
+    assert all(len(g) <= 8 for g in ghosts)
+    assert sub.slots.overflowed >= 1  # more than 8 made-up keys were in the spare ring at once
+    assert sub.slots.overflowed + sum(map(len, ghosts)) <= 500
 
 
 def test_oversized_payloads_are_dropped_uncopied(tmp_path: Path) -> None:
