@@ -217,7 +217,8 @@ def test_a_flood_on_other_keys_cannot_push_a_pinned_key_out(
     )
     sub.slots.pin(real)
     sub.slots.pin(marker)
-    assert poll(lambda: a.put(real, b"warm") or b.dispatch() > 0, 5.0)
+    # every put at one priority (kind "cmd": reliable, INTERACTIVE_HIGH), so they stay in order
+    assert poll(lambda: a.put(real, b"warm", kind="cmd") or b.dispatch() > 0, 5.0)
     a.put(real, b"r1", kind="cmd")
     for i in range(500):
         a.put(f"adacov/t/state/ghost-{i}", b"junk", kind="cmd")
