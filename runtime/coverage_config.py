@@ -35,7 +35,7 @@ from adacov.runtime.coverage.params import CoverageParams, FloatArray
 #: a spread-out planar fleet rarely has a cell with more than 8 neighbours.
 DEFAULT_MAX_DEGREE = 8
 #: default parking radius: rho_min_i = RHO_MIN_CELL * sqrt(|V_i|) (docs/algorithm.md, Remark 2)
-RHO_MIN_CELL = 2e-3
+RHO_MIN_CELL = 2e-4
 #: the floor of a cell-relative radius, and the goal tolerance: RHO_MIN_FLOOR_REL * sqrt(|Q|)
 RHO_MIN_FLOOR_REL = 1e-5
 #: physical ranges of the section's numbers (a value outside is a config error with its key).

@@ -8,7 +8,8 @@ fleet: loopback
 coverage:
   region: [[0.0, 0.0], [4.7, 0.0], [4.7, 6.6], [0.0, 6.6]]
   basis: {grid: [8, 8], sigma2: 0.7}
-  steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}
+  # parking at 2e-3 sqrt(|V_i|) as the P3-ATs (whole-millimetre odometry with --base emulator)
+  steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null, rho_min_cell: 2.0e-3}
   # f_term off, as in the experiment's (30): with metre-sized cells the explicit f_i = g_i v_i
   # term made a parked robot chatter (period-2 cycle) after a switch; see scenarios/lab.yaml
   estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, a_max: 10.0, trim_f: 1, f_term: false, projection: active_set}

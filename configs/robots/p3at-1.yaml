@@ -12,7 +12,9 @@ robot:
 coverage:
   region: [[0.0, 0.0], [4.7, 0.0], [4.7, 6.6], [0.0, 6.6]]   # the 4.7 x 6.6 m lab, CCW
   basis: {grid: [8, 8], sigma2: 0.7}                          # Gaussians at the 8 x 8 cell centres
-  steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}       # law (16); null: 2e-3 sqrt(|V_i|)
+  # law (16); parking at 2e-3 sqrt(|V_i|) (~3 mm): ARCOS odometry is whole millimetres, so
+  # the simulators' 2e-4 (0.3 mm) would never be reached (docs/algorithm.md, Remark 2)
+  steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null, rho_min_cell: 2.0e-3}
   # f_term off, as in the experiment's (30): with metre-sized cells the explicit f_i = g_i v_i
   # term made a parked robot chatter (period-2 cycle) after a switch; see scenarios/lab.yaml
   estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, a_max: 10.0, trim_f: 1, f_term: false, projection: active_set}

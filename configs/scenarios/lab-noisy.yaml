@@ -8,7 +8,7 @@ duration_s: 200.0
 coverage:
   region: [[0, 0], [4.7, 0], [4.7, 6.6], [0, 6.6]]
   basis: {grid: [8, 8], sigma2: 0.7}
-  steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}   # null: 2e-3 sqrt(|V_i|), own cell
+  steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}   # null: 2e-4 sqrt(|V_i|), own cell
   # f_term: false as in the experiment's (30). With the f_i = g_i v_i term, these metre-sized cells
   # (large g_i) and the P3-AT's acceleration limits, a robot near its goal fell into a period-2
   # cycle (estimate -> centroid -> commanded u flips sign every tick) for ~12 s after the switch;

@@ -8,7 +8,7 @@ duration_s: 150.0
 coverage:
   region: [[0, 0], [1, 0], [1, 1], [0, 1]]          # metres, counter-clockwise
   basis: {grid: [8, 8], sigma2: 0.05}               # means at the 8x8 cell centres, eq. (24)
-  steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}   # null: 2e-3 sqrt(|V_i|), own cell
+  steering: {gamma: 3.0, k: 1.0, h: 1.0, rho_min: null}   # null: 2e-4 sqrt(|V_i|), own cell
   # trim_f 0: the paper's untrimmed consensus sum, for which V of (17) provably does not rise
   # (the robot fleets trim, docs/algorithm.md); a_max bounds every a_j (the sensor's full scale)
   estimator: {Gamma: 1.0, xi: 1000.0, zeta: 1.0, delta: 1.0, beta: 0.1, a_max: 100.0, trim_f: 0,

@@ -50,9 +50,9 @@ def test_brief_config_gives_the_paper_gains() -> None:
     )
     assert p.basis.m == 64 and p.basis.sigma2 == 0.05
     assert np.all(p.Gamma == 1.0) and p.Gamma.shape == (64,)
-    # rho_min: null -> cell-relative radius 2e-3 sqrt(|V_i|) with a floor of 1e-5 sqrt(|Q|)
-    assert p.rho_min == pytest.approx(1e-5) and p.rho_min_cell == pytest.approx(2e-3)
-    assert p.parking_radius(0.25) == pytest.approx(1e-3)  # a quarter of the square: 2e-3 * 0.5
+    # rho_min: null -> cell-relative radius 2e-4 sqrt(|V_i|) with a floor of 1e-5 sqrt(|Q|)
+    assert p.rho_min == pytest.approx(1e-5) and p.rho_min_cell == pytest.approx(2e-4)
+    assert p.parking_radius(0.25) == pytest.approx(1e-4)  # a quarter of the square: 2e-4 * 0.5
     assert p.parking_radius(1e-8) == pytest.approx(1e-5)  # a sliver cell: the floor
     assert p.f_term is True and p.projection == "active_set"
     assert (p.v_max_m_s, p.omega_max_rad_s) == (0.4, 1.5)
@@ -66,7 +66,7 @@ def test_minimal_config_uses_defaults_and_lab_rho_min() -> None:
         }
     )
     assert p.rho_min == pytest.approx(1e-5 * math.sqrt(4.7 * 6.6))  # the floor, 56 um in the lab
-    assert p.parking_radius(4.7 * 6.6 / 4) == pytest.approx(2e-3 * math.sqrt(4.7 * 6.6 / 4))
+    assert p.parking_radius(4.7 * 6.6 / 4) == pytest.approx(2e-4 * math.sqrt(4.7 * 6.6 / 4))
     assert p.xi == 1000.0 and p.projection == "active_set"
     assert np.allclose(p.basis.means[0], (4.7 / 16, 6.6 / 16))
 
