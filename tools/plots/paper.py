@@ -53,10 +53,10 @@ def _panel_theta(ax: Any, trace: RunTrace) -> None:
     )
     ax.set_ylabel(r"$\theta_i$ [rad], unwrapped")
     ax.set_title(
-        r"(b) $\theta_i$ (Theorem 2: $\to 0$ while moving; a parked robot keeps its own),"
+        r"(b) $\theta_i$ (Theorem 2: $\to 0$ while moving; a parked robot keeps its own), drawn"
         "\n"
-        r"drawn unwrapped: a restart from rest takes $\theta$ in $(-\pi, \pi]$ again (a $2\pi$ step"
-        " in the data)",
+        r"unwrapped: the $2\pi$ steps of restarts from rest are removed, so a line may wind past"
+        r" $\pm\pi$; the data keep $\theta$ as computed",
         fontsize=9,
     )
 
