@@ -40,6 +40,17 @@ def _positive(values: Array) -> Array:
     return out
 
 
+def _parking_radius(ax: Any, trace: RunTrace) -> None:
+    """The robots' mean parking radius over time (it follows their cells), else the config's
+    fixed rho_min: with a cell-relative radius the config's value is only the floor."""
+    series = trace.rho_min
+    if series is not None and np.isfinite(series).any():
+        ax.semilogy(trace.t, _positive(np.nanmean(series, axis=1)), color="grey", lw=0.8, ls=":",
+                    label=r"mean $\rho_{min,i}$ (parking radius)")  # fmt: skip
+    elif trace.meta.get("rho_min"):
+        ax.axhline(trace.meta["rho_min"], color="grey", lw=0.8, ls=":", label=r"$\rho_{min}$")
+
+
 def plot_fig3(trace: RunTrace, path: str | Path) -> Path:
     """Fig. 3: (a) prediction error, (b) rho_bar (26), (c) alpha_i, (d) consensus error c_a (27)."""
     plt = _pyplot()
@@ -53,9 +64,7 @@ def plot_fig3(trace: RunTrace, path: str | Path) -> Path:
     ax.set_title("(a) prediction error at the robots (relative)")
     ax = axes[1]
     ax.semilogy(t, _positive(trace.rho_bar), label=r"$\bar\rho$")
-    rho_min = trace.meta.get("rho_min")
-    if rho_min:
-        ax.axhline(rho_min, color="grey", lw=0.8, ls=":", label=r"$\rho_{min}$")
+    _parking_radius(ax, trace)
     ax.set_ylabel(r"$\bar\rho$ [m]")
     ax.set_title(r"(b) mean distance to the centroid $\bar\rho$ (26)")
     ax = axes[2]
