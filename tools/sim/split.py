@@ -18,6 +18,8 @@ import contextlib
 import dataclasses
 import multiprocessing
 import pickle
+import queue
+import threading
 import time
 import traceback
 from collections import Counter
@@ -48,8 +50,6 @@ def shares(n: int) -> tuple[list[int], list[int]]:
     return mine, [i for i in range(n) if i not in set(mine)]
 
 
-#: a message this small fits the socket pair's buffers whatever the other side is doing
-SAFE_SEND_BYTES = 48 * 1024
 #: seconds the worker may take to start (a new interpreter importing numpy, scipy, shapely)
 START_TIMEOUT_S = 120.0
 
@@ -187,6 +187,35 @@ def _worker(scen: Scenario, seed: int, ticks: int, culling: bool, conn: Any) -> 
         conn.close()
 
 
+class _Sender:
+    """Sends the leader's messages on a thread of their own, in order: the leader goes on to
+    receive the worker's step while its own (maybe larger than the socket buffers) is still
+    being written, so neither side ever waits in send() for the other, and the worker starts
+    step k + 1 while the leader records step k, whatever the fleet's size."""
+
+    def __init__(self, conn: Any) -> None:
+        self.conn = conn
+        self.queue: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, name="sim-split-send", daemon=True)
+        self.thread.start()
+
+    def send(self, obj: Any) -> None:
+        self.queue.put(pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def _run(self) -> None:
+        while (blob := self.queue.get()) is not None:
+            try:
+                self.conn.send_bytes(blob)
+            except BaseException as exc:  # the worker is gone: the receiving side reports it
+                self.error = exc
+                return
+
+    def close(self) -> None:
+        self.queue.put(None)
+        self.thread.join(timeout=10.0)
+
+
 def _expect(conn: Any, kind: str) -> Any:
     tag, value = conn.recv()
     if tag == "error":
@@ -227,6 +256,7 @@ def simulate_split(
         SimpleNamespace(robot_id=r, validator=SimpleNamespace(rejected={})) for r in part.ids
     ]
     rec = recorder_for(SimpleNamespace(robots=holders), ticks)
+    sender = _Sender(here)
     try:
         if not here.poll(START_TIMEOUT_S):
             raise RuntimeError("simulation worker did not start")
@@ -234,19 +264,12 @@ def simulate_split(
         wall0, cpu0 = time.perf_counter(), time.process_time()
         rows = np.zeros((n, ROW_FIXED + scen.params.basis.m))
         theirs_at = np.array(shares(n)[1], dtype=np.intp)
-        here.send(([], 0.0))  # step 0: nothing from this side yet
+        sender.send(([], 0.0))  # step 0: nothing from this side yet
         for k in range(ticks):
             mine, my_rows, my_u = part.step(k, dt)  # the worker ticks step k meanwhile
-            # sent before waiting: the worker starts step k + 1 while this side records step k.
-            # A message beyond what the socket buffers surely hold waits for the worker's, so
-            # the two never block in send() at once
-            blob = pickle.dumps((mine, my_u), protocol=pickle.HIGHEST_PROTOCOL)
-            early = len(blob) <= SAFE_SEND_BYTES and k + 1 < ticks
-            if early:
-                here.send_bytes(blob)
+            if k + 1 < ticks:  # on the sender's thread, while this one waits for the worker
+                sender.send((mine, my_u))
             theirs, their_rows, their_u = _expect(here, "step")
-            if not early and k + 1 < ticks:
-                here.send_bytes(blob)
             part.deliver(theirs, their_u)
             rows[part.own] = my_rows
             rows[theirs_at] = their_rows
@@ -258,8 +281,7 @@ def simulate_split(
     except EOFError as exc:
         raise RuntimeError(f"simulation worker exited (code {worker.exitcode})") from exc
     except BaseException:
-        with contextlib.suppress(OSError):  # tell a live worker to stop; a dead one cannot hear
-            here.send(None)
+        sender.send(None)  # tell a live worker to stop; a dead one cannot hear
         raise
     finally:
         part_rejected = part.rejected()
@@ -267,6 +289,7 @@ def simulate_split(
         worker.join(timeout=10.0)
         if worker.is_alive():
             worker.terminate()
+        sender.close()  # after the worker: a send blocked on a stuck worker fails with it
         here.close()
     total = dict(Counter(part_rejected) + Counter(rejected_there))
     holders[0].validator.rejected = total  # Recorder.finish sums them: the total rides on one
