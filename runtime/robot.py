@@ -39,6 +39,7 @@ from adacov.runtime.messages import (
     state_expr,
     state_key,
 )
+from adacov.runtime.outgoing import tick_fields, with_bus_drops
 from adacov.runtime.peers import PeerTable, peer_validator
 from adacov.runtime.safety import SafetyLayer, Surroundings
 from adacov.runtime.supervisor import Supervision
@@ -370,39 +371,22 @@ class Robot:
         supervision: Supervision | None,
     ) -> StateMsg:
         self.seq += 1
-        st = result.steering
-        rejected = self.peers.rejected()  # the callbacks count rejections concurrently
-        if self._latest is not None:  # dropped on the bus, before any decoding
-            slots = self._latest.slots
-            for reason, count in (("size", slots.oversize), ("overflow", slots.overflowed)):
-                if count:
-                    rejected[reason] = rejected.get(reason, 0) + count
-        centroid = result.integrals.centroid if result.integrals.mass > 0 else pose[:2]
+        # the callbacks count rejections concurrently: peers.rejected() copies under their lock
+        rejected = with_bus_drops(self.peers.rejected(), self._latest)
         return StateMsg(
             robot=self.robot_id,
             seq=self.seq,
             stamp_s=self.wall_clock(),
-            pose=pose,
-            velocity=command,
-            a_hat=tuple(result.state.a_hat.tolist()),
-            centroid=(float(centroid[0]), float(centroid[1])),
-            rho=st.rho,
-            alpha=st.alpha,
-            theta=st.theta,
             mode=mode,
-            neighbours=tuple(result.neighbours),
             fingerprint=self.fingerprint,
             loop=dict(loop_stats or {}),
-            battery_v=odo.battery_v if math.isfinite(odo.battery_v) else None,
             rejected=rejected,
-            phi_meas=phi,
             peers=len(peers),
             peers_held=min(self.peers_held, len(peers)),
-            stall=odo.stall,
-            bumpers=odo.bumpers,
             intervention=self.intervention,
             safety=dict(self.safety.counts) if self.safety is not None else {},
-            **({} if supervision is None else vars(supervision)),
             suspects=self.disagreement.suspects,
+            **tick_fields(result, pose, command, phi, odo),
+            **({} if supervision is None else vars(supervision)),
             **self.bus_status,
         )

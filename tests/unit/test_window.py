@@ -4,23 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 
 import numpy as np
 import pytest
+from helpers.estimator import BASIS, PAPER, ZERO_G, M
 
 from adacov.runtime.config import ConfigError
 from adacov.runtime.coverage.estimator import EstimatorState, estimator_step, window_ticks
 from adacov.runtime.coverage_config import parse_coverage
-
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore")
-    PAPER = parse_coverage(
-        {"region": [[0, 0], [1, 0], [1, 1], [0, 1]], "basis": {"grid": [8, 8], "sigma2": 0.05}}
-    )
-BASIS = PAPER.basis
-M = BASIS.m
-ZERO_G = np.zeros((M, 2))
 
 
 def density(centre: tuple[float, float]) -> np.ndarray:
