@@ -58,3 +58,11 @@ def test_link_down_past_its_limit_is_the_exit_reason() -> None:
     assert sup.report().link == "down" and sup.exit_reason(2.9) is None
     sup.observe("link", True, 3.1, "socket disconnected")
     assert sup.exit_reason(3.1) == "base link down for 3.1 s (socket disconnected)"
+
+
+def test_status_names_the_peers_held_on_an_old_state() -> None:
+    """docs/operations.md (daemon.peer_hold_s): STATUS says how many peers are held."""
+    sup, _ = supervisor()
+    sup.observe_peers(["r2", "r3", "r4"], 0.0)
+    assert sup.status_text(3) == "running, 3 peers"
+    assert sup.status_text(3, 1) == "running, 3 peers (1 held on an old state)"
