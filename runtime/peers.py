@@ -25,6 +25,12 @@ BOUNDS_MARGIN_REL = 0.1
 PEER_SPEED_SLACK = 2.0
 
 
+#: a state of a robot whose liveliness token went is ignored this long (its daemon died: states
+#: still in flight arrive within milliseconds); a robot that keeps sending past it is alive, and
+#: its token's return was lost or overtaken by the old session's removal (a thawed or reconnected
+#: daemon: zenoh may report the new token before the old one's end), so it is a peer again
+GONE_GRACE_S = 2.0
+
 #: where an in-process message keeps its Peer: built by its first receiver, shared by the rest
 _PEER = "_as_peer"
 
@@ -85,7 +91,8 @@ class PeerTable:
     ``stale_after_s`` on ``clock``, or, while its liveliness token lives, younger than
     ``hold_s`` (its last state with its age: a transport stall is not a topology change). A
     peer whose liveliness token went away is ``gone`` until the token is back: a state of its
-    still queued must not bring it back."""
+    still queued must not bring it back, for ``GONE_GRACE_S``; one still sending after that
+    is back (counted in ``revived``): a lost token event must not lock a live robot out."""
 
     def __init__(
         self,
@@ -100,8 +107,9 @@ class PeerTable:
         self.hold_s = stale_after_s if hold_s is None else max(hold_s, stale_after_s)
         self.peers_seen = False
         self.dropped_gone = 0
+        self.revived = 0  # robots taken back by their states after their token went
         self.held = 0  # peers of the last fresh() older than stale_after_s, kept by their token
-        self._gone: set[str] = set()
+        self._gone: dict[str, float] = {}  # robot -> when its token went (this robot's clock)
         self._alive: set[str] = set()  # robots whose liveliness token lives
         # robot -> (local receive time, newest accepted state)
         self._held: dict[str, tuple[float, StateMsg]] = {}
@@ -120,7 +128,7 @@ class PeerTable:
             if msg.robot == self.robot_id:  # another daemon claims our id: never our peer
                 self.validator.rejected["id"] += 1
                 return
-            if msg.robot in self._gone:  # sent before its daemon died; valid, but no peer
+            if self._still_gone(msg.robot, t):  # sent before its daemon died; valid, no peer
                 self.dropped_gone += 1
                 return
             if msg.robot not in self._held and len(self._held) >= MAX_TRACKED:
@@ -134,12 +142,22 @@ class PeerTable:
         with self._lock:
             self.validator.forget(robot)
             if alive:
-                self._gone.discard(robot)
+                self._gone.pop(robot, None)
                 self._alive.add(robot)
             else:
-                self._gone.add(robot)
+                self._gone[robot] = self.clock()
                 self._alive.discard(robot)
                 self._held.pop(robot, None)
+
+    def _still_gone(self, robot: str, received_s: float) -> bool:
+        """Whether a state of ``robot`` received at ``received_s`` is from a daemon whose token
+        went (within ``GONE_GRACE_S`` of it); past that, the robot is alive after all."""
+        went = self._gone.get(robot)
+        if went is None or received_s - went < GONE_GRACE_S:
+            return went is not None
+        del self._gone[robot]
+        self.revived += 1
+        return False
 
     # -- the tick's side ------------------------------------------------------------------
     def fresh(self) -> dict[str, Peer]:

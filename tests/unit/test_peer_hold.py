@@ -8,6 +8,7 @@ import pytest
 from test_robot import Clock, make  # type: ignore[import-not-found]
 
 from adacov.runtime.local_bus import LocalHub
+from adacov.runtime.peers import GONE_GRACE_S
 from adacov.runtime.safety import SafetyLayer, SafetyParams, Surroundings
 
 STALE, HOLD = 0.5, 2.0
@@ -89,3 +90,18 @@ def test_inside_a_held_peers_doubt_no_direction_is_away() -> None:
     assert layer.apply(0.4, 0.0, behind, 0.0).v_m_s == 0.0  # moving away from its centre too
     fresh = Surroundings(pose=(2.0, 3.0, 0.0), peers=[(1.0, 3.0)])
     assert layer.apply(0.4, 0.0, fresh, 0.0).v_m_s == pytest.approx(0.4)
+
+
+def test_a_robot_still_sending_after_its_token_went_is_taken_back(pair) -> None:  # type: ignore[no-untyped-def]
+    # the bus reported a's token gone and never its return (zenoh may deliver a reconnected
+    # session's token before the old session's removal): a's states within GONE_GRACE_S are
+    # a dead daemon's in flight; a robot still sending after that is alive and a peer again
+    clock, a, b = pair
+    b.peers.on_alive("a", False)
+    assert b.fresh_peers() == {}
+    clock.t = GONE_GRACE_S - 0.1
+    a.tick()
+    assert b.fresh_peers() == {} and b.dropped_gone == 1
+    clock.t = GONE_GRACE_S + 0.1
+    a.tick()
+    assert set(b.fresh_peers()) == {"a"} and b.peers.revived == 1
