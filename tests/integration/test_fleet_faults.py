@@ -126,7 +126,9 @@ def test_rogue_flood_is_dropped_and_counted(fleet4: tuple[Processes, Observer, P
     fresh = obs.wait_for(lambda s: all(r in s and counted(r, s[r]) for r in before), 15.0)
     assert fresh is not None, {r: m.rejected for r, m in obs.fresh().items()}
     for msg in fresh.values():
-        assert 9.0 <= msg.loop["rate_hz"] <= 11.0  # the loop kept its 10 Hz
+        # the loop was never stalled into an overrun hold by the flood (a count, not a rate:
+        # a loaded machine moves the rate, not this)
+        assert msg.holds.get("overrun", 0) == before[msg.robot].holds.get("overrun", 0)
         assert msg.mode == "running" and msg.peers == 3  # and the fleet is intact
 
 
