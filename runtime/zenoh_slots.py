@@ -76,20 +76,15 @@ class RingSlots(LatestPerKey):
                 sample = sub.try_recv()
                 if sample is not None:
                     self._keep(out, key, sample, t)
-            self._drain_spare(out, t, own_hit=set(out))
+            self._drain_spare(out, t)
             return list(out.values())
 
-    def _drain_spare(self, out: Held, t: float, own_hit: set[str]) -> None:
+    def _drain_spare(self, out: Held, t: float) -> None:
         spare: set[str] = set()
         while (sample := self._spare.try_recv()) is not None:
             key = str(sample.key_expr)
             if key in self._own:
-                # its own ring holds the newest (the spare ring matches it too); if that ring
-                # was empty this drain (a subscriber declared while the peer's session was being
-                # rebuilt), the spare ring's copy is the peer's newest state: use it
-                if key not in own_hit:
-                    self._keep(out, key, sample, t)
-                continue
+                continue  # its own ring holds the newest (also matched by the spare ring)
             if key in spare:
                 self.replaced += 1
             elif len(spare) >= self.spare_keys:
