@@ -14,13 +14,19 @@ from adacov.runtime.coverage.estimator import (
 )
 
 
-@settings(max_examples=80, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.integers(2, 20))
-def test_active_set_is_the_kkt_point(seed: int, m: int) -> None:
+def random_qp(seed: int, m: int) -> tuple[np.ndarray, np.ndarray, np.random.Generator]:
+    """A random strictly convex QP like the estimator's: S = D + g KᵀK, a linear term c, and
+    the generator (the tests draw their warm starts from the same stream)."""
     rng = np.random.default_rng(seed)
     Kmat = rng.uniform(0, 1, (rng.integers(1, m + 3), m))
     S = np.diag(rng.uniform(0.5, 2.0, m)) + rng.uniform(1, 100) * Kmat.T @ Kmat
-    c = rng.normal(0, 3, m)
+    return S, rng.normal(0, 3, m), rng
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 20))
+def test_active_set_is_the_kkt_point(seed: int, m: int) -> None:
+    S, c, rng = random_qp(seed, m)
     beta = 0.1
     x = project_active_set(S, c, beta)
     mu = S @ x - c
@@ -89,10 +95,7 @@ def test_weakly_active_entries_do_not_make_the_active_set_cycle(seed: int) -> No
 def test_primal_active_set_is_the_kkt_point(seed: int, m: int) -> None:
     from adacov.runtime.coverage.estimator import primal_active_set
 
-    rng = np.random.default_rng(seed)
-    Kmat = rng.uniform(0, 1, (rng.integers(1, m + 3), m))
-    S = np.diag(rng.uniform(0.5, 2.0, m)) + rng.uniform(1, 100) * Kmat.T @ Kmat
-    c = rng.normal(0, 3, m)
+    S, c, rng = random_qp(seed, m)
     beta = 0.1
     scale = 1 + np.max(np.abs(c))
     ref = qp_oracle(S, c, beta)
