@@ -76,7 +76,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 #: zenoh's runtime config (RON) for a daemon unless $ZENOH_RUNTIME is set
-ZENOH_RUNTIME = "(rx: (worker_threads: 1))"
+ZENOH_RUNTIME = "(rx: (worker_threads: 4))"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -84,8 +84,10 @@ def run(args: argparse.Namespace) -> int:
     # zenoh's callback threads (commands, liveliness) take the GIL too; with the default 5 ms
     # switch interval the loop, waking at its deadline, could wait that long for it
     sys.setswitchinterval(0.0005)
-    # one zenoh receive worker (default 2): a robot hears <= ~20 states per period, and each
-    # thread woken per message competes with the loop for the CPU; the environment may override
+    # four zenoh receive workers (default 2): zenoh closes a TCP link with a blocking 10 s
+    # SO_LINGER, and the close of a link to a frozen or unreachable peer (unsent bytes queued)
+    # holds its worker meanwhile; with one worker no link was read for those seconds, and every
+    # peer went stale (docs/protocol.md). Idle workers cost nothing; the environment may override
     os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
     logging.basicConfig(
         stream=sys.stderr, level=args.log_level.upper(), format="%(levelname)s %(message)s"

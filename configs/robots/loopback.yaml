@@ -32,8 +32,9 @@ light:
   driver: loopback          # reads the truth at the base's true pose
 bus:
   mode: peer
-  # each robot dials the router and the other three (its robots: entry): a restarted robot still
-  # finds the fleet with the router or any other robot down; gossip meshes the rest
+  # each robot dials the router, and each pair of robots is linked by one dial (its robots:
+  # entry; two robots dialling each other get an idle second link, docs/protocol.md): a
+  # restarted robot still finds the fleet with the router or any other robot down
   connect: ["tls/127.0.0.1:7447"]
   lease_ms: 10000
   security:
@@ -46,19 +47,19 @@ robots:
     base: {start_pose: [0.6, 0.6, 0.0]}
     bus:
       listen: ["tls/127.0.0.1:7451"]
-      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7452", "tls/127.0.0.1:7453", "tls/127.0.0.1:7454"]
+      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7452", "tls/127.0.0.1:7453"]
   loop-2:
     base: {start_pose: [1.6, 0.6, 0.0]}
     bus:
       listen: ["tls/127.0.0.1:7452"]
-      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7451", "tls/127.0.0.1:7453", "tls/127.0.0.1:7454"]
+      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7453", "tls/127.0.0.1:7454"]
   loop-3:
     base: {start_pose: [0.6, 1.6, 0.0]}
     bus:
       listen: ["tls/127.0.0.1:7453"]
-      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7451", "tls/127.0.0.1:7452", "tls/127.0.0.1:7454"]
+      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7454"]
   loop-4:
     base: {start_pose: [1.6, 1.6, 0.0]}
     bus:
       listen: ["tls/127.0.0.1:7454"]
-      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7451", "tls/127.0.0.1:7452", "tls/127.0.0.1:7453"]
+      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7451"]

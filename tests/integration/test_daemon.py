@@ -160,10 +160,10 @@ def test_notify_ready_watchdog_status_and_sigterm(
     assert len(pings) == 10, pings
     # the daemon is publishing: its state is visible to the observer
     assert observer.wait_for(lambda s: ids[0] in s, 10.0) is not None
-    # one zenoh receive worker (runtime.daemon.ZENOH_RUNTIME), not zenoh's default two
+    # four zenoh receive workers (runtime.daemon.ZENOH_RUNTIME), not zenoh's default two
     pid = procs.procs[ids[0]].pid
     names = {(t / "comm").read_text().strip() for t in Path(f"/proc/{pid}/task").iterdir()}
-    assert "rx-0" in names and "rx-1" not in names, names
+    assert {"rx-0", "rx-1", "rx-2", "rx-3"} <= names and "rx-4" not in names, names
     t_term = time.monotonic()
     procs.signal(ids[0], signal.SIGTERM)
     sock.settimeout(5.0)

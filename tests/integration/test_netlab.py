@@ -91,12 +91,12 @@ def test_relay_loses_delays_partitions_and_heals(netlab: Any) -> None:
 
 
 def _fleet(tmp: Path, lab: Any) -> tuple[Path, dict[str, str]]:
-    """Four robots, two per side, each seeded with every other robot's endpoint."""
+    """Four robots, two per side, every pair linked by one dial (as a fleet file does)."""
     sides = {"loop-1": "a", "loop-2": "a", "loop-3": "b", "loop-4": "b"}
     eps = {r: f"tcp/{lab.address(s)}:{7451 + i}" for i, (r, s) in enumerate(sides.items())}
     cfg = df.fleet_config(n=4, ports=[0] * 4, seeds=[], fleet="itest", switch_at_s=None)
-    for r, over in cfg["robots"].items():
-        over["bus"] = {"listen": [eps[r]], "connect": [e for o, e in eps.items() if o != r]}
+    for i, (r, over) in enumerate(cfg["robots"].items()):
+        over["bus"] = {"listen": [eps[r]], "connect": df.ring_seeds(i, list(eps.values()))}
     return df.write_config(tmp / "fleet.yaml", cfg), sides
 
 

@@ -92,8 +92,9 @@ def fleet_config(
     """The loopback fleet file for ``n`` robots ``loop-1..n`` listening on ``ports``.
 
     ``seeds``: endpoints every robot connects to (a router, or the observer's session), and each
-    robot also to the next ``RING_SEEDS`` robots (``ring_seeds``), so that losing the router or
-    one robot does not isolate a restarted one; gossip meshes the rest. ``security``: the
+    robot is linked to the ``RING_SEEDS`` robots on each side of it in a ring (``ring_seeds``,
+    one dial per pair), so that losing the router or one robot does not isolate a restarted
+    one; gossip meshes the rest. ``security``: the
     ``bus.security`` section (robots then listen on ``tls/``); None writes ``insecure: true``
     (plain TCP). ``switch_at_s`` moves the light's second source earlier (time compression); the
     speed limits, when given, replace both the coverage limits and the loopback base's.
@@ -126,15 +127,23 @@ def fleet_config(
     return cfg
 
 
-#: how many other robots each robot of a fleet file dials besides the shared seeds
+#: how far round the ring of a fleet file a robot is linked to others (each pair dialled once)
 RING_SEEDS = 3
 
 
 def ring_seeds(i: int, endpoints: Sequence[str], k: int = RING_SEEDS) -> list[str]:
-    """Robot i's seeds among the others: the next ``k`` in a ring (each robot is dialled by k
-    and dials k, whatever robot or router is down)."""
+    """Robot i's seeds among the others: it is linked to the ``k`` robots on each side of it in a
+    ring, and each such pair is dialled by one side only (the one with the shorter way forward,
+    the lower index on a tie). Two robots that dial each other get a second, idle TCP link that
+    zenoh closes with a blocking 10 s SO_LINGER (docs/protocol.md); one dial per pair still
+    reconnects, since the dialling side re-dials a closed session to a configured endpoint."""
     n = len(endpoints)
-    return [endpoints[(i + j) % n] for j in range(1, min(k, n - 1) + 1)]
+    mine = []
+    for d in range(1, min(k, n - 1) + 1):
+        j, back = (i + d) % n, n - d
+        if back > k or d < back or (d == back and i < j):
+            mine.append(endpoints[j])
+    return mine
 
 
 def seeded_fleet(
