@@ -7,7 +7,9 @@ reason a validator counts: json, type, nonfinite, length.
 from __future__ import annotations
 
 import json
+import json.scanner
 import math
+import re
 from typing import Any
 
 
@@ -60,10 +62,25 @@ def text(value: Any) -> str:
     return value
 
 
+#: the C scanner behind json.loads, called directly: a payload is UTF-8 text (the wire's
+#: encoding) that starts with its object, so loads()'s encoding detection and leading-whitespace
+#: match are skipped on the way in (2-4 us of the ~25 us a state takes to parse)
+#: (typeshed types the context as a make_scanner; any object with a JSONDecoder's attributes is)
+_SCAN = json.scanner.make_scanner(json.JSONDecoder())  # type: ignore[arg-type]
+_WHITESPACE = re.compile(r"[ \t\n\r]*")  # JSON's own whitespace (RFC 8259)
+
+
 def json_object(payload: bytes) -> dict[str, Any]:
     try:
-        data = json.loads(payload)
-    except (ValueError, UnicodeDecodeError, TypeError) as exc:
+        doc = payload.decode()
+        if doc[:1] == "{":
+            data, end = _SCAN(doc, 0)
+            tail = _WHITESPACE.match(doc, end) if end != len(doc) else None
+            if tail is not None and tail.end() != len(doc):
+                raise Invalid("json")  # extra data after the object
+        else:  # leading whitespace, or not an object at all
+            data = json.loads(doc)
+    except (ValueError, UnicodeDecodeError, TypeError, AttributeError, StopIteration) as exc:
         raise Invalid("json") from exc
     if not isinstance(data, dict):
         raise Invalid("json")

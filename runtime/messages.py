@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import re
 import struct
 from dataclasses import dataclass, field, fields
@@ -42,7 +43,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from adacov.runtime.checks import Invalid, integer, json_object, opt_real, real, reals, text
+from adacov.runtime.checks import Invalid, json_object, opt_real, reals
 
 SCHEMA_STATE = "adacov/state/1"
 #: the modes a daemon reports (runtime.modes.MODES)
@@ -153,86 +154,100 @@ def encode_state(fleet: str, msg: StateMsg) -> bytes:
     return ENCODER.encode({"schema": SCHEMA_STATE, "fleet": fleet, **body}).encode()
 
 
-def _texts(value: Any) -> tuple[str, ...]:
-    if not isinstance(value, list):
+# Decoding: one pass over the parsed object, each group of fields checked by C-level passes
+# (``set(map(type, ...))``, ``all(map(isfinite, ...))``) rather than one Python call per value:
+# 19 peers' states at 10 Hz make this the daemon's busiest code. JSON object keys are always
+# strings and json.loads yields exact builtin types, so ``type(v) is ...`` is the whole check.
+_FLOATS = frozenset((float,))
+_NUMBERS = frozenset((float, int))  # bool is not a number here: type(True) is bool
+_INTS = frozenset((int,))
+_STRS = frozenset((str,))
+
+
+def _names(value: Any) -> tuple[str, ...]:
+    """A JSON list of strings (neighbours, suspects)."""
+    if type(value) is not list or (value and not set(map(type, value)) <= _STRS):
         raise Invalid("type")
-    return tuple(text(n) for n in value)
+    return tuple(value)
 
 
-def _state_from(data: dict[str, Any]) -> StateMsg:
-    robot = data["robot"]
+def _numbers(value: Any) -> dict[str, float]:
+    """A JSON object of finite numbers as floats (``loop``)."""
+    if type(value) is not dict:
+        raise Invalid("type")
+    kinds = set(map(type, value.values()))
+    if not kinds <= _NUMBERS:
+        raise Invalid("type")
+    if not all(map(math.isfinite, value.values())):
+        raise Invalid("nonfinite")
+    return value if kinds <= _FLOATS else {k: float(v) for k, v in value.items()}
+
+
+def _counts(value: Any) -> dict[str, int]:
+    """A JSON object of integers (``rejected``, ``holds``, ``safety``)."""
+    if type(value) is not dict or (value and not set(map(type, value.values())) <= _INTS):
+        raise Invalid("type")
+    return value
+
+
+def _scalars(*values: Any) -> tuple[float, ...]:
+    """Required finite numbers as floats."""
+    kinds = set(map(type, values))
+    if not kinds <= _NUMBERS:
+        raise Invalid("type")
+    if not all(map(math.isfinite, values)):
+        raise Invalid("nonfinite")
+    return values if kinds <= _FLOATS else tuple(map(float, values))
+
+
+def _ints(*values: Any) -> tuple[int, ...]:
+    if not set(map(type, values)) <= _INTS:
+        raise Invalid("type")
+    return values
+
+
+def _opt_text(value: Any) -> str | None:
+    if value is not None and type(value) is not str:
+        raise Invalid("type")
+    return value
+
+
+def _flag(value: Any) -> bool:
+    if type(value) is not bool:
+        raise Invalid("type")
+    return value
+
+
+def _state_from(d: dict[str, Any]) -> StateMsg:
+    robot, get = d["robot"], d.get
     if not valid_id(robot):
         raise Invalid("id")
-    loop, rejected = data.get("loop", {}), data.get("rejected", {})
-    if not isinstance(loop, dict) or not isinstance(rejected, dict):
+    loop, rejected = get("loop", {}), get("rejected", {})
+    if type(loop) is not dict or type(rejected) is not dict:
         raise Invalid("type")
-    return StateMsg(
-        robot=robot,
-        seq=integer(data["seq"]),
-        stamp_s=real(data["stamp"]),
-        pose=reals(data["pose"], 3),  # type: ignore[arg-type]
-        velocity=reals(data["velocity"], 2),  # type: ignore[arg-type]
-        a_hat=reals(data["a_hat"]),
-        centroid=reals(data["centroid"], 2),  # type: ignore[arg-type]
-        rho=real(data["rho"]),
-        alpha=real(data["alpha"]),
-        theta=real(data["theta"]),
-        mode=text(data["mode"]),
-        neighbours=_texts(data.get("neighbours", [])),
-        fingerprint=text(data.get("fingerprint", "")),
-        loop={text(k): real(v) for k, v in loop.items()},
-        battery_v=opt_real(data.get("battery_v")),
-        rejected={text(k): integer(v) for k, v in rejected.items()},
-        phi_meas=opt_real(data.get("phi_meas")),
-        peers=integer(data.get("peers", 0)),
-        peers_held=integer(data.get("peers_held", 0)),
-        **_supervision_from(data),
-        **_safety_from(data),
-        suspects=_texts(data.get("suspects", [])),
-        **_identity_from(data),
+    (seq,) = _ints(d["seq"])
+    pose, velocity = reals(d["pose"], 3), reals(d["velocity"], 2)
+    a_hat, centroid = reals(d["a_hat"]), reals(d["centroid"], 2)
+    stamp, rho, alpha, theta = _scalars(d["stamp"], d["rho"], d["alpha"], d["theta"])
+    mode, fingerprint, link = d["mode"], get("fingerprint", ""), get("link", "up")
+    if not set(map(type, (mode, fingerprint, link))) <= _STRS:
+        raise Invalid("type")
+    shortfall = get("shortfall")
+    peers, held, quorum, bumpers = _ints(
+        get("peers", 0), get("peers_held", 0), get("quorum", 0), get("bumpers", 0)
     )
-
-
-def _supervision_from(data: dict[str, Any]) -> dict[str, Any]:
-    """The supervision fields (all optional: older senders omit them)."""
-    holds = data.get("holds", {})
-    hold, shortfall = data.get("hold"), data.get("shortfall")
-    if not isinstance(holds, dict):
-        raise Invalid("type")
-    return {
-        "holds": {text(k): integer(v) for k, v in holds.items()},
-        "hold": None if hold is None else text(hold),
-        "link": text(data.get("link", "up")),
-        "shortfall": None if shortfall is None else reals(shortfall, 2),
-        "quorum": integer(data.get("quorum", 0)),
-    }
-
-
-def _identity_from(data: dict[str, Any]) -> dict[str, Any]:
-    """The last command, its sender and the isolation flag (optional: older senders omit them)."""
-    command, sender = data.get("last_command"), data.get("command_sender")
-    isolated = data.get("isolated", False)
-    if not isinstance(isolated, bool):
-        raise Invalid("type")
-    return {
-        "last_command": None if command is None else text(command),
-        "command_sender": None if sender is None else text(sender),
-        "isolated": isolated,
-    }
-
-
-def _safety_from(data: dict[str, Any]) -> dict[str, Any]:
-    """The safety layer's fields (all optional: older senders omit them)."""
-    safety, stall = data.get("safety", {}), data.get("stall", False)
-    intervention = data.get("intervention")
-    if not isinstance(safety, dict) or not isinstance(stall, bool):
-        raise Invalid("type")
-    return {
-        "stall": stall,
-        "bumpers": integer(data.get("bumpers", 0)),
-        "intervention": None if intervention is None else text(intervention),
-        "safety": {text(k): integer(v) for k, v in safety.items()},
-    }
+    return StateMsg(
+        robot, seq, stamp, pose, velocity, a_hat, centroid, rho, alpha, theta, mode,  # type: ignore[arg-type]
+        neighbours=_names(get("neighbours", [])), fingerprint=fingerprint,
+        loop=_numbers(loop), battery_v=opt_real(get("battery_v")), rejected=_counts(rejected),
+        phi_meas=opt_real(get("phi_meas")), peers=peers, peers_held=held,
+        holds=_counts(get("holds", {})), hold=_opt_text(get("hold")), link=link,
+        shortfall=None if shortfall is None else reals(shortfall, 2),  # type: ignore[arg-type]
+        quorum=quorum, stall=_flag(get("stall", False)), bumpers=bumpers,
+        intervention=_opt_text(get("intervention")), safety=_counts(get("safety", {})),
+        suspects=_names(get("suspects", [])), last_command=_opt_text(get("last_command")),
+        command_sender=_opt_text(get("command_sender")), isolated=_flag(get("isolated", False)),
+    )  # fmt: skip
 
 
 def decode_state(payload: bytes) -> tuple[str, StateMsg]:
