@@ -67,3 +67,20 @@ def test_fleet_loop_stats_pool_every_tick_once() -> None:
     # 2 of 200 ticks are 30 ms off: the 99th percentile (nearest rank 198) is still 1 ms
     assert stats["period_err_p99_ms"] == pytest.approx(1.0)
     assert stats["late_p99_ms"] == 0.0
+
+
+def test_fleet_floor_talkers_publish_a_state_a_daemon_accepts(tmp_path: Path) -> None:
+    """The floor's payload is a state a peer daemon accepts, with the daemons' m estimates."""
+    from adacov.runtime.daemon_config import load_daemon_config
+    from adacov.runtime.messages import encode_state, state_key
+    from adacov.runtime.peers import peer_validator
+    from adacov.tools.bench.fleet_floor import _template
+    from adacov.tools.demo.fleet import LAB_M, seeded_fleet
+
+    config, ids = seeded_fleet(tmp_path, 7447, 3, fleet="floor3", switch_at_s=None)
+    me, other = (load_daemon_config(config, r) for r in ids[:2])
+    msg = _template(me)
+    check = peer_validator("floor3", other.params, other.params.fingerprint(), 65536, 100)
+    accepted = check.validate(state_key("floor3", ids[0]), encode_state("floor3", msg))
+    assert accepted is not None and check.rejected == {}
+    assert len(accepted.a_hat) == LAB_M

@@ -21,6 +21,7 @@ SECTIONS: dict[str, str] = {
     "core": "adacov.tools.bench.command:run_core",
     "arcos": "adacov.tools.bench.arcos:run",
     "fleet": "adacov.tools.bench.fleet:run",
+    "fleet-floor": "adacov.tools.bench.fleet_floor:run",
     "flood": "adacov.tools.bench.flood:run",
     "robust": "adacov.tools.bench.robust:run",
     "robust-fleet": "adacov.tools.bench.robust_fleet:run",
@@ -228,10 +229,14 @@ def _options(section: str, args: argparse.Namespace) -> dict[str, Any]:
     """The keyword options a section takes (fleet: security, sizes; flood: security)."""
     if section == "flood":
         return {"security": bool(args.security)}
-    if section != "fleet":
+    if section not in ("fleet", "fleet-floor"):
         return {}
     sizes = tuple(int(n) for n in args.sizes.split(",")) if args.sizes else None
-    return {"security": bool(args.security), "sizes": sizes}
+    return (
+        {"sizes": sizes}
+        if section == "fleet-floor"
+        else {"security": bool(args.security), "sizes": sizes}
+    )
 
 
 def _jsonable(value: Any) -> Any:
