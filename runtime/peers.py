@@ -113,7 +113,10 @@ class PeerTable:
         self._alive: set[str] = set()  # robots whose liveliness token lives
         # robot -> (local receive time, newest accepted state)
         self._held: dict[str, tuple[float, StateMsg]] = {}
-        self._as_peer: dict[str, tuple[StateMsg, Peer]] = {}  # the tick's view of each
+        # the same robots in the same order: the receive time alone, and the tick's Peer of
+        # the newest state (fresh() copies it whole while no peer is older than stale_after_s)
+        self._times: dict[str, float] = {}
+        self._as_peer: dict[str, Peer] = {}
         self._lock = threading.Lock()
 
     # -- bus callbacks: validate and swap a dict entry under the lock, nothing else ----------
@@ -135,6 +138,8 @@ class PeerTable:
                 self.validator.rejected["overflow"] += 1
                 return
             self._held[msg.robot] = (t, msg)
+            self._times[msg.robot] = t
+            self._as_peer[msg.robot] = peer_of(msg)
             self.peers_seen = True
 
     def on_alive(self, robot: str, alive: bool) -> None:
@@ -147,7 +152,7 @@ class PeerTable:
             else:
                 self._gone[robot] = self.clock()
                 self._alive.discard(robot)
-                self._held.pop(robot, None)
+                self._drop(robot)
 
     def _still_gone(self, robot: str, received_s: float) -> bool:
         """Whether a state of ``robot`` received at ``received_s`` is from a daemon whose token
@@ -165,28 +170,29 @@ class PeerTable:
         ``hold_s`` while their token lives (counted in ``held``); drops the rest."""
         now, limit = self.clock(), self.stale_after_s
         with self._lock:
+            # the usual tick: every peer sent within the limit, so all are fresh and none held
+            if not self._times or now - min(self._times.values()) <= limit:
+                self.held = 0
+                return dict(self._as_peer)
             fresh: dict[str, Peer] = {}
             stale = []
             self.held = 0
-            for r, (t, m) in self._held.items():  # one pass: runs for every peer every tick
+            for r, t in self._times.items():  # one pass over the peers, in arrival order
                 age = now - t
                 if age > limit and (r not in self._alive or age > self.hold_s):
                     stale.append(r)
                 else:
                     self.held += age > limit
-                    fresh[r] = self._peer(r, m)
+                    fresh[r] = self._as_peer[r]
             for r in stale:
-                del self._held[r]
-                self._as_peer.pop(r, None)
+                self._drop(r)
             return fresh
 
-    def _peer(self, robot: str, msg: StateMsg) -> Peer:
-        """``peer_of(msg)``, converted once per accepted message (a peer that did not send a
-        new state since the last tick costs nothing)."""
-        held = self._as_peer.get(robot)
-        if held is None or held[0] is not msg:
-            held = self._as_peer[robot] = (msg, peer_of(msg))
-        return held[1]
+    def _drop(self, robot: str) -> None:
+        """Forget a peer's state (the lock held)."""
+        self._held.pop(robot, None)
+        self._times.pop(robot, None)
+        self._as_peer.pop(robot, None)
 
     def states(self) -> dict[str, StateMsg]:
         """The newest accepted state of every peer currently held (fresh or not yet dropped)."""

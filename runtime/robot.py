@@ -299,7 +299,9 @@ class Robot:
         self.park_switches += st.parked != self.parked
         self.state, self.parked = result.state, st.parked
         self.theta_prev = None if st.parked else st.theta
-        self.disagreement.update(now, result.state.a_hat, {r: p.a_hat for r, p in peers.items()})
+        if self.disagreement.due(now):  # every SAMPLE_PERIOD_S: no dict of estimates between
+            estimates = {r: p.a_hat for r, p in peers.items()}
+            self.disagreement.update(now, result.state.a_hat, estimates)
         u, omega = self._safe(*self.command(st.u, st.omega), odo, (x, y, heading), peers, now)
         if drive and (u or omega or self.intervention is None):
             self.base.drive(u, omega)

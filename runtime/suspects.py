@@ -68,9 +68,14 @@ class DisagreementMonitor:
         self._sampled: float | None = None
         self.suspects: tuple[str, ...] = ()
 
+    def due(self, now: float) -> bool:
+        """Whether ``update`` at ``now`` would compare (once every ``SAMPLE_PERIOD_S``): the
+        caller can skip gathering the peers' estimates in between."""
+        return self._sampled is None or now - self._sampled >= SAMPLE_PERIOD_S - 1e-9
+
     def update(self, now: float, own: FloatArray, peers: Mapping[str, FloatArray]) -> None:
         """Compare the estimates, at most every ``SAMPLE_PERIOD_S``."""
-        if self._sampled is not None and now - self._sampled < SAMPLE_PERIOD_S - 1e-9:
+        if not self.due(now):
             return
         self._sampled = now
         fractions = outlier_fractions(own, peers, self.floor)

@@ -178,10 +178,18 @@ class StateValidator:
         return self._accept(key, msg)
 
     def _accept(self, key: str, msg: StateMsg) -> StateMsg:
-        if key != self._key_prefix + msg.robot:
+        robot, seq = msg.robot, msg.seq
+        if key != self._key_prefix + robot:
             raise Invalid("key")
-        self._check_fingerprint(msg)
-        self._check_seq(msg.robot, msg.seq)
+        if msg.fingerprint != self.fingerprint or robot in self.foreign:
+            self._check_fingerprint(msg)
+        last = self._last_seq.get(robot)
+        # the usual state, the next seq of a known robot, in line (it runs n - 1 times per
+        # state in a simulated fleet); everything else goes through the full rules
+        if last is not None and last < seq <= last + self.seq_window and robot not in self._jump:
+            self._last_seq[robot] = seq
+        else:
+            self._check_seq(robot, seq)
         self.accepted += 1
         return msg
 

@@ -105,3 +105,32 @@ def test_a_robot_still_sending_after_its_token_went_is_taken_back(pair) -> None:
     clock.t = GONE_GRACE_S + 0.1
     a.tick()
     assert set(b.fresh_peers()) == {"a"} and b.peers.revived == 1
+
+
+def test_fresh_peers_are_the_newest_states_in_arrival_order_and_a_silent_one_goes() -> None:
+    # the table keeps each peer's newest state: fresh() hands those positions over in the order
+    # the peers first arrived (the cell's clip order follows it), drops a silent one past
+    # stale_after_s, and takes it back at the end of the order when it sends again
+    clock = Clock()
+    hub = LocalHub(clock=clock)
+    c, a, b = (make(hub, clock, r, (x, 0.3, 0.0), stale_after_s=STALE) for r, x in
+               (("c", 0.7), ("a", 0.2), ("b", 0.5)))  # fmt: skip
+    d = make(hub, clock, "d", (0.5, 0.8, 0.0), stale_after_s=STALE)
+    for robot in (c, a, b):
+        robot.tick()
+    peers = d.fresh_peers()
+    assert list(peers) == ["c", "a", "b"] and d.peers_held == 0
+    clock.t = 0.6 * STALE
+    for robot in (a, b):
+        robot.tick()
+    clock.t = STALE + 0.01  # c sent last at 0, a and b at 0.6 STALE
+    peers = d.fresh_peers()
+    assert list(peers) == ["a", "b"]
+    for name, robot in (("a", a), ("b", b)):
+        assert robot.last_msg is not None
+        assert tuple(peers[name].position) == robot.last_msg.pose[:2]
+    assert "c" not in d.peer_states()
+    c.tick()
+    assert list(d.fresh_peers()) == ["a", "b", "c"]
+    for robot in (a, b, c, d):
+        robot.close()

@@ -25,13 +25,20 @@ LLOYD_MAX_ITER, LLOYD_BUDGET = 5000, 200_000
 LLOYD_STARTS = 4
 
 
-def report_row(report: Any, true_pose: Sequence[float]) -> Array:
-    """One robot's tick as a ``Recorder`` row (see ROW_FIXED)."""
-    st = report.result.steering
-    cx, cy = report.msg.centroid
-    x, y, psi = true_pose[0], true_pose[1], true_pose[2]
-    head = (x, y, psi, cx, cy, st.rho, st.alpha, st.theta, st.rho_min, float(st.parked))
-    return np.concatenate((head, report.result.state.a_hat))
+def report_rows(reports: Sequence[Any], true_poses: Sequence[Sequence[float]]) -> Array:
+    """The robots' ticks as ``Recorder`` rows (see ROW_FIXED), one per report: (n, ROW_FIXED + m),
+    filled in two array assignments rather than one concatenation per robot."""
+    heads = []
+    for report, (x, y, psi) in zip(reports, true_poses, strict=True):
+        st = report.result.steering
+        cx, cy = report.msg.centroid
+        heads.append((x, y, psi, cx, cy, st.rho, st.alpha, st.theta, st.rho_min, float(st.parked)))
+    m = len(reports[0].result.state.a_hat) if reports else 0
+    rows = np.empty((len(heads), ROW_FIXED + m))
+    if heads:
+        rows[:, :ROW_FIXED] = heads
+        rows[:, ROW_FIXED:] = [report.result.state.a_hat for report in reports]
+    return rows
 
 
 class Recorder:
@@ -63,13 +70,10 @@ class Recorder:
 
     def record(self, k: int, reports: Sequence[Any]) -> None:
         """Tick ``k`` from the robots' TickReports (in fleet order) and the bases' true poses."""
-        poses = [b.true_pose for b in self.fleet.bases]
-        self.record_rows(
-            k, np.array([report_row(r, p) for r, p in zip(reports, poses, strict=True)])
-        )
+        self.record_rows(k, report_rows(reports, [b.true_pose for b in self.fleet.bases]))
 
     def record_rows(self, k: int, rows: Array) -> None:
-        """Tick ``k`` from ``report_row`` rows, one per robot in fleet order: (n, ROW_FIXED + m)."""
+        """Tick ``k`` from ``report_rows``: one row per robot in fleet order, (n, ROW_FIXED + m)."""
         from adacov.runtime.coverage import metrics
 
         params, truth = self.scen.params, self.scen.truth

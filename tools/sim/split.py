@@ -32,7 +32,7 @@ from adacov.runtime.bus import Kind
 from adacov.runtime.local_bus import LocalBus, LocalHub
 from adacov.runtime.messages import StateMsg, alive_key, encode_state, robot_of
 from adacov.tools.sim.culling import CulledHub, report_discs
-from adacov.tools.sim.recorder import ROW_FIXED, Recorder, rejected_total, report_row
+from adacov.tools.sim.recorder import ROW_FIXED, Recorder, rejected_total, report_rows
 from adacov.tools.sim.scenario import Scenario, SimClock, make_robot, robot_ids
 
 #: processes the fleet is split over: this one (rank 0, which also records) and one worker
@@ -125,9 +125,7 @@ class _Part:
         self.clock.t = k * dt
         self.hub.pump()
         reports = [robot.tick() for robot in self.robots]
-        rows = np.array(
-            [report_row(r, b.true_pose) for r, b in zip(reports, self.bases, strict=True)]
-        )
+        rows = report_rows(reports, [b.true_pose for b in self.bases])
         if self.culling:
             P, R, self.u_max = report_discs(reports)
             self.positions[self.own], self.radii[self.own] = P, R
