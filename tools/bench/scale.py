@@ -6,11 +6,17 @@ time per robot-tick should stay flat in n. Each size runs ``paper`` for a few si
 robots moving from their random starts (the expensive phase), without the multi-start Lloyd:
 once in one process (the CPU per robot-tick) and once split over two (what ``adacov sim``
 does by default on two cores, the real-time factor its targets are judged by).
+
+Both are reported over the whole run and over the run after its first ``WARMUP_S``: on the
+first tick no cell is known yet, so every robot's state goes to every other one, and those
+states stay fresh (held in every peer table) for ``stale_after_s`` = 1 s, a start-up cost that
+grows with n and that a 150 s run pays once.
 """
 
 from __future__ import annotations
 
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -18,9 +24,34 @@ import yaml
 
 SIZES = (20, 50, 100, 200, 500)
 QUICK_SIZES = (20, 100)
+#: the start-up window left out of the "after start-up" figures (s of simulated time)
+WARMUP_S = 1.0
 
 
-def bench_size(n: int, duration_s: float, workers: int = 1) -> dict[str, float]:
+class _Marks:
+    """Process CPU and wall clock at the end of the warm-up and at the last tick, taken from
+    the simulator's progress callback (called every 10 ticks on the recording process)."""
+
+    def __init__(self, warm_ticks: int) -> None:
+        self.warm_ticks = warm_ticks
+        self.at: dict[str, tuple[float, float]] = {}
+
+    def __call__(self, k: int, total: int) -> None:
+        now = (time.process_time(), time.perf_counter())
+        if k == self.warm_ticks:
+            self.at["warm"] = now
+        if k == total:
+            self.at["end"] = now
+
+    def spent(self) -> tuple[float, float] | None:
+        """(CPU s, wall s) between the warm-up and the end; None when either was not seen."""
+        if "warm" not in self.at or "end" not in self.at:
+            return None
+        (c0, w0), (c1, w1) = self.at["warm"], self.at["end"]
+        return c1 - c0, w1 - w0
+
+
+def bench_size(n: int, duration_s: float, workers: int = 1) -> dict[str, Any]:
     from adacov.tools.sim.command import simulate
     from adacov.tools.sim.scenario import SCENARIO_DIR, load_scenario
 
@@ -30,9 +61,11 @@ def bench_size(n: int, duration_s: float, workers: int = 1) -> dict[str, float]:
         path = Path(tmp) / "paper.yaml"
         path.write_text(yaml.safe_dump(doc))
         scen = load_scenario(str(path), robots=n, duration_s=duration_s)
-    _, summary = simulate(scen, seed=0, workers=workers)
+    dt = scen.params.dt
+    marks = _Marks(int(round(WARMUP_S / dt)))
+    _, summary = simulate(scen, seed=0, workers=workers, progress=marks)
     robot_ticks = summary["ticks"] * n
-    return {
+    out: dict[str, Any] = {
         "robots": n,
         "workers": workers,
         "cpu_us_per_robot_tick": 1e6 * summary["cpu_s"] / robot_ticks,
@@ -40,7 +73,40 @@ def bench_size(n: int, duration_s: float, workers: int = 1) -> dict[str, float]:
         "realtime_factor_cpu": summary["duration_s"] / summary["cpu_s"],
         "culling": bool(summary.get("culling")),
         "cull_misses": int(summary.get("cull_misses", 0)),
+        "rejected": summary.get("rejected", {}),
     }
+    spent = marks.spent()
+    if spent is not None:
+        steady_ticks = summary["ticks"] - marks.warm_ticks
+        cpu_s, wall_s = spent
+        # with two processes the callback sees the recording one only: its CPU is half the story
+        out["cpu_us_per_robot_tick_after_start"] = (
+            1e6 * cpu_s / (steady_ticks * n) if workers == 1 else None
+        )
+        out["realtime_factor_after_start"] = steady_ticks * dt / wall_s if wall_s > 0 else None
+    return out
+
+
+def _rows(n: int, one: dict[str, Any], two: dict[str, Any]) -> list[tuple[Any, ...]]:
+    goal = ">= 20" if n == 20 else ">= 5" if n == 100 else ">= 1" if n == 500 else ""
+    return [
+        (f"sim CPU per robot-tick, {n} robots", one["cpu_us_per_robot_tick"], "us", "flat in n"),
+        (
+            f"sim CPU per robot-tick, {n} robots, after start-up",
+            one.get("cpu_us_per_robot_tick_after_start"),
+            "us",
+            "flat in n",
+        ),
+        (f"sim {n} robots, 1 process", one["realtime_factor"], "x real time", ""),
+        (f"sim {n} robots, 2 processes", two["realtime_factor"], "x real time", goal),
+        (
+            f"sim {n} robots, 2 processes, after start-up",
+            two.get("realtime_factor_after_start"),
+            "x real time",
+            goal,
+        ),
+        (f"sim {n} robots, 2 processes, per CPU s", two["realtime_factor_cpu"], "x", ""),
+    ]
 
 
 def run(quick: bool) -> dict[str, Any]:
@@ -51,12 +117,5 @@ def run(quick: bool) -> dict[str, Any]:
     for n in sizes:
         one, two = bench_size(n, duration_s, workers=1), bench_size(n, duration_s, workers=2)
         results += [one, two]
-        cpu = one["cpu_us_per_robot_tick"]
-        rows.append((f"sim CPU per robot-tick, {n} robots", cpu, "us", "flat in n"))
-        rows.append((f"sim {n} robots, 1 process", one["realtime_factor"], "x real time", ""))
-        goal = ">= 20" if n == 20 else ">= 5" if n == 100 else ">= 1" if n == 500 else ""
-        rows.append((f"sim {n} robots, 2 processes", two["realtime_factor"], "x real time", goal))
-        rows.append(
-            (f"sim {n} robots, 2 processes, per CPU s", two["realtime_factor_cpu"], "x", "")
-        )
-    return {"rows": rows, "json": {"scale": results}}
+        rows += _rows(n, one, two)
+    return {"rows": rows, "json": {"scale": results, "warmup_s": WARMUP_S}}
