@@ -84,3 +84,34 @@ def test_fleet_floor_talkers_publish_a_state_a_daemon_accepts(tmp_path: Path) ->
     accepted = check.validate(state_key("floor3", ids[0]), encode_state("floor3", msg))
     assert accepted is not None and check.rejected == {}
     assert len(accepted.a_hat) == LAB_M
+
+
+def test_thread_cpu_is_summed_by_kind_and_adds_up_to_the_process() -> None:
+    """Per-kind thread CPU of this very process: a Python thread's 0.3 s of spinning shows up
+    under "python", and the kinds never add up to more than the process's utime + stime
+    (/proc/PID/stat, the oracle)."""
+    import os
+    import threading
+    import time as clock
+
+    from adacov.tools.bench.fleet import cpu_s, thread_cpu_s
+
+    spun, release = threading.Event(), threading.Event()
+
+    def spin() -> None:
+        end = clock.thread_time() + 0.3
+        while clock.thread_time() < end:
+            pass
+        spun.set()
+        release.wait()  # stay in the task list until measured
+
+    pid = os.getpid()
+    before = thread_cpu_s(pid).get("python", 0.0)
+    worker = threading.Thread(target=spin)
+    worker.start()
+    assert spun.wait(30.0)
+    kinds, total = thread_cpu_s(pid), cpu_s(pid)
+    release.set()
+    worker.join()
+    assert kinds["python"] - before >= 0.25  # whole clock ticks of the 0.3 s
+    assert sum(kinds.values()) <= total + 0.05

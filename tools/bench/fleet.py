@@ -39,6 +39,37 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICKS_PER_S
 
 
+#: the name prefixes of zenoh's runtime threads (``rx-0`` ...); every other thread is Python's
+ZENOH_THREADS = frozenset(("rx", "tx", "net", "acc", "app"))
+
+
+def thread_cpu_s(pid: int) -> dict[str, float]:
+    """utime + stime of a process's threads, summed by kind: zenoh's runtime threads are named
+    ``rx-0``, ``tx-0``, ``net-0``, ``acc-0``, ``app-0``; Python's all share the process's name."""
+    out: dict[str, float] = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            comm = Path(f"/proc/{pid}/task/{tid}/comm").read_text().strip()
+            fields = Path(f"/proc/{pid}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+        except (FileNotFoundError, ProcessLookupError):  # the thread ended meanwhile
+            continue
+        prefix, _, number = comm.rpartition("-")
+        kind = prefix if prefix in ZENOH_THREADS and number.isdigit() else "python"
+        out[kind] = out.get(kind, 0.0) + (int(fields[11]) + int(fields[12])) / TICKS_PER_S
+    return out
+
+
+def thread_cpu_pct(
+    before: dict[str, dict[str, float]], after: dict[str, dict[str, float]], seconds: float
+) -> dict[str, float]:
+    """Mean % of a core per process by thread kind between two ``thread_cpu_s`` snapshots."""
+    total: dict[str, float] = {}
+    for proc, kinds in after.items():
+        for kind, cpu in kinds.items():
+            total[kind] = total.get(kind, 0.0) + cpu - before[proc].get(kind, 0.0)
+    return {k: 100 * v / len(after) / seconds for k, v in sorted(total.items())}
+
+
 def rss_mb(pid: int) -> float:
     pages = int(Path(f"/proc/{pid}/statm").read_text().split()[1])
     return pages * PAGE / 1e6
@@ -132,13 +163,17 @@ def measure(n: int, window_s: float, workdir: Path, secure: bool = False) -> dic
             )
             with StallProbe(window_s) as probe:
                 cpu0, t0 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
+                threads0 = {r: thread_cpu_s(p) for r, p in pids.items()}
                 time.sleep(window_s)
                 cpu1, t1 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
+                threads1 = {r: thread_cpu_s(p) for r, p in pids.items()}
             out["machine_stall_p99_ms"] = percentile(probe.late_ms, 99)
             out["machine_stall_max_ms"] = max(probe.late_ms, default=float("nan"))
             out["cpu_pct_mean"] = 100 * sum(cpu1[r] - cpu0[r] for r in ids) / n / (t1 - t0)
             out["cpu_pct_max"] = max(100 * (cpu1[r] - cpu0[r]) / (t1 - t0) for r in ids)
             out["rss_mb_max"] = max(rss_mb(p) for p in pids.values())
+            by_kind = thread_cpu_pct(threads0, threads1, t1 - t0)
+            out |= {f"cpu_pct_{kind}": pct for kind, pct in by_kind.items()}
             arrival_sub.undeclare()
             window = [(w, m) for t, w, m in obs.since(t0) if t <= t1]
             w0, w1 = window[0][0] if window else 0.0, window[-1][0] if window else 0.0
@@ -200,6 +235,9 @@ ROWS = (
     ("state latency p99 (arrival)", "latency_p99_ms", "ms", "<= 5"),
     ("state latency p99 (Python callback thread)", "latency_callback_thread_p99_ms", "ms", ""),
     ("CPU per daemon (mean)", "cpu_pct_mean", "% core", ""),
+    ("  of it: Python threads (the loop's)", "cpu_pct_python", "% core", ""),
+    ("  of it: zenoh receive threads", "cpu_pct_rx", "% core", ""),
+    ("  of it: zenoh transmit thread", "cpu_pct_tx", "% core", ""),
     ("RSS per daemon (max)", "rss_mb_max", "MB", "<= 120"),
     ("estop to stopped state (worst)", "estop_ms_max", "ms", "<= 200"),
     ("SIGTERM to exit (worst)", "sigterm_exit_s_max", "s", "<= 1"),
@@ -250,7 +288,8 @@ def run(
             r = measure(n, window_s, Path(tmp))
             results[str(n)] = r
             rows += [
-                (f"fleet {n}: {label}", r[key], unit, target) for label, key, unit, target in ROWS
+                (f"fleet {n}: {label}", r.get(key, float("nan")), unit, target)
+                for label, key, unit, target in ROWS
             ]
     return {"rows": rows, "json": {"window_s": window_s, "fleets": results}}
 

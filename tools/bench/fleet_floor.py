@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from adacov.tools.bench.fleet import StallProbe, cpu_s, rss_mb
+from adacov.tools.bench.fleet import StallProbe, cpu_s, rss_mb, thread_cpu_pct, thread_cpu_s
 
 
 def talker(config: str, robot: str) -> int:
@@ -134,11 +134,15 @@ def _window(
     )
     with StallProbe(window_s) as probe:
         cpu0, t0 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
+        threads0 = {r: thread_cpu_s(p) for r, p in pids.items()}
         time.sleep(window_s)
         cpu1, t1 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
+        threads1 = {r: thread_cpu_s(p) for r, p in pids.items()}
     sub.undeclare()
     latencies = [1000 * (w - json.loads(p)["stamp"]) for w, p in list(arrivals)]
+    by_kind = thread_cpu_pct(threads0, threads1, t1 - t0)
     return {
+        **{f"cpu_pct_{kind}": pct for kind, pct in by_kind.items()},
         "latency_p50_ms": percentile(latencies, 50),
         "latency_p99_ms": percentile(latencies, 99),
         "states_per_s": len(latencies) / (t1 - t0),
@@ -155,6 +159,9 @@ ROWS = (
     ("state latency p99 (arrival)", "latency_p99_ms", "ms", "<= 5"),
     ("states received per second", "states_per_s", "1/s", ""),
     ("CPU per process (mean)", "cpu_pct_mean", "% core", ""),
+    ("  of it: Python threads", "cpu_pct_python", "% core", ""),
+    ("  of it: zenoh receive threads", "cpu_pct_rx", "% core", ""),
+    ("  of it: zenoh transmit thread", "cpu_pct_tx", "% core", ""),
     ("RSS per process (max)", "rss_mb_max", "MB", ""),
     ("machine load average during the run", "load_avg_1min", "", ""),
     ("stall p99 of a 1 ms sleeper", "machine_stall_p99_ms", "ms", ""),
@@ -169,7 +176,10 @@ def run(quick: bool, *, sizes: tuple[int, ...] | None = None) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="adacov-bench-floor-") as tmp:
         for n in sizes or (20,):
             r = results[str(n)] = measure(n, window_s, Path(tmp))
-            rows += [(f"floor {n}: {label}", r[k], unit, t) for label, k, unit, t in ROWS]
+            rows += [
+                (f"floor {n}: {label}", r.get(k, float("nan")), unit, t)
+                for label, k, unit, t in ROWS
+            ]
     return {"rows": rows, "json": {"window_s": window_s, "fleets": results}}
 
 
