@@ -83,7 +83,7 @@ class ControlLoop:
             sup.observe_peers(peers, now)
             self.robot.tick(
                 drive=sup.may_drive(), mode=sup.modes.mode,
-                loop_stats=self.scheduler.stats(), peers=peers, supervision=sup.report(),
+                loop_stats=self.loop_stats(), peers=peers, supervision=sup.report(),
             )  # fmt: skip
         except Exception as exc:
             self.tick_failed(now, exc)
@@ -103,10 +103,17 @@ class ControlLoop:
             log.error("tick failed", exc_info=exc)
         try:
             self.robot.publish_held(
-                mode=sup.modes.mode, supervision=sup.report(), loop_stats=self.scheduler.stats()
+                mode=sup.modes.mode, supervision=sup.report(), loop_stats=self.loop_stats()
             )
         except Exception:
             log.exception("publishing the held state failed")
+
+    def loop_stats(self) -> dict[str, float]:
+        """The scheduler's statistics for the state's ``loop``, with ``publish_ms``: the last
+        state's time from its stamp to the return of its put (what the sender adds to a state's
+        latency: the state's encoding, the bus's put, and any preemption in between)."""
+        lag_ms = round(1000.0 * self.robot.publish_lag_s, 3)
+        return {**self.scheduler.stats(), "publish_ms": lag_ms}
 
     def check_overrun(self, tick: Tick) -> None:
         """A tick starting ``overrun_limit_s`` later than one period after the last: a hold."""

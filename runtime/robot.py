@@ -129,6 +129,7 @@ class Robot:
         self.park_switches = 0  # parked <-> moving transitions (chattering shows here)
         self.seq = 0
         self.publish_errors = 0
+        self.publish_lag_s = 0.0  # the last state's stamp to its put's return (wall clock)
         # last_command, command_sender, isolated: the daemon sets them (StateMsg fields)
         self.bus_status: dict[str, Any] = {}
         self.last_msg: StateMsg | None = None
@@ -325,6 +326,7 @@ class Robot:
             self.bus.publish(self._key, msg, self._encode)
         except Exception:  # a lost network must not stop the loop; peers-lost handling does that
             self.publish_errors += 1
+        self.publish_lag_s = self.wall_clock() - msg.stamp_s  # its encoding and the bus's put
 
     def publish_held(
         self, *, mode: str, supervision: Supervision, loop_stats: dict[str, float] | None = None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -67,6 +68,16 @@ def test_fleet_loop_stats_pool_every_tick_once() -> None:
     # 2 of 200 ticks are 30 ms off: the 99th percentile (nearest rank 198) is still 1 ms
     assert stats["period_err_p99_ms"] == pytest.approx(1.0)
     assert stats["late_p99_ms"] == 0.0
+    # no sender reported its publication lag: not a number, not a zero
+    assert math.isnan(stats["publish_p99_ms"])
+    lagging = [
+        SimpleNamespace(
+            robot="a", seq=k, loop={"period_ms": 100.0, "late_ms": 0.0, "publish_ms": k}
+        )
+        for k in range(1, 101)
+    ]  # 1..100 ms: nearest-rank p50 is the 50th value, p99 the 99th
+    stats = pooled_loop_stats(lagging, 0.1)
+    assert (stats["publish_p50_ms"], stats["publish_p99_ms"]) == (50, 99)
 
 
 def test_fleet_floor_talkers_publish_a_state_a_daemon_accepts(tmp_path: Path) -> None:

@@ -37,6 +37,8 @@ class ScriptedRobot:
     received: int = 0
     bus_status: dict = field(default_factory=dict)
     peers_held: int = 0  # of the last fresh_peers(), those kept on an old state
+    publish_lag_s: float = 0.0  # the last state's stamp to its put's return
+    loops: list[dict] = field(default_factory=list)  # the loop statistics of every tick
 
     def receive(self) -> int:
         self.received += 1
@@ -50,6 +52,7 @@ class ScriptedRobot:
         assert peers is self.peers  # the loop took this period's peers once and handed them on
         k = len(self.ticks)
         self.ticks.append((drive, mode))
+        self.loops.append(loop_stats)
         if k + 1 >= self.stop_after:
             self.d.stop_requested.set()
         self.script(k)  # raising here is a tick that failed after its decision
@@ -102,6 +105,16 @@ def test_autostart_drives_and_never_without_it() -> None:
     d, loop, _, _ = make(autostart=False)
     loop.run()
     assert all(t == (False, "paused") for t in d.robot.ticks)
+
+
+def test_each_state_reports_the_publication_lag_of_the_one_before() -> None:
+    def script(k: int) -> None:  # tick k's put returned (k + 1) ms after its state's stamp
+        d.robot.publish_lag_s = (k + 1) / 1000.0
+
+    d, loop, _, _ = make(script, autostart=True)
+    loop.run()
+    lags = [stats["publish_ms"] for stats in d.robot.loops]
+    assert lags == [0.0, *(float(k + 1) for k in range(len(lags) - 1))]
 
 
 def test_start_command_is_applied_at_the_next_tick() -> None:

@@ -89,6 +89,23 @@ def test_peers_are_fresh_by_local_time_and_dropped_when_stale(world) -> None:  #
     a.close(), b.close()
 
 
+def test_publication_lag_runs_from_the_stamp_to_the_puts_return(world) -> None:  # type: ignore[no-untyped-def]
+    hub, clock = world
+    wall = Clock()
+    wall.t = 1.7e9
+    a = make(hub, clock, "a", (0.2, 0.2, 0.0), wall_clock=wall)
+    publish = a.bus.publish
+
+    def slow_publish(key: str, msg: object, encode: object) -> None:  # a put taking 0.25 s
+        wall.t += 0.25
+        publish(key, msg, encode)  # type: ignore[arg-type]
+
+    a.bus.publish = slow_publish  # type: ignore[method-assign]
+    report = a.tick()
+    assert report.msg.stamp_s == 1.7e9 and a.publish_lag_s == pytest.approx(0.25)
+    a.close()
+
+
 def test_cell_is_the_bisector_half(world) -> None:  # type: ignore[no-untyped-def]
     hub, clock = world
     a = make(hub, clock, "a", (0.25, 0.5, 0.0))

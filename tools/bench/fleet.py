@@ -113,7 +113,10 @@ def pooled_loop_stats(states: list[Any], period_s: float) -> dict[str, float]:
     ticks = {(m.robot, m.seq): m.loop for m in states if "period_ms" in m.loop}
     errs = [abs(lp["period_ms"] - 1000 * period_s) for lp in ticks.values() if lp["period_ms"]]
     late = [lp["late_ms"] for lp in ticks.values()]
+    lags = [lp["publish_ms"] for lp in ticks.values() if "publish_ms" in lp]
     return {
+        "publish_p50_ms": percentile(lags, 50),
+        "publish_p99_ms": percentile(lags, 99),
         "period_err_p99_ms": percentile(errs, 99),
         "period_err_max_ms": max(errs, default=float("nan")),
         "late_p99_ms": percentile(late, 99),
@@ -234,6 +237,8 @@ ROWS = (
     ("loop rate (slowest daemon)", "rate_hz_min", "Hz", "10"),
     ("state latency p99 (arrival)", "latency_p99_ms", "ms", "<= 5"),
     ("state latency p99 (Python callback thread)", "latency_callback_thread_p99_ms", "ms", ""),
+    ("  of it in the sender: stamp to put return p50", "publish_p50_ms", "ms", ""),
+    ("  of it in the sender: stamp to put return p99", "publish_p99_ms", "ms", ""),
     ("CPU per daemon (mean)", "cpu_pct_mean", "% core", ""),
     ("  of it: Python threads (the loop's)", "cpu_pct_python", "% core", ""),
     ("  of it: zenoh receive threads", "cpu_pct_rx", "% core", ""),
