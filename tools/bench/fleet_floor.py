@@ -41,7 +41,7 @@ def talker(config: str, robot: str) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     bus = ZenohBus(cfg.bus)
     bus.open()
-    latest = _subscribe(bus, cfg.fleet, robot)
+    latest = _subscribe(bus, cfg.fleet)
     bus.declare_token(alive_key(cfg.fleet, robot))
     bus.watch_liveliness(
         alive_expr(cfg.fleet), lambda key, alive: _pin(latest, cfg.fleet, key, alive, robot)
@@ -60,7 +60,7 @@ def talker(config: str, robot: str) -> int:
     return 0
 
 
-def _subscribe(bus: Any, fleet: str, robot: str) -> Any:
+def _subscribe(bus: Any, fleet: str) -> Any:
     """The daemon's deferred subscription to the fleet's states, with a callback that drops."""
     from adacov.runtime.messages import state_expr
 
