@@ -80,3 +80,30 @@ def test_a_state_goes_only_to_the_robots_whose_disc_holds_the_sender() -> None:
     got = [[] for _ in P]
     buses[0].put("f/state/0", b"x")
     assert not any(got)
+
+
+def test_only_the_named_receivers_get_discs() -> None:
+    # a split process builds discs for its own robots only (the ghosts of the other process's
+    # robots receive nothing): the robots named hear what they would with every disc built
+    from adacov.runtime.local_bus import LocalBus
+    from adacov.tools.sim.culling import CULL_FACTOR, CULL_TICKS, CulledHub
+
+    rng = np.random.default_rng(8)
+    P = rng.uniform(0.0, 1.0, (30, 2))
+    R = rng.uniform(0.05, 0.2, 30)
+    hub = CulledHub()
+    buses = [LocalBus(hub) for _ in P]
+    got: list[set[int]] = [set() for _ in P]
+    for i, bus in enumerate(buses):
+        bus.open()
+        hub.track(bus)
+        bus.subscribe("f/state/*", lambda key, payload, i=i: got[i].add(int(key.rsplit("/")[-1])))
+    own = list(range(0, 30, 3))
+    hub.update(P, R, u_max=0.5, dt=0.1, receivers=own)
+    for s, bus in enumerate(buses):
+        bus.put(f"f/state/{s}", b"x")
+    r = CULL_FACTOR * 2 * R + CULL_TICKS * 0.5 * 0.1  # CULL_TICKS ticks at u_max
+    for i in range(len(P)):
+        d = np.hypot(*(P - P[i]).T)
+        want = {s for s in range(len(P)) if s != i and d[s] <= r[i]} if i in own else set()
+        assert got[i] == want

@@ -63,20 +63,32 @@ class CulledHub(LocalHub):
         super()._detach(bus)
         self._split = {}
 
-    def update(self, positions: Array, cell_radii: Array, u_max: float, dt: float) -> None:
-        """The discs for the next step, from this step's positions and cell radii."""
+    def update(
+        self,
+        positions: Array,
+        cell_radii: Array,
+        u_max: float,
+        dt: float,
+        receivers: Sequence[int] | None = None,
+    ) -> None:
+        """The discs for the next step, from this step's positions and cell radii.
+
+        ``receivers`` (default: every robot) are the robots whose discs are built: the others
+        receive nothing on this hub (a split process's ghosts of the other process's robots).
+        """
         from scipy.spatial import cKDTree
 
         P = np.asarray(positions, dtype=np.float64)
         R = np.asarray(cell_radii, dtype=np.float64)
+        recv = np.arange(len(P)) if receivers is None else np.asarray(receivers, dtype=np.intp)
         if self._served is not None:
-            self.misses += int(np.count_nonzero(self._served < 2.0 * R))
+            self.misses += int(np.count_nonzero(self._served[recv] < 2.0 * R[recv]))
         r = CULL_FACTOR * 2.0 * R + CULL_TICKS * u_max * dt
         r[~np.isfinite(r)] = math.inf
         tree = cKDTree(P)
-        near = tree.query_ball_point(P, np.where(np.isfinite(r), r, 1e300))
+        near = tree.query_ball_point(P[recv], np.where(np.isfinite(r), r, 1e300)[recv])
         disc: list[set[int]] = [set() for _ in P]
-        for i, senders in enumerate(near):  # robot i wants the states of robots in its disc
+        for i, senders in zip(recv.tolist(), near, strict=True):  # i wants these robots' states
             for s in senders:
                 disc[s].add(i)
         # one more state to the robots a sender just left (the discs of the last step only)

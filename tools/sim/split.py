@@ -147,7 +147,8 @@ class _Part:
             ghost.publish(key, msg, self._encode)
             self.positions[self.index[msg.robot]] = msg.pose[:2]
         if self.culling and self.stepped:
-            self.hub.update(self.positions, self.radii, max(self.u_max, u_max), self.dt)
+            u = max(self.u_max, u_max)
+            self.hub.update(self.positions, self.radii, u, self.dt, receivers=self.own)
 
     def _encode(self, msg: StateMsg) -> bytes:
         return encode_state(self.fleet, msg)
