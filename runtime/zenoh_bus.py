@@ -121,6 +121,10 @@ class ZenohBus(Bus):
     def _close_session(self, stack: contextlib.ExitStack) -> None:
         stack.close()  # leaves the session's ``with``: zenoh closes it and joins its threads
 
+    def zid(self) -> str:
+        """This session's own zenoh id."""
+        return str(self.session.info.zid())
+
     def peer_zids(self) -> list[str]:
         """Zenoh ids of the sessions this one has a transport to (peers and routers)."""
         info = self.session.info

@@ -7,6 +7,7 @@ default plain listener and, with ``bus.security``, only ``tls/`` endpoints.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import re
@@ -49,6 +50,25 @@ log = logging.getLogger("adacov.bus")
 #: for the key, encoding and message headers: a larger message is never reassembled at all
 ZENOH_HEADER_BYTES = 4096
 ENDPOINT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
+#: of two listening peers that learn of each other by gossip only the one with the greater zenoh
+#: id dials (zenoh's rule, so a pair gets one link, not two; docs/protocol.md, "Session
+#: configuration")
+GOSSIP_STRATEGY = {"peer": {"to_peer": "greater-zid", "to_router": "always"}}
+
+
+def robot_zid(fleet: str, robot: str, listen: tuple[str, ...]) -> str:
+    """A robot's zenoh id, the same on every start: derived from its fleet, its id and its listen
+    endpoints (two daemons of one robot id on other endpoints, as tests run them, differ), so a
+    fleet file can have each pair dialled by the greater id, as gossip dials it."""
+    text = "\n".join(("adacov", fleet, robot, *listen))
+    digest = hashlib.sha256(text.encode()).hexdigest()[:32]
+    return digest if digest[0] != "0" else "1" + digest[1:]  # zenoh refuses leading zeros
+
+
+def zid_order(zid: str) -> bytes:
+    """The key zenoh orders ids by ("greater-zid"): the id's 16 bytes least significant first,
+    compared as bytes (measured: tests/integration/test_zenoh_facts.py)."""
+    return bytes.fromhex(zid.rjust(32, "0"))[::-1]
 
 
 @dataclass(frozen=True)
@@ -65,6 +85,7 @@ class BusSettings:
     max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES  # larger received payloads: dropped
     seq_window: int = DEFAULT_SEQ_WINDOW  # a seq jump beyond it is not adopted on its own
     isolated_after_s: float = 10.0  # no peer this long while the config names some: reported
+    zid: str | None = None  # the zenoh id; None: a random one (tools). A daemon's: robot_zid
 
     @classmethod
     def from_config(
@@ -117,6 +138,7 @@ class BusSettings:
             isolated_after_s=number(
                 mapping, "isolated_after_s", path, 10.0, lo=0.0, hi=3600.0, strict_lo=True
             ),
+            zid=robot_zid(fleet, identity, listen) if fleet and identity else None,
         )
         # builds the zenoh config: a broken file, or a plain endpoint with security on, fails here
         check_zenoh_config(settings, join(path, "zenoh_config") if zpath else path)
@@ -130,6 +152,8 @@ class BusSettings:
             "transport/link/tx/lease": str(self.lease_ms),
             "transport/link/rx/max_message_size": str(self.max_payload_bytes + ZENOH_HEADER_BYTES),
         }
+        if self.zid is not None:
+            out["id"] = json.dumps(self.zid)
         if self.listen:
             out["listen/endpoints"] = json.dumps(list(self.listen))
         if self.connect:
@@ -234,6 +258,10 @@ def make_config(settings: BusSettings) -> Any:
     for key, value in settings.zenoh_config_json().items():
         cfg.insert_json5(key, value)
     _check_protocols(cfg, settings.security is not None)
+    if configured_endpoints(cfg, "listen"):
+        # only a session others can dial leaves the dialling to the greater id; one without a
+        # listener (a tool, a robot without one) must dial whoever gossip names
+        cfg.insert_json5("scouting/gossip/autoconnect_strategy", json.dumps(GOSSIP_STRATEGY))
     return cfg
 
 

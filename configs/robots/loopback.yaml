@@ -32,9 +32,10 @@ light:
   driver: loopback          # reads the truth at the base's true pose
 bus:
   mode: peer
-  # each robot dials the router, and each pair of robots is linked by one dial (its robots:
-  # entry; two robots dialling each other get an idle second link, docs/protocol.md): a
-  # restarted robot still finds the fleet with the router or any other robot down
+  # each robot dials the router and the robots whose zenoh id is lower than its own (its robots:
+  # entry): each pair is linked by one dial, from the greater id, as gossip dials (two robots
+  # dialling each other get an idle second link, docs/protocol.md); a restarted robot still
+  # finds the fleet with the router or any other robot down
   connect: ["tls/127.0.0.1:7447"]
   lease_ms: 10000
   security:
@@ -47,19 +48,19 @@ robots:
     base: {start_pose: [0.6, 0.6, 0.0]}
     bus:
       listen: ["tls/127.0.0.1:7451"]
-      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7452", "tls/127.0.0.1:7453"]
+      connect: ["tls/127.0.0.1:7447"]
   loop-2:
     base: {start_pose: [1.6, 0.6, 0.0]}
     bus:
       listen: ["tls/127.0.0.1:7452"]
-      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7453", "tls/127.0.0.1:7454"]
+      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7451"]
   loop-3:
     base: {start_pose: [0.6, 1.6, 0.0]}
     bus:
       listen: ["tls/127.0.0.1:7453"]
-      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7454"]
+      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7451", "tls/127.0.0.1:7452", "tls/127.0.0.1:7454"]
   loop-4:
     base: {start_pose: [1.6, 1.6, 0.0]}
     bus:
       listen: ["tls/127.0.0.1:7454"]
-      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7451"]
+      connect: ["tls/127.0.0.1:7447", "tls/127.0.0.1:7451", "tls/127.0.0.1:7452"]

@@ -32,8 +32,9 @@ bus:
   mode: peer
   zenoh_config: robot.json5                                   # configs/zenoh/robot.json5
   listen: ["tls/0.0.0.0:7450"]
-  # the base station's router and, one dial per pair of robots (docs/protocol.md), other robots:
-  # the others dial this one; any one link is enough to join
+  # the base station's router, and the robots whose zenoh id is lower than this one's: each pair
+  # is dialled by the greater id, as gossip dials (the id comes from fleet, robot id and listen;
+  # `adacov config zids` lists them, docs/protocol.md); any one link is enough to join
   connect: ["tls/192.168.1.10:7447", "tls/192.168.1.103:7450", "tls/192.168.1.104:7450"]
   lease_ms: 10000          # see docs/protocol.md, lossy links
   # mutual TLS and the fleet's access control (docs/operations.md, "Certificates"): the folder

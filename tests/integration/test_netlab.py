@@ -17,6 +17,7 @@ import pytest
 import yaml
 
 from adacov.runtime.messages import StateMsg
+from adacov.runtime.zenoh_config import robot_zid
 from adacov.tools.demo import fleet as df
 from adacov.tools.ops.observer import poll
 from adacov.tools.record.mcap_io import read_mcap, recorded_states
@@ -95,8 +96,10 @@ def _fleet(tmp: Path, lab: Any) -> tuple[Path, dict[str, str]]:
     sides = {"loop-1": "a", "loop-2": "a", "loop-3": "b", "loop-4": "b"}
     eps = {r: f"tcp/{lab.address(s)}:{7451 + i}" for i, (r, s) in enumerate(sides.items())}
     cfg = df.fleet_config(n=4, ports=[0] * 4, seeds=[], fleet="itest", switch_at_s=None)
+    zids = [robot_zid("itest", r, (ep,)) for r, ep in eps.items()]
     for i, (r, over) in enumerate(cfg["robots"].items()):
-        over["bus"] = {"listen": [eps[r]], "connect": df.ring_seeds(i, list(eps.values()))}
+        seeds = df.ring_seeds(i, list(eps.values()), zids=zids)
+        over["bus"] = {"listen": [eps[r]], "connect": seeds}
     return df.write_config(tmp / "fleet.yaml", cfg), sides
 
 

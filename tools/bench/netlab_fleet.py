@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from adacov.runtime.zenoh_config import robot_zid, zid_order
 from adacov.tools.demo import fleet as df
 from adacov.tools.netlab.lab import NetLab
 
@@ -43,7 +44,8 @@ class Variant:
     stale_after_s: float = 1.0
     peer_hold_s: float | None = None  # daemon.peer_hold_s (None: stale_after_s, no hold)
     seeds: str = "router"  # router: the router only; all: the router and every other robot;
-    # lower: the router and the robots listed before this one (each pair dialled one way only)
+    # lower: the router and the robots listed before this one (each pair dialled one way only);
+    # zid: the router and the robots with a lower zenoh id (one way, the way gossip dials too)
     zenoh: dict[str, Any] = field(default_factory=dict)  # merged into every session's config
     shipped: bool = False  # start from configs/zenoh/robot.json5 and router.json5
     sysctl: dict[str, str] = field(default_factory=dict)  # set in every namespace
@@ -54,10 +56,11 @@ class Variant:
 #: flight stay linear (no doubling), which is what a 10 Hz state stream is
 THIN = {"net.ipv4.tcp_thin_linear_timeouts": "1"}
 #: what configs/ ship since issue 12: robot.json5 and router.json5, lease 10 s, the daemon's
-#: stale_after_s 5 s, every robot seeded with the router and the three others, and the
-#: thin-stream sysctl of configs/systemd/90-adacov-tcp.conf
+#: stale_after_s 5 s, every robot seeded with the router and the robots of lower zenoh id (each
+#: pair dialled once, by the greater id, as gossip dials), and the thin-stream sysctl of
+#: configs/systemd/90-adacov-tcp.conf (until 2026-12-16 "all": each pair dialled both ways)
 NEW: dict[str, Any] = {
-    "shipped": True, "lease_ms": 10000, "stale_after_s": 5.0, "peer_hold_s": 15.0, "seeds": "all"
+    "shipped": True, "lease_ms": 10000, "stale_after_s": 5.0, "peer_hold_s": 15.0, "seeds": "zid"
 }  # fmt: skip
 #: each variant's settings over ``Variant``'s defaults, the fleet files as they were before
 #: issue 12 (``old``: one seed, TCP, lease 3 s, stale 1 s)
@@ -85,8 +88,11 @@ VARIANT_SETTINGS: dict[str, dict[str, Any]] = {
     # zenoh's receiving runtime with 4 worker threads instead of its one: a link whose close
     # blocks (SO_LINGER on a lossy path) holds up one worker, not every link's reception
     "new-rx4": {**NEW, "sysctl": THIN, "env": {"ZENOH_RUNTIME": "(rx: (worker_threads: 4))"}},
-    # each pair of robots dialled one way only: no second, idle link whose lease expires
+    # each pair of robots dialled one way only: no second, idle link whose lease expires, but
+    # gossip still makes the lesser id dial where its configured dialler is the greater
     "new-oneway": {**NEW, "sysctl": THIN, "seeds": "lower"},
+    # the fleet files until 2026-12-16: every robot dials the router and every other robot
+    "new-all": {**NEW, "sysctl": THIN, "seeds": "all"},
     # the new config without the hold of stale peers (daemon.peer_hold_s = stale_after_s)
     "new-nohold": {**NEW, "sysctl": THIN, "peer_hold_s": 5.0},
 }  # fmt: skip
@@ -127,9 +133,14 @@ def fleet_file(directory: Path, v: Variant, duration_s: float) -> Path:
     )
     for robot, over in cfg["robots"].items():
         seeds = router_endpoints(v.proto)
-        if v.seeds in ("all", "lower"):
+        if v.seeds in ("all", "lower", "zid"):
             others = list(ROBOT_SIDE)
             others = others[: others.index(robot)] if v.seeds == "lower" else others
+            if v.seeds == "zid":
+                zid = robot_zid(FLEET, robot, tuple(robot_endpoints(robot, v.proto)))
+                others = [r for r in others if zid_order(zid) > zid_order(
+                    robot_zid(FLEET, r, tuple(robot_endpoints(r, v.proto)))
+                )]  # fmt: skip
             seeds += [e for r in others if r != robot for e in robot_endpoints(r, v.proto)]
         over["bus"] = {"listen": robot_endpoints(robot, v.proto), "connect": seeds}
     zfile = zenoh_file(directory, v, "robot")

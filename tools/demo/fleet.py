@@ -21,6 +21,7 @@ from typing import IO, Any
 import yaml
 
 from adacov.runtime.config import CONFIG_DIR, load_yaml
+from adacov.runtime.zenoh_config import robot_zid, zid_order
 
 TEMPLATE = CONFIG_DIR / "robots" / "loopback.yaml"
 #: parameters of the lab basis (8 x 8)
@@ -117,10 +118,13 @@ def fleet_config(
     }
     cfg["daemon"] = {**cfg.get("daemon", {}), **(daemon or {})}
     listen = [endpoint(p, secure=security is not None) for p in ports[:n]]
+    ids = [f"loop-{i + 1}" for i in range(n)]
+    # the ids their daemons will run with: each pair is dialled by the greater, as gossip dials
+    zids = [robot_zid(fleet, r, (ep,)) for r, ep in zip(ids, listen, strict=True)]
     cfg["robots"] = {
-        f"loop-{i + 1}": {
+        ids[i]: {
             "base": {"start_pose": list(pose), "seed": i},
-            "bus": {"listen": [listen[i]], "connect": [*seeds, *ring_seeds(i, listen)]},
+            "bus": {"listen": [listen[i]], "connect": [*seeds, *ring_seeds(i, listen, zids=zids)]},
         }
         for i, pose in enumerate(start_poses(n))
     }
@@ -131,19 +135,26 @@ def fleet_config(
 RING_SEEDS = 3
 
 
-def ring_seeds(i: int, endpoints: Sequence[str], k: int = RING_SEEDS) -> list[str]:
+def ring_seeds(
+    i: int, endpoints: Sequence[str], k: int = RING_SEEDS, zids: Sequence[str] | None = None
+) -> list[str]:
     """Robot i's seeds among the others: it is linked to the ``k`` robots on each side of it in a
-    ring, and each such pair is dialled by one side only (the one with the shorter way forward,
-    the lower index on a tie). Two robots that dial each other get a second, idle TCP link that
-    zenoh closes with a blocking 10 s SO_LINGER (docs/protocol.md); one dial per pair still
-    reconnects, since the dialling side re-dials a closed session to a configured endpoint."""
-    n = len(endpoints)
-    mine = []
-    for d in range(1, min(k, n - 1) + 1):
-        j, back = (i + d) % n, n - d
-        if back > k or d < back or (d == back and i < j):
-            mine.append(endpoints[j])
-    return mine
+    ring, and each such pair is dialled by one side only. With the robots' zenoh ids (``zids``)
+    the greater id dials (``zid_order``), the side gossip makes dial too, so the pair gets one
+    link; without them, the side with the shorter way forward (the lower index on a tie). Two
+    robots that both dial get a second, idle TCP link that zenoh closes with a blocking 10 s
+    SO_LINGER (docs/protocol.md); the dialling side re-dials a closed session by itself."""
+    n, reach = len(endpoints), min(k, len(endpoints) - 1)
+    near = dict.fromkeys([(i + d) % n for d in range(1, reach + 1)])
+    near |= dict.fromkeys([(i - d) % n for d in range(1, reach + 1)])
+
+    def dials(j: int) -> bool:
+        if zids is not None:
+            return zid_order(zids[i]) > zid_order(zids[j])
+        forward = (j - i) % n
+        return forward < n - forward or (forward == n - forward and i < j)
+
+    return [endpoints[j] for j in near if dials(j)]
 
 
 def seeded_fleet(
