@@ -107,3 +107,53 @@ def test_only_the_named_receivers_get_discs() -> None:
         d = np.hypot(*(P - P[i]).T)
         want = {s for s in range(len(P)) if s != i and d[s] <= r[i]} if i in own else set()
         assert got[i] == want
+
+
+def _first_step_reach(P: np.ndarray, i: int) -> float:
+    """Shapely oracle: the farthest vertex from P[i] of its cell in the unit square among the
+    robots before it (what robot i computes on the first step, having heard only them)."""
+    from shapely.geometry import Polygon, box
+
+    cell = box(0.0, 0.0, 1.0, 1.0)
+    for j in range(i):
+        mid, d = (P[i] + P[j]) / 2, P[j] - P[i]
+        n = d / np.hypot(*d)
+        t = np.array([-n[1], n[0]])
+        big = 10.0  # the half-plane on P[i]'s side of the bisector, as a large quadrilateral
+        side = [mid + big * t, mid - big * t, mid - big * (t + n), mid + big * (t - n)]
+        cell = cell.intersection(Polygon(side))
+    xy = np.asarray(cell.exterior.coords)
+    return float(np.hypot(*(xy - P[i]).T).max())
+
+
+def test_the_first_step_sends_each_state_to_the_later_robots_its_first_cells_need() -> None:
+    # before any cell is known: robot i hears now the robots before it within CULL_FACTOR times
+    # its first cell's reach; a state for a robot that ticked before its sender is held back
+    # until update() has the first step's discs, then goes where those discs say
+    from adacov.runtime.coverage.geometry import Region
+    from adacov.runtime.local_bus import LocalBus
+    from adacov.tools.sim.culling import CULL_FACTOR, CulledHub
+
+    rng = np.random.default_rng(3)
+    P = rng.uniform(0.0, 1.0, (40, 2))
+    hub = CulledHub()
+    got: list[set[int]] = [set() for _ in P]
+    buses = [LocalBus(hub) for _ in P]
+    for i, bus in enumerate(buses):
+        bus.open()
+        hub.track(bus)
+        bus.subscribe("f/state/*", lambda key, payload, i=i: got[i].add(int(key.rsplit("/")[-1])))
+    hub.begin(P, range(len(P)), Region.convex([[0, 0], [1, 0], [1, 1], [0, 1]]))
+    for s, bus in enumerate(buses):
+        bus.put(f"f/state/{s}", b"x")
+    D = np.hypot(*(P[:, None, :] - P[None, :, :]).transpose(2, 0, 1))
+    for i in range(len(P)):
+        reach = CULL_FACTOR * 2 * _first_step_reach(P, i)
+        assert got[i] == {j for j in range(i) if D[i, j] <= reach + 1e-12}
+    R = np.full(len(P), 0.08)
+    hub.update(P, R, u_max=0.0, dt=0.1)
+    for i in range(len(P)):
+        reach = CULL_FACTOR * 2 * _first_step_reach(P, i)
+        now = {j for j in range(i) if D[i, j] <= reach + 1e-12}
+        later = {j for j in range(i + 1, len(P)) if D[i, j] <= CULL_FACTOR * 2 * 0.08}
+        assert got[i] == now | later

@@ -95,6 +95,9 @@ def simulate(
         return trace, summary
     fleet = build_fleet(scen, seed)
     dt = scen.params.dt
+    if cull:  # the first step's discs, from the start poses (sim.culling.CulledHub.begin)
+        starts = [pose[:2] for pose in scen.start_poses(seed)]
+        fleet.hub.begin(starts, range(n), scen.params.region)
     ticks = int(round(scen.duration_s / dt))
     rec = Recorder(scen, fleet, ticks)
     wall0, cpu0 = time.perf_counter(), time.process_time()

@@ -44,6 +44,12 @@ class CulledHub(LocalHub):
         # the hub's full route split once, so a culled put costs its disc, not the fleet
         self._split: dict[tuple[int, str], tuple[list[list[Any]], list[Any]]] = {}
         self.misses = 0
+        # the first step (``begin``): each tracked robot's place in the tick order (None: it
+        # does not tick here), and the puts to robots that ticked before their sender, held back
+        # until ``update`` knows the first step's cells
+        self._rank: list[float] | None = None
+        self._held_back: list[tuple[int, str, Any, list[tuple[int, Any]]]] = []
+        self._holding: tuple[int, list[tuple[int, Any]]] | None = None
 
     def track(self, bus: LocalBus) -> None:
         """Register robot ``len(tracked)``'s bus (in fleet order)."""
@@ -62,6 +68,35 @@ class CulledHub(LocalHub):
     def _detach(self, bus: LocalBus) -> None:
         super()._detach(bus)
         self._split = {}
+
+    def begin(self, positions: Array, order: Sequence[int], region: Any) -> None:
+        """The first step's discs, before any robot has a cell: robot i, ticking after the
+        robots before it in ``order``, sees only their states this step, so it is sent those
+        within CULL_FACTOR times the reach of its cell among them (its first cell, exactly);
+        the states of the robots after it are used on the next step, and are held back until
+        ``update`` has that step's discs. Robots not in ``order`` (a split process's ghosts)
+        tick elsewhere: their states are all held back. Only on a hub without latency or loss
+        (there every put is delivered at once)."""
+        from adacov.runtime.coverage.geometry import voronoi_cell_xy
+
+        if self.latency_s > 0 or self.loss:
+            return
+        P = np.asarray(positions, dtype=np.float64)
+        disc: list[set[int]] = [set() for _ in P]
+        served = np.zeros(len(P))
+        for t, i in enumerate(order):
+            before = np.asarray(order[:t], dtype=np.intp)
+            x, y = float(P[i, 0]), float(P[i, 1])
+            cell, _ = voronoi_cell_xy(region, x, y, [str(j) for j in before], P[before])
+            served[i] = CULL_FACTOR * 2.0 * cell_radius(cell, x, y)
+            near = before[np.hypot(*(P[before] - P[i]).T) <= served[i]]
+            for j in near.tolist():
+                disc[j].add(i)
+        rank = [math.inf] * len(P)
+        for t, i in enumerate(order):
+            rank[i] = t
+        self._rank, self._disc, self._served = rank, disc, served
+        self._allowed = [sorted(d) for d in disc]
 
     def update(
         self,
@@ -95,13 +130,30 @@ class CulledHub(LocalHub):
         before = self._disc if self._disc is not None else [set() for _ in P]
         self._allowed = [sorted(now | then) for now, then in zip(disc, before, strict=True)]
         self._disc, self._served = disc, r
+        if self._rank is not None:
+            self._release()
+
+    def _release(self) -> None:
+        """The first step's held-back puts, to the robots of the new discs, in put order (the
+        clock has not moved: they are received when they would have been)."""
+        held, self._held_back, self._rank = self._held_back, [], None
+        assert self._allowed is not None
+        for index, key, payload, waiting in held:
+            allowed = set(self._allowed[index])
+            for i, target in waiting:
+                if i in allowed and target.active:
+                    self.sent += 1
+                    target.callback(key, payload)
 
     def _put(self, sender: LocalBus, key: str, payload: bytes, kind: Any) -> None:
         self._sending = sender if kind == "state" else None
         try:
             super()._put(sender, key, payload, kind)
+            if self._holding is not None:
+                index, waiting = self._holding
+                self._held_back.append((index, key, payload, waiting))
         finally:
-            self._sending = None
+            self._sending, self._holding = None, None
 
     def _targets(self, sender: LocalBus, key: str, liveliness: bool) -> list[Any]:
         targets = super()._targets(sender, key, liveliness)
@@ -109,6 +161,12 @@ class CulledHub(LocalHub):
         if liveliness or self._allowed is None or index is None or self._sending is not sender:
             return targets
         by_robot, others = self._split_route(sender, key, targets)
+        if self._rank is not None:  # the first step: later robots now, earlier ones held back
+            rank, mine = self._rank, self._rank[index]
+            later = [t for i in self._allowed[index] if rank[i] > mine for t in by_robot[i]]
+            waiting = [(i, t) for i, ts in enumerate(by_robot) if rank[i] < mine for t in ts]
+            self._holding = (index, waiting)
+            return later + others
         return [t for i in self._allowed[index] for t in by_robot[i]] + others
 
     def _split_route(

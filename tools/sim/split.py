@@ -119,6 +119,8 @@ class _Part:
         self.radii = np.zeros(len(starts))
         self.u_max = 0.0
         self.stepped = False
+        if culling:  # the first step's discs: this process's robots tick in fleet order
+            self.hub.begin(self.positions, self.own, scen.params.region)
 
     def step(self, k: int, dt: float) -> tuple[list[Sent], np.ndarray, float]:
         """Tick this process's robots at step k; (their states, recorder rows, fastest |u|)."""
