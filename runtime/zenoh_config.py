@@ -151,6 +151,10 @@ class BusSettings:
             "scouting/multicast/enabled": json.dumps(self.multicast_scouting),
             "transport/link/tx/lease": str(self.lease_ms),
             "transport/link/rx/max_message_size": str(self.max_payload_bytes + ZENOH_HEADER_BYTES),
+            # zenoh 1.10 negotiates shared memory between sessions of one host, and a message
+            # that comes that way is not held to max_message_size (a 12 MB one got through
+            # whole); states are ~2 kB, so nothing is lost without it (docs/protocol.md)
+            "transport/shared_memory/enabled": "false",
         }
         if self.zid is not None:
             out["id"] = json.dumps(self.zid)

@@ -258,6 +258,36 @@ def test_oversized_payloads_are_dropped_uncopied(tmp_path: Path) -> None:
         assert big not in got and b"small" in got
 
 
+def test_zenoh_itself_drops_a_message_beyond_its_limit_from_a_local_sender() -> None:
+    """12 MB payloads from a session on the same host (zenoh's defaults: shared memory on) are
+    never handed over by a session built from BusSettings: its max_message_size holds (with
+    shared memory on at the receiver, zenoh 1.10 delivered them whole)."""
+    import zenoh
+
+    (pb,) = free_ports(1)
+    sender_cfg = zenoh.Config()
+    sender_cfg.insert_json5("connect/endpoints", json.dumps([endpoint(pb)]))
+    sender_cfg.insert_json5("listen/endpoints", "[]")
+    sender_cfg.insert_json5("scouting/multicast/enabled", "false")
+    receiver_cfg = make_config(BusSettings(listen=(endpoint(pb),)))
+    with zenoh.open(sender_cfg) as sender, zenoh.open(receiver_cfg) as receiver:
+        sizes: list[int] = []
+        sub = receiver.declare_subscriber(
+            "adacov/t/**", lambda sample: sizes.append(len(sample.payload.to_bytes()))
+        )
+        assert poll(lambda: sender.put("adacov/t/small", b"s") or bool(sizes), 10.0)
+        # BLOCK: the sender queues it whole rather than dropping it under its own congestion
+        block = zenoh.CongestionControl.BLOCK
+        # (three times: zenoh's sender sets up shared memory on its first large message, and
+        # with it on at the receiver the later ones came through whole)
+        for _ in range(3):
+            sender.put("adacov/t/big", b"z" * 12_000_000, congestion_control=block)
+        sender.put("adacov/t/after", b"after", congestion_control=block)
+        assert poll(lambda: 5 in sizes, 10.0)  # "after" came, behind the big one
+        assert 12_000_000 not in sizes, [n for n in sizes if n > 5]
+        sub.undeclare()
+
+
 def test_network_thread_subscription_runs_on_zenohs_own_thread(
     pair: tuple[ZenohBus, ZenohBus],
 ) -> None:
