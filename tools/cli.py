@@ -52,7 +52,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "config": (
         "adacov.tools.ops.configs",
-        "list the shipped configs or print one to copy and edit",
+        "list the shipped configs, print one to copy and edit, or show robots' zenoh ids",
     ),
 }
 
