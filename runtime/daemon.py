@@ -81,6 +81,8 @@ ZENOH_RUNTIME = "(rx: (worker_threads: 4))"
 
 def run(args: argparse.Namespace) -> int:
     faulthandler.enable()  # a watchdog abort (SIGABRT) dumps every thread's stack to the journal
+    # `kill -USR1 PID` dumps them too and the daemon goes on: what a hung daemon is doing
+    faulthandler.register(signal.SIGUSR1, all_threads=True, chain=False)
     # zenoh's callback threads (commands, liveliness) take the GIL too; with the default 5 ms
     # switch interval the loop, waking at its deadline, could wait that long for it
     sys.setswitchinterval(0.0005)

@@ -187,3 +187,20 @@ def test_sigint_also_stops_cleanly(procs: Processes, observer: Observer, fleet_f
     procs.signal(ids[0], signal.SIGINT)
     assert procs.wait(ids[0], 5.0) == 0
     assert "base stopped" in procs.log_text(ids[0])
+
+
+def test_sigusr1_dumps_every_thread_and_the_daemon_runs_on(
+    procs: Processes, observer: Observer, fleet_file: Any
+) -> None:
+    config, ids = fleet_file(1)
+    procs.start(ids[0], daemon_cmd(config, ids[0]))
+    assert observer.wait_for(lambda s: ids[0] in s, 30.0) is not None
+    procs.signal(ids[0], signal.SIGUSR1)
+    # faulthandler's dump: one "Thread 0x…" block per thread, the loop's among them
+    assert poll(lambda: procs.log_text(ids[0]).count("Thread 0x") >= 2, 10.0)
+    assert "daemon.py" in procs.log_text(ids[0])
+    seen = observer.fresh().get(ids[0])
+    assert seen is not None
+    assert observer.wait_for(lambda s: ids[0] in s and s[ids[0]].seq > seen.seq + 5, 10.0)
+    procs.signal(ids[0], signal.SIGTERM)
+    assert procs.wait(ids[0], 5.0) == 0

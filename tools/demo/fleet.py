@@ -274,6 +274,10 @@ class Processes:
         for name in order:
             code = self.wait(name, max(0.0, deadline - time.monotonic()))
             if code is None:
+                # a daemon that did not stop: its threads' stacks into its log first (SIGUSR1,
+                # faulthandler), then SIGKILL
+                self.signal(name, signal.SIGUSR1)
+                self.wait(name, 1.0)
                 self.procs[name].kill()
                 code = self.procs[name].wait()
             codes[name] = code
