@@ -105,7 +105,15 @@ def run(args: argparse.Namespace) -> int:
     if args.check:
         print(f"{cfg.source}: robot {cfg.robot_id} of fleet {cfg.fleet}: config ok")
         return EXIT_OK
-    return Daemon(cfg, epoch_unix=args.epoch).main()
+    daemon = Daemon(cfg, epoch_unix=args.epoch)
+    code = daemon.main()
+    if daemon.bus is not None and daemon.bus.close_unfinished:
+        # the base is stopped and the last state sent; a zenoh close still blocked in a link's
+        # linger would hold the interpreter's exit: leave now (the exit closes the sockets)
+        logging.shutdown()
+        sys.stdout.flush()
+        os._exit(code)
+    return code
 
 
 class Daemon:
@@ -131,6 +139,7 @@ class Daemon:
         self.loop: ControlLoop | None = None
         self.exit_code = EXIT_OK
         self.stop_time: float | None = None  # when SIGTERM/SIGINT arrived
+        self.bus: ZenohBus | None = None  # set once the bus is built (run() checks its close)
         self._foreign_seen: set[str] = set()
         self._suspects_logged: set[str] = set()
         self.isolation: IsolationWatch | None = None  # once the bus is open
@@ -190,7 +199,7 @@ class Daemon:
     def _with_bus(self, light: LightSensor) -> int:
         from adacov.runtime.zenoh_bus import ZenohBus
 
-        bus = ZenohBus(self.cfg.bus)
+        bus = self.bus = ZenohBus(self.cfg.bus)
         try:
             bus.open()
         except Exception as exc:  # zenoh.ZError: bad endpoint, port in use

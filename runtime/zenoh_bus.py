@@ -56,6 +56,12 @@ class _ZLatest(_ZSub, LatestSubscription):
     slots: LatestPerKey = field(default_factory=lambda: LatestPerKey(lambda: 0.0))
 
 
+#: how long ``close`` waits for zenoh: closing a TCP link blocks for up to its hard-coded 10 s
+#: SO_LINGER while unsent bytes wait (a peer closing at the same moment, a lossy path); the
+#: kernel does not linger on sockets a process exit closes, so exiting then is clean
+CLOSE_WAIT_S = 2.0
+
+
 class ZenohBus(Bus):
     """One zenoh session. Callbacks get ``(key, payload bytes)``; their exceptions are counted.
 
@@ -76,6 +82,7 @@ class ZenohBus(Bus):
         self._identities: dict[str, str] = {}  # zid -> certificate CN of its link
         self._cmd_sn = 0
         self._lock = threading.Lock()
+        self.close_unfinished = False  # close() gave up waiting: the process exit must end it
 
     @property
     def session(self) -> Any:
@@ -92,7 +99,9 @@ class ZenohBus(Bus):
         self._session = stack.enter_context(zenoh.open(make_config(self.settings)))
         self._stack = stack
 
-    def close(self) -> None:
+    def close(self, wait_s: float = CLOSE_WAIT_S) -> None:
+        """Undeclare everything and close the session, waiting at most ``wait_s`` for zenoh;
+        past it ``close_unfinished`` is set and the warning logged (the caller then exits)."""
         stack, self._stack = self._stack, None
         if stack is None:
             return
@@ -106,13 +115,31 @@ class ZenohBus(Bus):
         self._deferred.clear()
         self._own_tokens.clear()
         self._session = None
-        try:
-            self._close_session(stack)
-        except Exception as exc:
+        failed: list[BaseException] = []
+
+        def close_session() -> None:
+            try:
+                self._close_session(stack)
+            except BaseException as exc:  # handed to the caller's thread below
+                failed.append(exc)
+
+        closer = threading.Thread(target=close_session, name="zenoh-close", daemon=True)
+        closer.start()
+        closer.join(wait_s)
+        if closer.is_alive():
+            self.errors["close"] += 1
+            self.close_unfinished = True
+            log.warning(
+                "zenoh session close not finished after %.1f s (a link's close waits out its "
+                "10 s SO_LINGER); the process exit ends it",
+                wait_s,
+            )
+            return
+        for exc in failed:
             import zenoh
 
             if not isinstance(exc, zenoh.ZError):
-                raise
+                raise exc
             # e.g. "close operation timed out" under heavy loss: the session is gone either
             # way, and whatever the tool did before closing (a command confirmed) still stands
             self.errors["close"] += 1
