@@ -212,12 +212,16 @@ def test_frozen_daemon_is_held_then_dropped_at_its_lease_and_holds_when_thawed(
     finally:
         procs.signal(frozen, signal.SIGCONT)
     # thawed, it finds its loop was stalled beyond the overrun limit: a hold, motors stopped,
-    # counted; then it resumes by itself (no operator clear), still in mode running
-    held = obs.wait_for(lambda s: frozen in s and s[frozen].hold == "overrun", 10.0)
-    assert held is not None and held[frozen].velocity == (0.0, 0.0)
-    assert held[frozen].mode == "running"
+    # counted; then it resumes by itself (no operator clear), still in mode running. The hold
+    # lasts about a second, which its links may take to come back after the freeze (the
+    # others closed them at the lease), so the daemon's own log is where it is seen for sure
+    assert poll(lambda: "hold: overrun" in procs.log_text(frozen), 10.0)
+    line = next(ln for ln in procs.log_text(frozen).splitlines() if "hold: overrun" in ln)
+    assert line.endswith("motors stopped"), line
+    assert poll(lambda: "hold over: overrun" in procs.log_text(frozen), 10.0)
     resumed = obs.wait_for(
-        lambda s: s[frozen].hold is None and s[frozen].holds.get("overrun", 0) >= 1, 10.0
+        lambda s: frozen in s and s[frozen].hold is None and s[frozen].holds.get("overrun", 0) >= 1,
+        10.0,
     )
     assert resumed is not None and resumed[frozen].mode == "running"
     wait_peers(obs, ids, 3)
