@@ -110,9 +110,9 @@ def test_thread_cpu_is_summed_by_kind_and_adds_up_to_the_process() -> None:
     spun, release = threading.Event(), threading.Event()
 
     def spin() -> None:
-        end = clock.thread_time() + 0.3
-        while clock.thread_time() < end:
-            pass
+        end, spins = clock.thread_time() + 0.3, 0
+        while clock.thread_time() < end:  # burn this thread's CPU time, nothing else
+            spins += 1
         spun.set()
         release.wait()  # stay in the task list until measured
 

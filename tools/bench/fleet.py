@@ -22,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -108,6 +109,31 @@ class StallProbe:
         self.late_ms = json.loads(out) if self._proc.returncode == 0 and out else []
 
 
+@dataclass(frozen=True)
+class CpuWindow:
+    """What ``measure_window`` saw over one window: its span, each process's CPU %, the CPU % by
+    thread kind, and how late a sleeping probe process woke (the machine's own stalls)."""
+
+    t0: float
+    t1: float
+    cpu_pct: dict[str, float]
+    by_kind: dict[str, float]
+    stall_ms: list[float]
+
+
+def measure_window(pids: dict[str, int], window_s: float) -> CpuWindow:
+    """Sleep ``window_s`` while reading each process's CPU time and the stall probe."""
+    with StallProbe(window_s) as probe:
+        cpu0, t0 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
+        threads0 = {r: thread_cpu_s(p) for r, p in pids.items()}
+        time.sleep(window_s)
+        cpu1, t1 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
+        threads1 = {r: thread_cpu_s(p) for r, p in pids.items()}
+    pct = {r: 100 * (cpu1[r] - cpu0[r]) / (t1 - t0) for r in pids}
+    by_kind = thread_cpu_pct(threads0, threads1, t1 - t0)
+    return CpuWindow(t0, t1, pct, by_kind, list(probe.late_ms))
+
+
 def pooled_loop_stats(states: list[Any], period_s: float) -> dict[str, float]:
     """Period error and lateness p99 over every tick in ``states`` (one per (robot, seq))."""
     ticks = {(m.robot, m.seq): m.loop for m in states if "period_ms" in m.loop}
@@ -164,19 +190,14 @@ def measure(n: int, window_s: float, workdir: Path, secure: bool = False) -> dic
                 lambda key, payload: arrivals.append((time.time(), payload)),
                 network_thread=True,
             )
-            with StallProbe(window_s) as probe:
-                cpu0, t0 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
-                threads0 = {r: thread_cpu_s(p) for r, p in pids.items()}
-                time.sleep(window_s)
-                cpu1, t1 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
-                threads1 = {r: thread_cpu_s(p) for r, p in pids.items()}
-            out["machine_stall_p99_ms"] = percentile(probe.late_ms, 99)
-            out["machine_stall_max_ms"] = max(probe.late_ms, default=float("nan"))
-            out["cpu_pct_mean"] = 100 * sum(cpu1[r] - cpu0[r] for r in ids) / n / (t1 - t0)
-            out["cpu_pct_max"] = max(100 * (cpu1[r] - cpu0[r]) / (t1 - t0) for r in ids)
+            cw = measure_window(pids, window_s)
+            t0, t1 = cw.t0, cw.t1
+            out["machine_stall_p99_ms"] = percentile(cw.stall_ms, 99)
+            out["machine_stall_max_ms"] = max(cw.stall_ms, default=float("nan"))
+            out["cpu_pct_mean"] = sum(cw.cpu_pct[r] for r in ids) / n
+            out["cpu_pct_max"] = max(cw.cpu_pct[r] for r in ids)
             out["rss_mb_max"] = max(rss_mb(p) for p in pids.values())
-            by_kind = thread_cpu_pct(threads0, threads1, t1 - t0)
-            out |= {f"cpu_pct_{kind}": pct for kind, pct in by_kind.items()}
+            out |= {f"cpu_pct_{kind}": pct for kind, pct in cw.by_kind.items()}
             arrival_sub.undeclare()
             window = [(w, m) for t, w, m in obs.since(t0) if t <= t1]
             w0, w1 = window[0][0] if window else 0.0, window[-1][0] if window else 0.0

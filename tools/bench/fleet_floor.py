@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from adacov.tools.bench.fleet import StallProbe, cpu_s, rss_mb, thread_cpu_pct, thread_cpu_s
+from adacov.tools.bench.fleet import measure_window, rss_mb
 
 
 def talker(config: str, robot: str) -> int:
@@ -132,25 +132,20 @@ def _window(
     sub = obs.bus.subscribe(
         expr, lambda k, p: arrivals.append((time.time(), p)), network_thread=True
     )
-    with StallProbe(window_s) as probe:
-        cpu0, t0 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
-        threads0 = {r: thread_cpu_s(p) for r, p in pids.items()}
-        time.sleep(window_s)
-        cpu1, t1 = {r: cpu_s(p) for r, p in pids.items()}, time.monotonic()
-        threads1 = {r: thread_cpu_s(p) for r, p in pids.items()}
+    cw = measure_window(pids, window_s)
+    t0, t1 = cw.t0, cw.t1
     sub.undeclare()
     latencies = [1000 * (w - json.loads(p)["stamp"]) for w, p in list(arrivals)]
-    by_kind = thread_cpu_pct(threads0, threads1, t1 - t0)
     return {
-        **{f"cpu_pct_{kind}": pct for kind, pct in by_kind.items()},
+        **{f"cpu_pct_{kind}": pct for kind, pct in cw.by_kind.items()},
         "latency_p50_ms": percentile(latencies, 50),
         "latency_p99_ms": percentile(latencies, 99),
         "states_per_s": len(latencies) / (t1 - t0),
-        "cpu_pct_mean": 100 * sum(cpu1[r] - cpu0[r] for r in ids) / len(ids) / (t1 - t0),
+        "cpu_pct_mean": sum(cw.cpu_pct[r] for r in ids) / len(ids),
         "rss_mb_max": max(rss_mb(p) for p in pids.values()),
         "load_avg_1min": os.getloadavg()[0],
-        "machine_stall_p99_ms": percentile(probe.late_ms, 99),
-        "machine_stall_max_ms": max(probe.late_ms, default=float("nan")),
+        "machine_stall_p99_ms": percentile(cw.stall_ms, 99),
+        "machine_stall_max_ms": max(cw.stall_ms, default=float("nan")),
     }
 
 
