@@ -47,6 +47,9 @@ class SecuritySettings:
     operators: tuple[str, ...] = ("operator",)
     routers: tuple[str, ...] = ("router",)
     verify_name_on_connect: bool = True
+    #: ``robots`` came from the config (a list or a fleet file's roster), not the fallback of
+    #: this node's own identity
+    robots_given: bool = True
 
     @classmethod
     def from_config(
@@ -81,6 +84,7 @@ class SecuritySettings:
             operators=_names(mapping, "operators", path, ("operator",)),
             routers=_names(mapping, "routers", path, ("router",)),
             verify_name_on_connect=boolean(mapping, "verify_name_on_connect", path, True),
+            robots_given=mapping.get("robots") is not None or bool(roster),
         )
 
     def tls_json(self) -> dict[str, Any]:
@@ -174,16 +178,40 @@ def _names(
     return tuple(value)
 
 
-def check_certificates(sec: SecuritySettings, cn: str | None = None) -> Any:
+def check_certificates(
+    sec: SecuritySettings, cn: str | None = None, roles: Sequence[str] | None = None
+) -> Any:
     """The node's identity (runtime.pki.Identity) once its files pass: CA, certificate (valid
-    now, signed by the CA, CN ``cn`` when given) and key. Raises pki.CertError naming the file:
-    zenoh's own handshake failure would only show as a fleet that never forms."""
+    now, signed by the CA, CN ``cn`` and role (OU) in ``roles`` when given) and key. Raises
+    pki.CertError naming the file: zenoh's own handshake failure would only show as a fleet
+    that never forms, and zenoh's ACL sees the CN only, so the role is held to here."""
     from adacov.runtime.pki import CertError, check_identity
 
     who = check_identity(sec.ca, sec.cert, sec.key)
     if cn is not None and who.cn != cn:
         raise CertError(sec.cert, f"its CN is {who.cn!r}, not {cn!r}: the fleet would drop us")
+    if roles is not None and who.role not in roles:
+        wanted = " or ".join(roles)
+        raise CertError(sec.cert, f"a certificate of role {who.role!r}, this needs {wanted}")
+    _check_roster(sec, who)
     return who
+
+
+def _check_roster(sec: SecuritySettings, who: Any) -> None:
+    """zenoh's ACL grants rights by CN through the config's rosters: a certificate whose CN a
+    roster names must hold that roster's role, or its holder would get rights its CA did not
+    give it (an observer named like an operator)."""
+    from adacov.runtime.pki import CertError
+
+    rosters = [("operator", sec.operators), ("router", sec.routers)]
+    rosters += [("robot", sec.robots)] if sec.robots_given else []
+    for role, names in rosters:
+        if who.cn in names and who.role != role:
+            raise CertError(
+                sec.cert,
+                f"CN {who.cn!r} is a {role} in bus.security but the certificate's role is "
+                f"{who.role!r}",
+            )
 
 
 def certificates_ok(settings: Any, robot_id: str) -> bool:
@@ -199,7 +227,7 @@ def certificates_ok(settings: Any, robot_id: str) -> bool:
         warn_if_insecure(settings, robot_id)
         return True
     try:
-        who = check_certificates(settings.security, cn=robot_id)
+        who = check_certificates(settings.security, cn=robot_id, roles=("robot",))
     except CertError as exc:
         print(f"certificate unusable: {exc}", file=sys.stderr)
         return False

@@ -82,7 +82,8 @@ def test_config_error_exits_2_before_any_port_is_opened(
 def test_unusable_certificate_exits_3_naming_the_file_before_any_port(
     tmp_path: Path, listener: socket.socket
 ) -> None:
-    """Expired, signed by another CA, key missing: each named, the serial port never opened."""
+    """Expired, signed by another CA, an operator's, key missing: each named, the serial port
+    never opened."""
     url = f"socket://127.0.0.1:{listener.getsockname()[1]}"
     cfg = lab_config(tmp_path, url)
     certs = tmp_path / "certs"
@@ -91,7 +92,13 @@ def test_unusable_certificate_exits_3_naming_the_file_before_any_port(
     expired = issue(ca_key, ca, "p3at-1", "robot", days=1.0, now=past)
     make_fleet_ca(tmp_path / "other", "lab", ["p3at-1"])
     foreign = load_key(tmp_path / "other" / "p3at-1.key"), load_cert(tmp_path / "other/p3at-1.pem")
-    for pair, why in [(expired, "expired on"), (foreign, "not signed by the CA")]:
+    operator = issue(ca_key, ca, "p3at-1", "operator")  # right CA and CN, wrong role
+    cases = [
+        (expired, "expired on"),
+        (foreign, "not signed by the CA"),
+        (operator, "a certificate of role 'operator', this needs robot"),
+    ]
+    for pair, why in cases:
         write_pair(certs, "p3at-1", *pair)
         proc = subprocess.run(adacov_cmd("daemon", "--config", str(cfg)), **RUN)
         assert proc.returncode == 3, proc.stderr

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from adacov.runtime.bus_security import SecuritySettings, check_certificates
 from adacov.runtime.pki import CertError, check_identity, issue, make_ca, write_pair
 from adacov.tools.cli import main
 
@@ -81,3 +82,55 @@ def test_certs_check_lists_members_and_flags_an_expired_one(
 def test_certs_refuses_bad_names_and_an_existing_ca(ca_dir: Path) -> None:
     assert main(["certs", "robot", "no/slash", "--out", str(ca_dir)]) == 2
     assert main(["certs", "init", "--fleet", "lab", "--out", str(ca_dir)]) == 1
+
+
+def test_a_name_keeps_its_role_unless_forced(
+    ca_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """zenoh's ACL grants by CN: an observer certificate named like the operator is refused."""
+    assert main(["certs", "observer", "op", "--out", str(ca_dir)]) == 1
+    assert "op.pem is a operator certificate" in capsys.readouterr().err
+    assert (
+        check_identity(ca_dir / "ca.pem", ca_dir / "op.pem", ca_dir / "op.key").role == "operator"
+    )
+    assert main(["certs", "operator", "op", "--out", str(ca_dir), "--days", "30"]) == 0  # renewal
+    assert main(["certs", "observer", "op", "--out", str(ca_dir), "--force"]) == 0
+    assert (
+        check_identity(ca_dir / "ca.pem", ca_dir / "op.pem", ca_dir / "op.key").role == "observer"
+    )
+
+
+def _security(ca_dir: Path, identity: str, **section: object) -> SecuritySettings:
+    sec = SecuritySettings.from_config(
+        {"dir": str(ca_dir), **section}, "bus.security", fleet="lab", identity=identity
+    )
+    assert sec is not None
+    return sec
+
+
+def test_a_certificate_must_hold_the_role_its_use_and_rosters_ask(ca_dir: Path) -> None:
+    assert main(["certs", "observer", "watcher", "--out", str(ca_dir)]) == 0
+    assert check_certificates(_security(ca_dir, "watcher")).role == "observer"  # any role
+    with pytest.raises(CertError, match="watcher.pem: a certificate of role 'observer', this"):
+        check_certificates(_security(ca_dir, "watcher"), roles=("operator",))
+    assert check_certificates(_security(ca_dir, "op"), roles=("operator",)).cn == "op"
+    # a roster naming the observer's CN as an operator would let zenoh's ACL obey it
+    with pytest.raises(CertError, match="CN 'watcher' is a operator in bus.security"):
+        check_certificates(_security(ca_dir, "watcher", operators=["op", "watcher"]))
+    with pytest.raises(CertError, match="CN 'op' is a robot in bus.security"):
+        check_certificates(_security(ca_dir, "op", robots=["r1", "op"]))
+
+
+def test_fleet_commands_need_an_operator_certificate(
+    ca_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Refused at start, exit 3 naming the file, before any zenoh session is opened."""
+    assert main(["certs", "observer", "watcher", "--out", str(ca_dir)]) == 0
+    args = ["fleet", "estop", "--certs", str(ca_dir), "--identity", "watcher", "--fleet", "lab"]
+    args += ["--connect", "tls/127.0.0.1:9"]  # never dialled
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    assert exc.value.code == 3
+    assert f"certificate unusable: {ca_dir / 'watcher.pem'}: a certificate of role" in (
+        capsys.readouterr().err
+    )

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -213,15 +213,16 @@ def _as_list(value: Any) -> list[str]:
     return [value] if isinstance(value, str) else [str(v) for v in value]
 
 
-def open_bus(cfg: OpsConfig) -> Any:
-    """An opened ZenohBus for ``cfg`` (the caller closes it, e.g. ``with open_bus(cfg) as bus``)."""
+def open_bus(cfg: OpsConfig, roles: Sequence[str] | None = None) -> Any:
+    """An opened ZenohBus for ``cfg`` (the caller closes it, e.g. ``with open_bus(cfg) as bus``);
+    with security on, the tool's certificate must be of one of ``roles`` (any when None)."""
     from adacov.runtime.zenoh_bus import ZenohBus
     from adacov.runtime.zenoh_config import warn_if_insecure
 
     settings = cfg.bus_settings()
     warn_if_insecure(settings, "this tool")
     if settings.security is not None:
-        check_tool_certificates(settings.security)
+        check_tool_certificates(settings.security, roles)
     bus = ZenohBus(settings)
     bus.open()
     return bus
@@ -285,15 +286,16 @@ def choose_fleet(cfg: OpsConfig, bus: Any) -> str:
     return fleet
 
 
-def check_tool_certificates(security: Any) -> None:
-    """A tool's bad certificate is a one-line error naming the file, exit 3."""
+def check_tool_certificates(security: Any, roles: Sequence[str] | None = None) -> None:
+    """A tool's bad certificate (or one of a role not in ``roles``) is a one-line error naming
+    the file, exit 3."""
     import sys
 
     from adacov.runtime.bus_security import check_certificates
     from adacov.runtime.pki import CertError
 
     try:
-        check_certificates(security)
+        check_certificates(security, roles=roles)
     except CertError as exc:
         print(f"certificate unusable: {exc}", file=sys.stderr)
         raise SystemExit(3) from exc

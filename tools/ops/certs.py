@@ -2,7 +2,8 @@
 
 ``init`` writes ``ca.pem``/``ca.key``; ``robot``, ``operator``, ``observer`` and ``router`` write
 ``NAME.pem``/``NAME.key`` signed by it; ``check`` lists what is there and when it expires (exit 1
-when something is expired, foreign or missing its key).
+when something is expired, foreign or missing its key). A name keeps one role: zenoh's ACL
+matches the CN only, so issuing a name under another role needs --force.
 """
 
 from __future__ import annotations
@@ -28,6 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         p.add_argument("name", help=f"the {role}'s id (the certificate's CN)")
         p.add_argument("--out", "--dir", dest="out", type=Path, default=DEFAULT_DIR)
         p.add_argument("--days", type=float, default=365.0, help="validity (default 365)")
+        p.add_argument(
+            "--force",
+            action="store_true",
+            help="replace NAME's certificate even if it holds another role",
+        )
         p.add_argument(
             "--host",
             action="append",
@@ -74,8 +80,19 @@ def _member(args: argparse.Namespace) -> int:
     from adacov.runtime.pki import issue, load_cert, load_key, write_pair
 
     if not valid_id(args.name) or args.name == "ca" or not args.days > 0:
-        print("config error: NAME must match [A-Za-z0-9_-]{1,64} (not 'ca'), --days > 0")
+        msg = "config error: NAME must match [A-Za-z0-9_-]{1,64} (not 'ca'), --days > 0"
+        print(msg, file=sys.stderr)
         return 2
+    held = _held_role(args.out / f"{args.name}.pem")
+    if held not in (None, args.action) and not args.force:
+        # the fleet's ACL grants rights by CN: a name keeps one role, or an observer named
+        # like an operator would command
+        print(
+            f"certs: {args.out / args.name}.pem is a {held} certificate: a name has one role in "
+            "a fleet (--force replaces it)",
+            file=sys.stderr,
+        )
+        return 1
     ca_key = load_key(args.out / "ca.key")
     ca_cert = load_cert(args.out / "ca.pem")
     key, cert = issue(
@@ -84,6 +101,14 @@ def _member(args: argparse.Namespace) -> int:
     path = write_pair(args.out, args.name, key, cert)
     print(f"{path}: {args.action} {args.name}, expires {cert.not_valid_after_utc:%Y-%m-%d}")
     return 0
+
+
+def _held_role(pem: Path) -> str | None:
+    """The role of the certificate already at ``pem``, None when there is none; one that cannot
+    be read is a CertError (its owner sorts it out before a new one replaces it)."""
+    from adacov.runtime.pki import identity, load_cert
+
+    return identity(load_cert(pem)).role if pem.exists() else None
 
 
 def _check(folder: Path) -> int:

@@ -148,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = parse_or_exit(lambda: load_ops_config(args))
     parse_or_exit(cfg.coverage_params)  # a broken config file is reported, not half-used
     clock = time.monotonic
-    bus = open_bus(cfg)
+    bus = open_bus(cfg, roles=("operator",))  # only an operator's commands are let in
     fleet = choose_fleet(cfg, bus)  # no --fleet: the one fleet on the bus
     with Observer(bus, fleet, keep=False) as obs:
         view = obs.view

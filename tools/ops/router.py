@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     warn_if_insecure(settings, "router")
     if settings.security is not None:
-        check_tool_certificates(settings.security)  # exit 3 naming the file
+        check_tool_certificates(settings.security, ("router",))  # exit 3 naming the file
     try:
         session_cm = zenoh.open(cfg)
     except zenoh.ZError as exc:  # most often: the port is taken
