@@ -172,6 +172,23 @@ def identity(cert: x509.Certificate) -> Identity:
     )
 
 
+def members_by_role(folder: Path) -> dict[str, tuple[str, ...]]:
+    """role -> the CNs of the certificates in ``folder`` that its ``ca.pem`` signed (the layout
+    ``adacov certs`` writes); files that cannot be read or that another CA signed are left out."""
+    ca = load_cert(folder / "ca.pem")
+    found: dict[str, list[str]] = {}
+    for pem in sorted(folder.glob("*.pem")):
+        try:
+            cert = load_cert(pem)
+            cert.verify_directly_issued_by(ca)
+        except (CertError, ValueError, TypeError, InvalidSignature):
+            continue
+        who = identity(cert)
+        if who.role != "ca":
+            found.setdefault(who.role, []).append(who.cn)
+    return {role: tuple(cns) for role, cns in found.items()}
+
+
 def load_cert(path: Path) -> x509.Certificate:
     data = _read(path, "certificate")
     try:

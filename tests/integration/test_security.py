@@ -228,3 +228,45 @@ def test_a_daemon_alone_on_the_bus_says_so(tmp_path: Path, procs: Any, certs: Pa
 
         assert poll(lambda: "no peer on the bus" in procs.log_text(ids[0]), 60.0)
         assert theirs.peer_zids() == []
+
+
+def test_tools_given_only_the_certs_folder_find_the_fleet_and_its_robots(
+    tmp_path: Path, procs: Any
+) -> None:
+    """No --config, no --fleet: the fleet is the CA's (its certificate's O) and the robots are
+    the robot certificates beside it, so the tool's own access control lets their states in. A
+    folder with no robot certificate sees none and says why."""
+    import shutil
+    import subprocess
+
+    from adacov.tools.demo.fleet import LAB_M, adacov_cmd, daemon_cmd, observer_bus, seeded_fleet
+    from adacov.tools.ops.observer import Observer
+
+    seed = free_ports(1)[0]
+    config, ids = seeded_fleet(tmp_path, seed, 2, fleet=FLEET, secure=True, switch_at_s=None)
+    certs = tmp_path / "certs"
+    for r in ids:
+        procs.start(r, daemon_cmd(config, r))
+    with Observer(observer_bus(seed, certs=certs, fleet=FLEET, robots=ids), FLEET, LAB_M) as obs:
+        assert obs.wait_for(lambda s: all(r in s for r in ids), 60.0) is not None
+        join = ["--connect", endpoint(seed, secure=True)]
+        run: dict[str, Any] = {"capture_output": True, "text": True, "timeout": 120}
+        out = subprocess.run(
+            adacov_cmd("monitor", "--once", "--json", "--wait", "5", "--certs", str(certs), *join),
+            **run,
+        )
+        assert out.returncode == 0, out.stderr
+        seen = json.loads(out.stdout)
+        assert seen["fleet"] == FLEET and [r["robot"] for r in seen["robots"]] == ids
+        pause = ["fleet", "pause", "--certs", str(certs), "--identity", "operator", *join]
+        out = subprocess.run(adacov_cmd(*pause), **run)
+        assert out.returncode == 0, out.stdout + out.stderr
+        assert obs.wait_for(lambda s: all(s[r].mode == "paused" for r in ids), 30.0) is not None
+        bare = tmp_path / "bare"
+        bare.mkdir()
+        for name in ("ca.pem", "observer.pem", "observer.key"):
+            shutil.copy(certs / name, bare / name)
+        watch = ["monitor", "--once", "--json", "--wait", "2", "--certs", str(bare), *join]
+        out = subprocess.run(adacov_cmd(*watch), **run)
+        assert out.returncode == 1 and json.loads(out.stdout)["robots"] == []
+        assert "no robot listed (no fleet file, no robot certificate in" in out.stderr

@@ -24,8 +24,8 @@ def add_bus_arguments(parser: argparse.ArgumentParser, identity: str = "observer
     """``identity``: the certificate this tool presents by default (observers only watch)."""
     parser.add_argument(
         "--fleet",
-        help=f"fleet name (default: from --config, else the one fleet on the bus, else "
-        f"{DEFAULT_FLEET})",
+        help=f"fleet name (default: from --config, else the CA's fleet over TLS, else the one "
+        f"fleet on the bus, else {DEFAULT_FLEET})",
     )
     parser.add_argument(
         "--connect",
@@ -54,7 +54,8 @@ def add_bus_arguments(parser: argparse.ArgumentParser, identity: str = "observer
         "--certs",
         metavar="DIR",
         help="the fleet's certificate folder (adacov certs): join over mutual TLS (default: the "
-        "config's bus.security.dir)",
+        "config's bus.security.dir); robots, operators and routers the config does not list "
+        "are read from the certificates in it",
     )
     parser.add_argument(
         "--identity",
@@ -137,8 +138,11 @@ def load_ops_config(args: argparse.Namespace) -> OpsConfig:
     cfg_eps = _config_endpoints(raw)
     coverage = raw.get("coverage")
     truth = raw.get("truth")
+    security = _security(args, raw)
+    named = args.fleet or _fleet_name(raw)
     return OpsConfig(
-        fleet=args.fleet or _fleet_name(raw) or DEFAULT_FLEET,
+        # over TLS the fleet is the CA's (its certificate's O) unless named
+        fleet=named or (security.fleet if security else DEFAULT_FLEET),
         connect=tuple(args.connect or cfg_eps or [DEFAULT_ENDPOINT]),
         listen=tuple(args.listen),
         coverage=coverage if isinstance(coverage, Mapping) else None,
@@ -146,8 +150,8 @@ def load_ops_config(args: argparse.Namespace) -> OpsConfig:
         roster=_roster(raw),
         zenoh_config=_zenoh_file(getattr(args, "zenoh_config", None)),
         raw=raw,
-        security=_security(args, raw),
-        fleet_given=bool(args.fleet or _fleet_name(raw)),
+        security=security,
+        fleet_given=bool(named or security),
     )
 
 
@@ -168,15 +172,49 @@ def _security(args: argparse.Namespace, raw: Mapping[str, Any]) -> Any:
     if certs is not None:
         mapping = {**mapping, "dir": str(Path(certs).resolve()), "insecure": False}
     base = Path(args.config).parent if args.config else None
-    fleet = args.fleet or _fleet_name(raw) or DEFAULT_FLEET
-    return SecuritySettings.from_config(
+    named = args.fleet or _fleet_name(raw)
+    sec = SecuritySettings.from_config(
         mapping,
         "bus.security",
-        fleet=fleet,
+        fleet=named or DEFAULT_FLEET,
         identity=args.identity,
         roster=_roster(raw),
         base_dir=base,
     )
+    return None if sec is None else _from_folder(sec, mapping, bool(named))
+
+
+def _from_folder(sec: Any, mapping: Mapping[str, Any], fleet_named: bool) -> Any:
+    """What the config does not give, from the CA folder: the fleet (the CA certificate's O)
+    and the rosters (an operator's ``adacov certs`` folder holds every member's certificate).
+    The tool's own access control admits robot X's state and token only when X is listed, for
+    the fleet it is built for, so without them a tool would see no robot."""
+    import dataclasses
+    import logging
+
+    from adacov.runtime.pki import CertError, identity, load_cert, members_by_role
+
+    try:
+        found = members_by_role(sec.ca.parent)
+        ca_fleet = identity(load_cert(sec.ca)).fleet
+    except CertError:
+        found, ca_fleet = {}, ""  # the CA itself is checked, and reported, when the bus opens
+    changes: dict[str, Any] = {}
+    if not fleet_named and ca_fleet:
+        changes["fleet"] = ca_fleet
+    if not sec.robots_given and found.get("robot"):
+        changes |= {"robots": found["robot"], "robots_given": True}
+    for key, role in (("operators", "operator"), ("routers", "router")):
+        if key not in mapping and found.get(role):
+            changes[key] = tuple(dict.fromkeys((*getattr(sec, key), *found[role])))
+    sec = dataclasses.replace(sec, **changes)
+    if not sec.robots_given:
+        logging.getLogger("adacov.bus").warning(
+            "bus.security: no robot listed (no fleet file, no robot certificate in %s): "
+            "no robot's state will be let in; give --config FLEET.yaml",
+            sec.ca.parent,
+        )
+    return sec
 
 
 def _zenoh_file(name: str | None) -> Path | None:
