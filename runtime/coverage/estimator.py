@@ -352,6 +352,10 @@ def estimator_step(
         a_new = project_active_set(
             system(), c, beta, start=a <= beta, upper=upper, start_upper=a >= upper
         )
+    if params.projection == "active_set":
+        # a free entry may end within round-off beyond a bound (tol_x): put it on the bound, or
+        # receivers, which hold peers' estimates to [beta, a_max] exactly, drop the state
+        np.clip(a_new, beta, upper, out=a_new)
     return EstimatorState(a_new, Lambda, lam, window)
 
 

@@ -236,3 +236,18 @@ def test_a_failing_split_run_raises_and_leaves_no_worker() -> None:
     with pytest.raises(KeyboardInterrupt):
         simulate(scen, seed=0, workers=2, progress=fail)
     assert multiprocessing.active_children() == []
+
+
+def test_an_honest_fleet_never_rejects_its_own_estimates(tmp_path: Path) -> None:
+    """Receivers hold a peer's a_hat to [beta, a_max] exactly; the projection's round-off
+    tolerance once left free entries a hair below beta, and each lab run dropped 39 honest
+    states as "estimate". Every published estimate is inside the box, none is rejected."""
+    doc = yaml.safe_load((SCENARIO_DIR / "lab.yaml").read_text())
+    doc["record"] = {"lloyd_starts": 0}
+    path = tmp_path / "lab.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    scen = load_scenario(str(path))
+    trace, summary = simulate(scen, 1, workers=1, culling=False)
+    assert summary["rejected"] == {}
+    params = scen.params
+    assert trace.a_hat.min() >= params.beta and trace.a_hat.max() <= params.a_max
