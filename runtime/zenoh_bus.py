@@ -271,11 +271,18 @@ class ZenohBus(Bus):
         spare_keys: int = DEFAULT_SPARE_KEYS,
     ) -> LatestSubscription:
         """No Python runs per received sample: zenoh's ring buffers hold the newest sample of
-        each pinned key and the newest few of the others (``runtime.zenoh_slots``) until
-        ``dispatch`` drains them. An oversized payload (``slots.oversize``) or one on a key
-        beyond the spare slots (``slots.overflowed``) is never copied out of zenoh."""
+        each pinned key and the newest few of the others (``runtime.zenoh_slots``); a stamper
+        thread takes them out every ``bus.stamp_interval_ms`` and stamps them, ``dispatch``
+        hands them over. An oversized payload (``slots.oversize``) or one on a key beyond the
+        spare slots (``slots.overflowed``) is never copied out of zenoh."""
+        every_ms = self.settings.stamp_interval_ms
         slots = RingSlots(
-            self.session, key_expr, clock, spare_keys, self.settings.max_payload_bytes
+            self.session,
+            key_expr,
+            clock,
+            spare_keys,
+            self.settings.max_payload_bytes,
+            stamp_every_s=every_ms / 1000.0 if every_ms > 0 else None,
         )
         sub = _ZLatest(slots, slots=slots)
         self._deferred.append((sub, callback))

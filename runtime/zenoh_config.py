@@ -40,7 +40,10 @@ BUS_KEYS = (
     "isolated_after_s",
     "max_payload_bytes",
     "seq_window",
+    "stamp_interval_ms",
 )
+#: a received state is stamped within this long after its arrival (runtime.zenoh_slots)
+DEFAULT_STAMP_INTERVAL_MS = 20
 #: a lease longer than 10 minutes would keep a dead robot's token alive that long
 MAX_LEASE_MS = 600_000
 MAX_ZENOH_CONFIG_BYTES = 1 << 20
@@ -84,6 +87,8 @@ class BusSettings:
     security: SecuritySettings | None = None  # None: plain links, anyone on the network joins
     max_payload_bytes: int = DEFAULT_MAX_PAYLOAD_BYTES  # larger received payloads: dropped
     seq_window: int = DEFAULT_SEQ_WINDOW  # a seq jump beyond it is not adopted on its own
+    #: how often received states are taken from zenoh's rings and stamped (0: at each drain)
+    stamp_interval_ms: int = DEFAULT_STAMP_INTERVAL_MS
     isolated_after_s: float = 10.0  # no peer this long while the config names some: reported
     zid: str | None = None  # the zenoh id; None: a random one (tools). A daemon's: robot_zid
 
@@ -135,6 +140,9 @@ class BusSettings:
             security,
             max_payload_bytes=max_payload,
             seq_window=window,
+            stamp_interval_ms=integer(
+                mapping, "stamp_interval_ms", path, DEFAULT_STAMP_INTERVAL_MS, lo=0, hi=1000
+            ),
             isolated_after_s=number(
                 mapping, "isolated_after_s", path, 10.0, lo=0.0, hi=3600.0, strict_lo=True
             ),

@@ -8,6 +8,7 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 from time import monotonic
+from typing import Any
 
 import pytest
 
@@ -33,14 +34,28 @@ class Inbox:
             return list(self.items)
 
 
-@pytest.fixture
-def pair() -> Iterator[tuple[ZenohBus, ZenohBus]]:
+def _pair(stamp_interval_ms: int = 20) -> Iterator[tuple[ZenohBus, ZenohBus]]:
     pa, pb = free_ports(2)
     a = ZenohBus(BusSettings(listen=(endpoint(pa),)))
-    b = ZenohBus(BusSettings(listen=(endpoint(pb),), connect=(endpoint(pa),)))
+    b = ZenohBus(
+        BusSettings(
+            listen=(endpoint(pb),), connect=(endpoint(pa),), stamp_interval_ms=stamp_interval_ms
+        )
+    )
     with a, b:
         assert poll(lambda: a.peer_zids() and b.peer_zids(), 10.0)
         yield a, b
+
+
+@pytest.fixture
+def pair() -> Iterator[tuple[ZenohBus, ZenohBus]]:
+    yield from _pair()
+
+
+@pytest.fixture
+def unstamped_pair() -> Iterator[tuple[ZenohBus, ZenohBus]]:
+    """b takes received states out of zenoh only when it drains them (no stamper thread)."""
+    yield from _pair(stamp_interval_ms=0)
 
 
 def test_state_and_command_delivery_without_self_delivery(pair: tuple[ZenohBus, ZenohBus]) -> None:
@@ -177,12 +192,12 @@ def test_latest_subscription_is_drained_by_dispatch_on_the_callers_thread(
 
 
 def test_latest_subscription_stamps_the_drain_before_the_arrival(
-    pair: tuple[ZenohBus, ZenohBus],
+    unstamped_pair: tuple[ZenohBus, ZenohBus],
 ) -> None:
-    """No Python runs on arrival, so the time given is the drain before it (the sample came
-    after that drain emptied the rings): never later than the arrival, so a loop that stalls
-    after the arrival judges the state at least as old as it is."""
-    a, b = pair
+    """Without the stamper no Python runs on arrival, so the time given is the drain before it
+    (the sample came after that drain emptied the rings): never later than the arrival, so a
+    loop that stalls after the arrival judges the state at least as old as it is."""
+    a, b = unstamped_pair
     now = [0.0]
     got: list[tuple[bytes, float]] = []
     sub = b.subscribe_latest(
@@ -202,6 +217,35 @@ def test_latest_subscription_stamps_the_drain_before_the_arrival(
     # the clock read at the drain before the one that delivered it (the subscription's own
     # start, 0.0, before the first drain)
     assert got[-1] == (b"x", float(drains - 1))
+
+
+def test_the_stamper_stamps_at_arrival_not_at_the_loops_drain(
+    pair: tuple[ZenohBus, ZenohBus],
+) -> None:
+    """The stamper thread takes a state out of zenoh's ring while the clock reads 10; the loop
+    drains it at 30, after its clock passed 20: its stamp is 10, the stamper pass before the one
+    that took it (all at 10), not the loop's drain time or the drain before (0)."""
+    a, b = pair
+    now = [0.0]
+    got: list[tuple[str, bytes, float]] = []
+    sub = b.subscribe_latest(
+        "adacov/t/state/*", lambda k, p, t: got.append((k, p, t)), clock=lambda: now[0]
+    )
+    slots: Any = sub.slots
+    # until a knows b's subscriber (puts before that are not sent), on another key
+    assert poll(lambda: a.put("adacov/t/state/warm", b"w") or slots.held_count() > 0, 5.0)
+    b.dispatch()  # the drain at 0
+    now[0] = 10.0
+    passes = slots.passes
+    assert poll(lambda: slots.passes >= passes + 2, 5.0)  # passes at 10 only from here on
+    a.put("adacov/t/state/a", b"x")
+    assert poll(lambda: any(k.endswith("/a") for k in slots.held_keys()), 5.0)
+    now[0] = 20.0
+    passes = slots.passes
+    assert poll(lambda: slots.passes >= passes + 2, 5.0)  # the stamper went on at 20
+    now[0] = 30.0
+    b.dispatch()
+    assert [(p, t) for k, p, t in got if k == "adacov/t/state/a"] == [(b"x", 10.0)]
 
 
 def test_a_flood_on_other_keys_cannot_push_a_pinned_key_out(
