@@ -212,7 +212,7 @@ def voronoi_partition(region: Region, positions: npt.ArrayLike) -> list[FloatArr
     degenerate inputs (repeated or collinear points, small n) clip by every other point.
     """
     P = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    candidates = _delaunay_neighbours(P)
+    candidates = delaunay_neighbours(P)
     cells = []
     for i, (px, py) in enumerate(P.tolist()):
         others = np.delete(np.arange(len(P)), i) if candidates is None else candidates[i]
@@ -221,9 +221,12 @@ def voronoi_partition(region: Region, positions: npt.ArrayLike) -> list[FloatArr
     return cells
 
 
-def _delaunay_neighbours(P: FloatArray) -> list[npt.NDArray[np.intp]] | None:
-    """Each point's Delaunay neighbours, or None when the triangulation would drop a point."""
-    if len(P) < DELAUNAY_MIN_POINTS or not np.isfinite(P).all():
+def delaunay_neighbours(
+    P: FloatArray, min_points: int = DELAUNAY_MIN_POINTS
+) -> list[npt.NDArray[np.intp]] | None:
+    """Each point's Delaunay neighbours (a superset of its Voronoi neighbours), or None below
+    ``min_points`` points or when the triangulation would drop a point (repeated, collinear)."""
+    if len(P) < max(min_points, 3) or not np.isfinite(P).all():
         return None
     from scipy.spatial import Delaunay, QhullError
 

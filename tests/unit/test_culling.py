@@ -21,8 +21,8 @@ def _scenario(tmp_path: Path, robots: int, duration_s: float):  # type: ignore[n
 
 def test_culled_run_is_the_same_run_bit_for_bit(tmp_path: Path) -> None:
     scen = _scenario(tmp_path, robots=30, duration_s=6.0)
-    culled, s_culled = simulate(scen, 0, workers=1, culling=True)
-    full, s_full = simulate(scen, 0, workers=1, culling=False)
+    culled, s_culled = simulate(scen, 0, workers=1, culling=True, engine="sequential")
+    full, s_full = simulate(scen, 0, workers=1, culling=False, engine="sequential")
     assert s_culled["culling"] and not s_full["culling"]
     assert s_culled["cull_misses"] == 0
     np.testing.assert_array_equal(culled.positions, full.positions)
@@ -32,8 +32,8 @@ def test_culled_run_is_the_same_run_bit_for_bit(tmp_path: Path) -> None:
 def test_culled_split_run_is_the_same_split_run_bit_for_bit(tmp_path: Path) -> None:
     # two processes: each hub culls by discs built from both processes' positions
     scen = _scenario(tmp_path, robots=30, duration_s=4.0)
-    culled, s_culled = simulate(scen, 0, workers=2, culling=True)
-    full, s_full = simulate(scen, 0, workers=2, culling=False)
+    culled, s_culled = simulate(scen, 0, workers=2, culling=True, engine="sequential")
+    full, s_full = simulate(scen, 0, workers=2, culling=False, engine="sequential")
     assert s_culled["workers"] == 2 and s_culled["culling"] and not s_full["culling"]
     # cull_misses is 1 here (a cell that doubled when two neighbours drove off at the start
     # outgrew its disc): a miss only says a state may have been missing; the arrays decide

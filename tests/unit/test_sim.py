@@ -31,9 +31,17 @@ def short_run() -> tuple[RunTrace, dict]:
     return simulate(scen, seed=0)
 
 
-def test_short_paper_run_converges(short_run) -> None:  # type: ignore[no-untyped-def]
-    trace, summary = short_run
-    assert summary["nan_count"] == 0 and summary["ticks"] == 200 and summary["robots"] == 6
+@pytest.mark.parametrize("engine", ["synchronous", "sequential"])
+def test_short_paper_run_converges(engine: str, tmp_path: Path) -> None:
+    # one switching interval of 35 s: the synchronous engine (every consensus term on the last
+    # step's estimates) parks the fleet at 26 s, the sequential one at 19 s (docs/algorithm.md)
+    def one_interval(d: dict) -> None:
+        d["truth"]["switch_times"] = [0]
+
+    scen = load_scenario(str(_edited(tmp_path, one_interval)), robots=6, duration_s=35.0)
+    trace, summary = simulate(scen, seed=0, engine=engine)
+    assert summary["engine"] == engine
+    assert summary["nan_count"] == 0 and summary["ticks"] == 350 and summary["robots"] == 6
     # rho_bar (26) falls from its start to the parking band of Remark 2 (below 2 rho_min)
     assert trace.rho_bar[0] > 0.02
     assert summary["rho_bar_final"] < 2 * summary["rho_min_final_mean"]
@@ -48,7 +56,10 @@ def test_short_paper_run_converges(short_run) -> None:  # type: ignore[no-untype
     assert summary["c_a_final"] < 1e-3 * summary["c_a_peak"]
     # the paper's quantities: V of (17) fell, Theorem 2's error over the visited points is small
     assert summary["V_HE_max_rise_rel"] <= 0.0  # H/2 + sum 1/2 |a_tilde|^2, first interval
-    assert summary["V_final"] < 0.01 * (trace.V[0] if trace.V is not None else 0.0)
+    # V keeps 1/2 |a_tilde|^2 along the directions no robot excited (Theorem 2 drives only
+    # K(p)^T a_tilde to 0): 0.2 % of V(0) left in the sequential run, 1.0 % in the synchronous
+    # one, whose robots start from complete cells and travel less
+    assert summary["V_final"] < 0.02 * (trace.V[0] if trace.V is not None else 0.0)
     assert summary["prediction_error_visited_final"] < 1e-2
     assert summary["H_best"] <= summary["H_lloyd"] and summary["H_best_ratio"] < 1.01
     assert max(summary["park_switches_per_robot"]) <= 10  # no chattering
@@ -203,7 +214,7 @@ def test_unknown_scenario_name_exits_2(capsys) -> None:  # type: ignore[no-untyp
     assert "no-such-scenario.yaml" in capsys.readouterr().err
 
 
-def test_fleet_split_over_two_processes_is_deterministic_and_converges() -> None:
+def test_sequential_split_over_two_processes_is_deterministic_and_converges() -> None:
     from adacov.tools.sim.split import shares
 
     for n in (2, 3, 8, 20, 101):
@@ -211,10 +222,11 @@ def test_fleet_split_over_two_processes_is_deterministic_and_converges() -> None
         assert sorted(lead + rest) == list(range(n)) and lead and rest
         assert len(lead) <= len(rest)  # the recording process ticks fewer robots
     scen = load_scenario("paper", robots=8, duration_s=8.0)
-    trace, split = simulate(scen, seed=3, workers=2)
-    _, again = simulate(scen, seed=3, workers=2)
-    _, single = simulate(scen, seed=3, workers=1)
+    trace, split = simulate(scen, seed=3, workers=2, engine="sequential")
+    _, again = simulate(scen, seed=3, workers=2, engine="sequential")
+    _, single = simulate(scen, seed=3, workers=1, engine="sequential")
     assert split["workers"] == 2 and single["workers"] == 1
+    assert split["engine"] == single["engine"] == "sequential"
     assert split["final_positions"] == again["final_positions"]  # lock-step: reproducible
     assert split["c_a_final"] == again["c_a_final"]
     # every robot's state reached every other one intact across the process boundary
@@ -225,7 +237,8 @@ def test_fleet_split_over_two_processes_is_deterministic_and_converges() -> None
         assert summary["H_final"] / summary["H_lloyd"] < 1.05
 
 
-def test_a_failing_split_run_raises_and_leaves_no_worker() -> None:
+@pytest.mark.parametrize("engine", ["synchronous", "sequential"])
+def test_a_failing_split_run_raises_and_leaves_no_worker(engine: str) -> None:
     import multiprocessing
 
     def fail(k: int, total: int) -> None:
@@ -234,7 +247,7 @@ def test_a_failing_split_run_raises_and_leaves_no_worker() -> None:
 
     scen = load_scenario("paper", robots=8, duration_s=5.0)
     with pytest.raises(KeyboardInterrupt):
-        simulate(scen, seed=0, workers=2, progress=fail)
+        simulate(scen, seed=0, workers=2, progress=fail, engine=engine)
     assert multiprocessing.active_children() == []
 
 

@@ -1,8 +1,11 @@
-"""``adacov sim SCENARIO``: N Robot objects over one LocalHub, lock-step on one simulated clock.
+"""``adacov sim SCENARIO``: a simulated fleet on loopback drivers, lock-step on one simulated clock.
 
-Each step ticks every robot (the real per-robot code: loopback drivers, LocalBus, messages,
-coverage tick), records the fleet, then advances time by dt. Writes DIR/summary.json, a
-RunTrace (trace.npz) and PNG plots. SCENARIO is a name under configs/scenarios/ or a YAML path.
+Two engines (docs/algorithm.md, "Simulator"). ``synchronous`` (the default) steps the fleet as
+one: every cell from this step's positions, every consensus term from the last step's estimates
+(``sim.synchronous``; batched fleet maths). ``sequential`` ticks N Robot objects over one LocalHub
+one after the other (the real per-robot code: LocalBus, messages, validation; bus latency and
+loss). Writes DIR/summary.json, a RunTrace (trace.npz) and PNG plots. SCENARIO is a name under
+configs/scenarios/ or a YAML path.
 The coverage cost H (a full Voronoi partition) is recorded every ``record.H_every_ticks`` ticks
 (default 10, i.e. 1 Hz) and on the last tick; the other trace series are recorded every tick.
 """
@@ -41,10 +44,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="processes to split the fleet over (default: 2 for 8+ robots on 2+ cores)",
     )
+    parser.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default=None,
+        help="synchronous (default; batched, no bus) or sequential (Robot objects over a "
+        "LocalHub, one after the other; the default when the scenario has bus latency or loss)",
+    )
 
 
 #: from this many robots on, a one-process sim culls deliveries spatially (sim.culling)
 CULL_MIN_ROBOTS = 50
+ENGINES = ("synchronous", "sequential")
+
+
+def default_engine(scen: Scenario) -> str:
+    """synchronous, unless the scenario's bus has latency or loss (only a hub models them)."""
+    return "sequential" if scen.latency_s > 0 or scen.loss > 0 else "synchronous"
+
+
+def check_engine(scen: Scenario, engine: str) -> None:
+    """ConfigError when the synchronous engine is asked for a bus it does not have."""
+    from adacov.runtime.config import ConfigError
+
+    if engine == "synchronous" and default_engine(scen) != engine:
+        key = "bus.latency_s" if scen.latency_s > 0 else "bus.loss"
+        raise ConfigError(key, "the synchronous engine has no bus; use --engine sequential")
 
 
 def default_workers(scen: Scenario, seed: int) -> int:
@@ -62,15 +87,18 @@ def simulate(
     progress: Callable[[int, int], None] | None = None,
     workers: int | None = None,
     culling: bool | None = None,
+    engine: str | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Run the scenario; returns (RunTrace, summary dict).
 
-    Within a step robots tick in order; with zero bus latency robot i sees the states robots
-    0..i-1 published this step and the others' from the step before, as in an unsynchronised
-    fleet. With ``workers`` = 2 (default: ``default_workers``) the fleet is split over two
-    processes (``sim.split``): a robot then sees the states of the robots before it in its own
-    process this step and every other one from the step before. ``wall_s`` and ``cpu_s`` (of
-    every process) cover the stepping loop only (not Lloyd, not the plots). ``culling``
+    ``engine`` (default: ``default_engine``) is "synchronous" (``sim.synchronous``, in one
+    process or two, ``sim.sync_split``: the same run either way) or "sequential", below.
+    Sequential: within a step robots tick in order; with zero bus latency robot i sees the
+    states robots 0..i-1 published this step and the others' from the step before, as in an
+    unsynchronised fleet. With ``workers`` = 2 (default: ``default_workers``) the fleet is split
+    over two processes (``sim.split``): a robot then sees the states of the robots before it in
+    its own process this step and every other one from the step before. ``wall_s`` and ``cpu_s``
+    (of every process) cover the stepping loop only (not Lloyd, not the plots). ``culling``
     (default: from CULL_MIN_ROBOTS robots on) sends a robot's state only to the robots whose
     cell it can cut (``sim.culling``), in one process or two.
     """
@@ -82,6 +110,10 @@ def simulate(
     n = len(scen.start_poses(seed))
     if n < 2:
         workers = 1  # one robot cannot be split
+    engine = default_engine(scen) if engine is None else engine
+    check_engine(scen, engine)
+    if engine == "synchronous":
+        return simulate_synchronously(scen, seed, progress, workers)
     cull = culling if culling is not None else n >= CULL_MIN_ROBOTS
     if workers == 2:
         from adacov.tools.sim.split import simulate_split
@@ -91,7 +123,7 @@ def simulate(
 
         rec, wall_s, cpu_s, misses = simulate_split(scen, seed, recorder_for, progress, cull)
         trace, summary = rec.finish(seed, wall_s, cpu_s)
-        summary.update(workers=2, culling=cull, cull_misses=misses)
+        summary.update(engine="sequential", workers=2, culling=cull, cull_misses=misses)
         return trace, summary
     fleet = build_fleet(scen, seed)
     dt = scen.params.dt
@@ -116,9 +148,28 @@ def simulate(
             robot.close()
     wall_s, cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0
     trace, summary = rec.finish(seed, wall_s, cpu_s)
+    summary["engine"] = "sequential"
     summary["workers"] = 1
     summary["culling"] = cull
     summary["cull_misses"] = fleet.hub.misses
+    return trace, summary
+
+
+def simulate_synchronously(
+    scen: Scenario, seed: int, progress: Callable[[int, int], None] | None, workers: int
+) -> tuple[Any, dict[str, Any]]:
+    """The synchronous engine in ``workers`` processes; (RunTrace, summary dict)."""
+    from adacov.tools.sim.recorder import Recorder
+    from adacov.tools.sim.sync_split import simulate_sync_split
+    from adacov.tools.sim.synchronous import simulate_synchronous
+
+    def recorder_for(fleet: Any, ticks: int) -> Recorder:
+        return Recorder(scen, fleet, ticks)
+
+    run = simulate_sync_split if workers == 2 else simulate_synchronous
+    rec, wall_s, cpu_s = run(scen, seed, recorder_for, progress)
+    trace, summary = rec.finish(seed, wall_s, cpu_s)
+    summary.update(engine="synchronous", workers=workers, culling=False, cull_misses=0)
     return trace, summary
 
 
@@ -134,9 +185,13 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    scen = parse_or_exit(
-        lambda: load_scenario(args.scenario, robots=args.robots, duration_s=args.duration)
-    )
+    def parsed() -> Scenario:
+        scen = load_scenario(args.scenario, robots=args.robots, duration_s=args.duration)
+        if args.engine is not None:
+            check_engine(scen, args.engine)
+        return scen
+
+    scen = parse_or_exit(parsed)
     out = Path(args.out or f"runs/{scen.name}-{args.seed}")
     console = Console(stderr=True)
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[t]}"))
@@ -147,7 +202,9 @@ def run(args: argparse.Namespace) -> int:
             t = k * scen.params.dt
             bar.update(task, completed=k, total=total, t=f"t = {t:6.1f} / {scen.duration_s:g} s")
 
-        trace, summary = simulate(scen, args.seed, progress=show, workers=args.workers)
+        trace, summary = simulate(
+            scen, args.seed, progress=show, workers=args.workers, engine=args.engine
+        )
     out.mkdir(parents=True, exist_ok=True)
     trace.save(out)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
@@ -164,6 +221,7 @@ def run(args: argparse.Namespace) -> int:
     ratio = summary["H_final"] / summary["H_lloyd"] if summary["H_lloyd"] else math.nan
     console.print(
         f"{scen.name} seed {args.seed}: {summary['robots']} robots, {summary['duration_s']:g} s "
+        f"({summary['engine']}, {summary['workers']} process(es)) "
         f"in {summary['wall_s']:.2f} s wall ({summary['realtime_factor']:.1f}x real time, "
         f"CPU {summary['cpu_s']:.2f} s); "
         f"rho_bar {summary['rho_bar_final']:.2e} m, H/H_lloyd {ratio:.4f}, "

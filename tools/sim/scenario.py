@@ -180,12 +180,12 @@ def robot_ids(n: int) -> list[str]:
     return [f"r{i:0{width}d}" for i in range(n)]
 
 
-def make_robot(scen: Scenario, seed: int, i: int, robot_id: str, clock: SimClock, bus: Any) -> Any:
-    """Robot i of the scenario with its loopback base and light on ``bus``; (robot, base)."""
+def make_drivers(
+    scen: Scenario, seed: int, i: int, clock: SimClock, pose: tuple[float, float, float]
+) -> tuple[Any, Any]:
+    """Robot i's loopback base at ``pose`` and its light, seeded from (seed, i): (base, light)."""
     from adacov.drivers.loopback import LoopbackBase, LoopbackLight
-    from adacov.runtime.robot import Robot
 
-    pose = scen.start_poses(seed)[i]
     s = seed * 10_000 + i
     base = LoopbackBase(clock=clock, start_pose=pose, seed=s, **scen.base)
     light = LoopbackLight(
@@ -196,6 +196,14 @@ def make_robot(scen: Scenario, seed: int, i: int, robot_id: str, clock: SimClock
         noise_std_rel=scen.noise_std_rel,
         seed=s + 5000,
     )
+    return base, light
+
+
+def make_robot(scen: Scenario, seed: int, i: int, robot_id: str, clock: SimClock, bus: Any) -> Any:
+    """Robot i of the scenario with its loopback base and light on ``bus``; (robot, base)."""
+    from adacov.runtime.robot import Robot
+
+    base, light = make_drivers(scen, seed, i, clock, scen.start_poses(seed)[i])
     robot = Robot(
         robot_id=robot_id,
         fleet=scen.fleet,

@@ -1,0 +1,110 @@
+"""The basis moments ∫K and g = ∫K (q - p)^T of many cells in one pass (``quadrature.basis_moments``
+for every cell at once).
+
+Each cell gets basis_moments' own fan rule (apex, order from its size); cells of one order are
+stacked, their fans padded with empty triangles to the same count, and evaluated with one exp over
+the distinct mean coordinates and one stacked (2n, N) x (N, 2n) product per order. A cell's
+padding depends on its own vertex count only (PAD_TRIANGLES), so its moments do not depend on
+which other cells share its pass.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from adacov.runtime.coverage.basis import GaussianBasis
+from adacov.runtime.coverage.quadrature import (
+    _duffy_matrix,
+    _order_for,
+    _vertex_mean_if_outside,
+    basis_moments,
+)
+
+FloatArray = npt.NDArray[np.float64]
+#: fans are padded to a multiple of this many triangles
+PAD_TRIANGLES = 4
+
+
+def many_moments(
+    cells: Sequence[FloatArray], P: FloatArray, basis: GaussianBasis
+) -> tuple[FloatArray, FloatArray]:
+    """∫K (c, m) and g (c, m, 2) of cells[i] about P[i]: basis_moments of each, stacked."""
+    c, m = len(cells), basis.m
+    int_K, g = np.zeros((c, m)), np.zeros((c, m, 2))
+    if not (basis._row_major and len(basis._ux) == len(basis._uy)):
+        for i, cell in enumerate(cells):
+            int_K[i], g[i] = basis_moments(cell, P[i], basis)
+        return int_K, g
+    groups: dict[tuple[int, int], list[tuple[int, FloatArray]]] = {}
+    for i, cell in enumerate(cells):
+        if len(cell) < 3:
+            continue  # an empty cell: zero moments
+        pts = cell.tolist()
+        px, py = float(P[i, 0]), float(P[i, 1])
+        mean = _vertex_mean_if_outside(pts, px, py)
+        ax, ay = (px, py) if mean is None else mean
+        order = _order_for(pts, ax, ay, basis.sigma2)
+        k_pad = -(-len(cell) // PAD_TRIANGLES) * PAD_TRIANGLES
+        groups.setdefault((order, k_pad), []).append((i, np.array([ax, ay])))
+    for (order, k_pad), members in groups.items():
+        rows = np.array([i for i, _ in members], dtype=np.intp)
+        apex = np.array([a for _, a in members])
+        cells_of = [cells[i] for i in rows]
+        int_K[rows], g[rows] = _stacked(order, k_pad, cells_of, apex, P[rows], basis)
+    return int_K, g
+
+
+def _fans(
+    cells: Sequence[FloatArray], apex: FloatArray, k_max: int
+) -> tuple[FloatArray, FloatArray]:
+    """Edges e1 (from the apex to vertex i) and e2 (to vertex i + 1), (c, k_max, 2); the
+    padding triangles have zero edges, so zero area and zero weight."""
+    e1, e2 = np.zeros((len(cells), k_max, 2)), np.zeros((len(cells), k_max, 2))
+    for j, cell in enumerate(cells):
+        k = len(cell)
+        e1[j, :k] = cell - apex[j]
+        e2[j, : k - 1] = e1[j, 1:k]
+        e2[j, k - 1] = e1[j, 0]
+    return e1, e2
+
+
+def _stacked(
+    order: int,
+    k_pad: int,
+    cells: Sequence[FloatArray],
+    apex: FloatArray,
+    P: FloatArray,
+    basis: GaussianBasis,
+) -> tuple[FloatArray, FloatArray]:
+    """basis.cell_moments of cells of one order, stacked: (c, m), (c, m, 2)."""
+    C, wref = _duffy_matrix(order)
+    e1, e2 = _fans(cells, apex, k_pad)
+    c = len(cells)
+    # offsets[j, axis, node]: node = (triangle, rule point), q - apex = c1 e1 + c2 e2
+    off = e1[:, :, :, None] * C[0] + e2[:, :, :, None] * C[1]  # (c, k, 2, r)
+    offsets = off.transpose(0, 2, 1, 3).reshape(c, 2, -1)
+    two_area = e1[:, :, 0] * e2[:, :, 1] - e1[:, :, 1] * e2[:, :, 0]
+    w = (two_area[:, :, None] * wref).reshape(c, -1)
+    n = len(basis._ux)
+    s = basis._scale
+    shift = s * (apex[:, :, None] - basis._u2[None])  # (c, 2, n)
+    E = (s * offsets)[:, :, None, :] + shift[:, :, :, None]  # (c, 2, n, N)
+    np.square(E, out=E)
+    np.negative(E, out=E)
+    np.exp(E, out=E)
+    d = offsets + (apex - P)[:, :, None]  # q - p, (c, 2, N)
+    left = np.empty((c, 2 * n, w.shape[1]))
+    np.multiply(E[:, 1], w[:, None, :], out=left[:, :n])
+    np.multiply(left[:, :n], d[:, 1, None, :], out=left[:, n:])
+    right = np.empty_like(left)
+    right[:, :n] = E[:, 0]
+    np.multiply(E[:, 0], d[:, 0, None, :], out=right[:, n:])
+    M = left @ right.transpose(0, 2, 1)  # per cell the blocks of basis.cell_moments
+    m = n * n
+    g = np.empty((c, m, 2))
+    g[:, :, 0] = M[:, :n, n:].reshape(c, m)
+    g[:, :, 1] = M[:, n:, :n].reshape(c, m)
+    return M[:, :n, :n].reshape(c, m), g
