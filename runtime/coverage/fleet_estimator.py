@@ -108,6 +108,8 @@ def fleet_estimator_step(
         a_new = np.clip(a_new, params.beta, params.a_max)
     elif params.projection == "active_set":
         _project(params, A, Lambda, c, a_new, inv_gamma)
+        # as estimator_step: an entry within round-off beyond a bound goes on the bound
+        np.clip(a_new, params.beta, params.a_max, out=a_new)
     return FleetEstimate(a_new, Lambda, lam)
 
 

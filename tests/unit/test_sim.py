@@ -260,7 +260,8 @@ def test_an_honest_fleet_never_rejects_its_own_estimates(tmp_path: Path) -> None
     path = tmp_path / "lab.yaml"
     path.write_text(yaml.safe_dump(doc))
     scen = load_scenario(str(path))
-    trace, summary = simulate(scen, 1, workers=1, culling=False)
-    assert summary["rejected"] == {}
     params = scen.params
-    assert trace.a_hat.min() >= params.beta and trace.a_hat.max() <= params.a_max
+    for engine in ("sequential", "synchronous"):  # the bus's receivers; the estimates in both
+        trace, summary = simulate(scen, 1, workers=1, culling=False, engine=engine)
+        assert summary["rejected"] == {}
+        assert trace.a_hat.min() >= params.beta and trace.a_hat.max() <= params.a_max
