@@ -293,8 +293,8 @@ class ZenohBus(Bus):
         return dispatch_deferred(self._deferred, self.errors)
 
     def declare_token(self, key: str) -> Subscription:
+        self._own_tokens.add(key)  # before declaring: a watcher may hear it at once
         handle = self.session.liveliness().declare_token(key)
-        self._own_tokens.add(key)
         sub = _ZSub(handle)
         self._subs.append(sub)
         return sub
