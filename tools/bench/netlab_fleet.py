@@ -93,6 +93,9 @@ VARIANT_SETTINGS: dict[str, dict[str, Any]] = {
     "new-oneway": {**NEW, "sysctl": THIN, "seeds": "lower"},
     # the fleet files until 2026-12-16: every robot dials the router and every other robot
     "new-all": {**NEW, "sysctl": THIN, "seeds": "all"},
+    # the new config with a 20 s lease: a link that TCP's backoff stalls for 10-20 s is not
+    # closed (nor the peer's token dropped); a frozen robot's token lasts twice as long
+    "new-lease20": {**NEW, "sysctl": THIN, "lease_ms": 20000},
     # the new config without the hold of stale peers (daemon.peer_hold_s = stale_after_s)
     "new-nohold": {**NEW, "sysctl": THIN, "peer_hold_s": 5.0},
 }  # fmt: skip
