@@ -96,6 +96,9 @@ VARIANT_SETTINGS: dict[str, dict[str, Any]] = {
     # the new config with a 20 s lease: a link that TCP's backoff stalls for 10-20 s is not
     # closed (nor the peer's token dropped); a frozen robot's token lasts twice as long
     "new-lease20": {**NEW, "sysctl": THIN, "lease_ms": 20000},
+    # the new config with TCP's retransmission timeout capped at 1 s (Linux >= 6.15): a stall
+    # in the backoff ends at the first retransmission that gets through, at most 1 s apart
+    "new-rtomax1": {**NEW, "sysctl": {**THIN, "net.ipv4.tcp_rto_max_ms": "1000"}},
     # the new config without the hold of stale peers (daemon.peer_hold_s = stale_after_s)
     "new-nohold": {**NEW, "sysctl": THIN, "peer_hold_s": 5.0},
 }  # fmt: skip
