@@ -141,20 +141,27 @@ def test_an_operator_commands(certs: Path, hub: tuple[ZenohBus, list[str], int])
     assert got == [cmd_key(FLEET), cmd_key(FLEET, "loop-1")]
 
 
+def secured_pair(tmp_path: Path, procs: Any) -> tuple[int, list[str], Path]:
+    """Two daemons over mutual TLS with the rules, seeded at one port: (port, ids, certs)."""
+    from adacov.tools.demo.fleet import daemon_cmd, seeded_fleet
+
+    seed = free_ports(1)[0]
+    config, ids = seeded_fleet(tmp_path, seed, 2, fleet=FLEET, secure=True, switch_at_s=None)
+    for r in ids:
+        procs.start(r, daemon_cmd(config, r))
+    return seed, ids, tmp_path / "certs"
+
+
 def test_a_secured_fleet_forms_rejects_forgeries_and_names_the_commander(
     tmp_path: Path, procs: Any
 ) -> None:
     """Two daemons over mutual TLS with the rules: the observer sees both; states an observer's
     certificate forges (a ghost robot, loop-2 with a huge seq) reach no robot; an operator's
     estop is obeyed and each robot's state names the operator's certificate as its sender."""
-    from adacov.tools.demo.fleet import LAB_M, daemon_cmd, observer_bus, seeded_fleet
+    from adacov.tools.demo.fleet import LAB_M, observer_bus
     from adacov.tools.ops.observer import Observer, poll
 
-    seed = free_ports(1)[0]
-    config, ids = seeded_fleet(tmp_path, seed, 2, fleet=FLEET, secure=True, switch_at_s=None)
-    certs = tmp_path / "certs"
-    for r in ids:
-        procs.start(r, daemon_cmd(config, r))
+    seed, ids, certs = secured_pair(tmp_path, procs)
     with Observer(observer_bus(seed, certs=certs, fleet=FLEET, robots=ids), FLEET, LAB_M) as obs:
         both = obs.wait_for(lambda s: all(r in s and s[r].peers == 1 for r in ids), 60.0)
         assert both is not None, procs.log_text(ids[0])
@@ -239,14 +246,10 @@ def test_tools_given_only_the_certs_folder_find_the_fleet_and_its_robots(
     import shutil
     import subprocess
 
-    from adacov.tools.demo.fleet import LAB_M, adacov_cmd, daemon_cmd, observer_bus, seeded_fleet
+    from adacov.tools.demo.fleet import LAB_M, adacov_cmd, observer_bus
     from adacov.tools.ops.observer import Observer
 
-    seed = free_ports(1)[0]
-    config, ids = seeded_fleet(tmp_path, seed, 2, fleet=FLEET, secure=True, switch_at_s=None)
-    certs = tmp_path / "certs"
-    for r in ids:
-        procs.start(r, daemon_cmd(config, r))
+    seed, ids, certs = secured_pair(tmp_path, procs)
     with Observer(observer_bus(seed, certs=certs, fleet=FLEET, robots=ids), FLEET, LAB_M) as obs:
         assert obs.wait_for(lambda s: all(r in s for r in ids), 60.0) is not None
         join = ["--connect", endpoint(seed, secure=True)]
