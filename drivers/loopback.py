@@ -157,8 +157,12 @@ class LoopbackBase(BaseDriver):
         ramping = self._v != self._v_cmd or self._w != self._w_cmd
         n = max(1, math.ceil(dt / _RAMP_STEP_S)) if ramping else 1
         h = dt / n
-        for _ in range(n):
+        quiet = not (self.noise_v_m_s or self.noise_omega_rad_s)  # noise is drawn per step
+        for i in range(n):
             self._advance(h)
+            if quiet and i + 1 < n and self._v == self._v_cmd and self._w == self._w_cmd:
+                self._advance((n - 1 - i) * h)  # the command reached: the rest is one exact arc
+                break
 
     def _advance(self, h: float) -> None:
         self._v, v = _approach(self._v, self._v_cmd, self.accel_m_s2, self.decel_m_s2, h)

@@ -9,16 +9,19 @@ A robot whose own and candidates' positions did not change keeps its cell and mo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from adacov.runtime.coverage.basis import GaussianBasis
 from adacov.runtime.coverage.fleet_moments import many_moments
+from adacov.runtime.coverage.fleet_voronoi import InteriorCells, interior_cells
 from adacov.runtime.coverage.geometry import (
     Region,
     delaunay_neighbours,
     polygon_area,
+    triangulate,
     voronoi_cell_xy,
 )
 
@@ -37,9 +40,10 @@ class FleetCells:
     area: FloatArray
 
 
-def candidates(P: FloatArray) -> list[IntArray]:
-    """Each robot's Delaunay neighbours; every other robot when there is no triangulation."""
-    near = delaunay_neighbours(P, min_points=3)
+def candidates(P: FloatArray, tri: Any | None = None) -> list[IntArray]:
+    """Each robot's Delaunay neighbours (from ``tri``, a triangulation of P, when given);
+    every other robot when there is no triangulation."""
+    near = delaunay_neighbours(P, min_points=3, tri=tri)
     if near is not None:
         return near
     everyone = np.arange(len(P), dtype=np.intp)
@@ -66,14 +70,17 @@ class FleetCellCache:
         rows = np.arange(len(P)) if own is None else np.asarray(own, dtype=np.intp)
         if len(rows) != len(self._keys):
             raise ValueError(f"the cache was built for {len(self._keys)} robots, got {len(rows)}")
-        near = candidates(P)
+        tri = triangulate(P, min_points=3)
+        near = candidates(P, tri)
         keys = [P[i].tobytes() + near[i].tobytes() + P[near[i]].tobytes() for i in rows.tolist()]
         missed = [j for j, key in enumerate(keys) if key != self._keys[j]]
         self.misses += len(missed)
         self.hits += len(rows) - len(missed)
         if missed:
             robots = rows[missed]
-            self._update(P, missed, robots, [near[i] for i in robots.tolist()], keys)
+            interior = None if tri is None else interior_cells(self.region, P, tri)
+            near_missed = [near[i] for i in robots.tolist()]
+            self._update(P, missed, robots, near_missed, keys, interior)
         c, m = len(rows), self.basis.m
         int_K, g, area = np.empty((c, m)), np.empty((c, m, 2)), np.empty(c)
         cells, neighbours = [], []
@@ -90,15 +97,22 @@ class FleetCellCache:
         robots: IntArray,
         near: list[IntArray],
         keys: list[bytes],
+        interior: InteriorCells | None,
     ) -> None:
-        """Clip the cells of ``robots`` (held in ``slots``) and take their moments in one pass."""
-        clipped = []
+        """The cells of ``robots`` (held in ``slots``): an interior cell as it is, the others
+        clipped by their candidates; then their moments in one pass."""
+        found: list[tuple[FloatArray, IntArray]] = []
         for i, idx in zip(robots.tolist(), near, strict=True):
+            if interior is not None and interior.ok[i]:
+                cell, nbrs = interior.cells[i], interior.neighbours[i]
+                assert cell is not None and nbrs is not None  # ok: both were found
+                found.append((cell, nbrs))
+                continue
             labels = [str(j) for j in idx.tolist()]
-            clipped.append(voronoi_cell_xy(self.region, P[i, 0], P[i, 1], labels, P[idx]))
-        int_K, g = many_moments([cell for cell, _ in clipped], P[robots], self.basis)
-        for j, (slot, (cell, names)) in enumerate(zip(slots, clipped, strict=True)):
-            nbrs = np.array([int(s) for s in names], dtype=np.intp)
+            cell, names = voronoi_cell_xy(self.region, P[i, 0], P[i, 1], labels, P[idx])
+            found.append((cell, np.array([int(s) for s in names], dtype=np.intp)))
+        int_K, g = many_moments([cell for cell, _ in found], P[robots], self.basis)
+        for j, (slot, (cell, nbrs)) in enumerate(zip(slots, found, strict=True)):
             held = (cell, nbrs, int_K[j], g[j])
             for arr in held:
                 arr.setflags(write=False)

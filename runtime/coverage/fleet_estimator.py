@@ -9,20 +9,17 @@ robot through ``estimator_step`` itself.
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import blas
+from scipy.linalg import blas, lapack
 
 from adacov.runtime.coverage.estimator import (
     EstimatorGains,
     EstimatorState,
-    _feasible,
-    _solve_scratch,
     estimator_step,
     project_active_set,
     window_ticks,
@@ -92,18 +89,17 @@ def fleet_estimator_step(
     dt, A = params.dt, est.a_hat
     decay = math.exp(-params.delta * dt)
     Lambda, lam = est.Lambda * decay, est.lam * decay
-    for i in np.flatnonzero(np.isfinite(phi_meas)).tolist():  # w = 0 for a missing reading
+    read = np.flatnonzero(np.isfinite(phi_meas))  # w = 0 for a missing reading
+    for i in read.tolist():
         # rank-one update in place (BLAS dger on the Fortran view), as estimator._accumulate
         blas.dger(dt, K_p[i], K_p[i], a=Lambda[i].T, overwrite_a=1)
-        lam[i] += (dt * phi_meas[i]) * K_p[i]
+    lam[read] += (dt * phi_meas[read])[:, None] * K_p[read]
     drift = params.zeta * disagreement(A, neighbours, a_all)
     if params.f_term:
         drift += np.einsum("nmc,nc->nm", g, velocity)
     inv_gamma = 1.0 / np.asarray(params.Gamma, dtype=np.float64)
     c = dt * (params.xi * lam - drift) + inv_gamma * A
-    a_new = np.empty_like(c)
-    for i in range(len(c)):
-        a_new[i] = _solve_scratch(functools.partial(_system, params, Lambda[i], inv_gamma), c[i])
+    a_new = _solve_all(params, Lambda, inv_gamma, c)
     if params.projection == "clip":
         a_new = np.clip(a_new, params.beta, params.a_max)
     elif params.projection == "active_set":
@@ -111,6 +107,21 @@ def fleet_estimator_step(
         # as estimator_step: an entry within round-off beyond a bound goes on the bound
         np.clip(a_new, params.beta, params.a_max, out=a_new)
     return FleetEstimate(a_new, Lambda, lam)
+
+
+def _solve_all(
+    params: EstimatorGains, Lambda: FloatArray, inv_gamma: FloatArray, c: FloatArray
+) -> FloatArray:
+    """S_i a_i = c_i for every robot, S_i = Gamma^-1 + dt xi Lambda_i: the systems built in one
+    pass, each factored in its own buffer by LAPACK's Cholesky (LU when one is not SPD)."""
+    S = (params.dt * params.xi) * Lambda
+    diag = np.arange(S.shape[1])
+    S[:, diag, diag] += inv_gamma
+    out = np.empty_like(c)
+    for i in range(len(c)):
+        _, x, info = lapack.dposv(S[i].T, c[i], overwrite_a=1)  # S[i].T: Fortran, no copy
+        out[i] = x if info == 0 else np.linalg.solve(_system(params, Lambda[i], inv_gamma), c[i])
+    return out
 
 
 def _system(params: EstimatorGains, Lambda: FloatArray, inv_gamma: FloatArray) -> FloatArray:
@@ -132,9 +143,9 @@ def _project(
     Cholesky solve per robot costs half a stacked LU; the system is built again here)."""
     beta, upper = params.beta, params.a_max
     inside = (A.min(axis=1) > beta) & (A.max(axis=1) < upper)
-    for i in range(len(A)):
-        if inside[i] and _feasible(a_new[i], beta, upper):
-            continue
+    tol_x = 1e-12 * max(1.0, abs(beta), abs(upper) if math.isfinite(upper) else 0.0)
+    feasible = (a_new.min(axis=1) >= beta - tol_x) & (a_new.max(axis=1) <= upper + tol_x)
+    for i in np.flatnonzero(~(inside & feasible)).tolist():  # estimator._feasible, all rows
         S = _system(params, Lambda[i], inv_gamma)
         if inside[i]:
             a_new[i] = project_active_set(S, c[i], beta, upper=upper)

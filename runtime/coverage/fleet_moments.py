@@ -24,8 +24,11 @@ from adacov.runtime.coverage.quadrature import (
 )
 
 FloatArray = npt.NDArray[np.float64]
-#: fans are padded to a multiple of this many triangles
-PAD_TRIANGLES = 4
+#: fans are padded to a multiple of this many triangles (1: none, cells grouped by count)
+PAD_TRIANGLES = 1
+#: the recurrence of _gaussian_factors is used while |A| and |T| stay below this (in units of
+#: sqrt(2) sigma): every intermediate product then stays within e^(+-2 LIMIT^2) of 1
+RECURRENCE_LIMIT = 12.0
 
 
 def many_moments(
@@ -90,11 +93,7 @@ def _stacked(
     w = (two_area[:, :, None] * wref).reshape(c, -1)
     n = len(basis._ux)
     s = basis._scale
-    shift = s * (apex[:, :, None] - basis._u2[None])  # (c, 2, n)
-    E = (s * offsets)[:, :, None, :] + shift[:, :, :, None]  # (c, 2, n, N)
-    np.square(E, out=E)
-    np.negative(E, out=E)
-    np.exp(E, out=E)
+    E = _gaussian_factors(s * (apex[:, :, None] - basis._u2[None]), s * offsets)
     d = offsets + (apex - P)[:, :, None]  # q - p, (c, 2, N)
     left = np.empty((c, 2 * n, w.shape[1]))
     np.multiply(E[:, 1], w[:, None, :], out=left[:, :n])
@@ -108,3 +107,31 @@ def _stacked(
     g[:, :, 0] = M[:, :n, n:].reshape(c, m)
     g[:, :, 1] = M[:, n:, :n].reshape(c, m)
     return M[:, :n, :n].reshape(c, m), g
+
+
+def _gaussian_factors(A: FloatArray, T: FloatArray) -> FloatArray:
+    """E[c, axis, j, node] = exp(-(A[c, axis, j] + T[c, axis, node])^2), (c, 2, n, N).
+
+    A = (apex - u_j) / (sqrt(2) sigma) for the mean coordinates u_j, T = offset / (sqrt(2)
+    sigma). On an evenly spaced grid, A_j = A_0 - j h, so E_j = exp(-A_j^2) exp(-2 A_0 T - T^2)
+    exp(2 h T)^j: two exponentials per node and axis instead of n, the powers by a running
+    product (relative rounding ~n ulp). Otherwise, or beyond RECURRENCE_LIMIT, exp directly.
+    """
+    n = A.shape[2]
+    steps = A[:, :, :-1] - A[:, :, 1:]  # h per cell and axis (same for all j on a grid)
+    h = steps[..., :1] if n > 1 else np.zeros(A.shape[:2] + (1,))
+    even = n > 1 and bool(np.all(np.abs(steps - h) <= 1e-12 * np.abs(h)))
+    if not (even and np.abs(A).max() <= RECURRENCE_LIMIT and np.abs(T).max() <= RECURRENCE_LIMIT):
+        E = T[:, :, None, :] + A[:, :, :, None]
+        np.square(E, out=E)
+        np.negative(E, out=E)
+        return np.exp(E, out=E)
+    run = np.exp(-(2.0 * A[:, :, :1] + T) * T)  # exp(-2 A_0 T - T^2), (c, 2, N)
+    rate = np.exp(2.0 * h * T)
+    G = np.exp(-np.square(A))  # (c, 2, n)
+    E = np.empty(A.shape + T.shape[2:])
+    np.multiply(run, G[:, :, :1], out=E[:, :, 0])
+    for j in range(1, n):
+        run *= rate
+        np.multiply(run, G[:, :, j : j + 1], out=E[:, :, j])
+    return E

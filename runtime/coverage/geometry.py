@@ -207,25 +207,32 @@ def voronoi_cell_xy(
 def voronoi_partition(region: Region, positions: npt.ArrayLike) -> list[FloatArray]:
     """The bounded Voronoi diagram {V_i} of Definition 1: one cell per position, in order.
 
-    Each cell is clipped by its Delaunay neighbours only (the Voronoi neighbours are among
-    them; a bisector of any other point is redundant), so the partition costs O(n log n);
-    degenerate inputs (repeated or collinear points, small n) clip by every other point.
+    From DELAUNAY_MIN_POINTS points on, a cell whose Delaunay circumcentres all lie inside Q is
+    taken from them as it is (``fleet_voronoi.interior_cells``) and every other cell is clipped
+    by its Delaunay neighbours only (the Voronoi neighbours are among them; a bisector of any
+    other point is redundant), so the partition costs O(n log n); degenerate inputs (repeated or
+    collinear points, small n) clip by every other point.
     """
+    from adacov.runtime.coverage.fleet_voronoi import interior_cells
+
     P = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    candidates = delaunay_neighbours(P)
+    tri = triangulate(P)
+    candidates = delaunay_neighbours(P, tri=tri) if tri is not None else None
+    interior = interior_cells(region, P, tri) if tri is not None else None
     cells = []
     for i, (px, py) in enumerate(P.tolist()):
+        if interior is not None and interior.ok[i]:
+            cells.append(cast(FloatArray, interior.cells[i]))
+            continue
         others = np.delete(np.arange(len(P)), i) if candidates is None else candidates[i]
         labels = [str(j) for j in others.tolist()]
         cells.append(voronoi_cell_xy(region, px, py, labels, P[others])[0])
     return cells
 
 
-def delaunay_neighbours(
-    P: FloatArray, min_points: int = DELAUNAY_MIN_POINTS
-) -> list[npt.NDArray[np.intp]] | None:
-    """Each point's Delaunay neighbours (a superset of its Voronoi neighbours), or None below
-    ``min_points`` points or when the triangulation would drop a point (repeated, collinear)."""
+def triangulate(P: FloatArray, min_points: int = DELAUNAY_MIN_POINTS) -> Any | None:
+    """scipy's Delaunay triangulation of P, or None below ``min_points`` points or when it
+    would drop a point (repeated, collinear or non-finite points)."""
     if len(P) < max(min_points, 3) or not np.isfinite(P).all():
         return None
     from scipy.spatial import Delaunay, QhullError
@@ -235,6 +242,17 @@ def delaunay_neighbours(
     except (QhullError, ValueError):
         return None  # collinear or otherwise degenerate
     if len(tri.coplanar):  # a repeated point is left out of the triangulation
+        return None
+    return tri
+
+
+def delaunay_neighbours(
+    P: FloatArray, min_points: int = DELAUNAY_MIN_POINTS, tri: Any | None = None
+) -> list[npt.NDArray[np.intp]] | None:
+    """Each point's Delaunay neighbours (a superset of its Voronoi neighbours), or None when
+    there is no triangulation (``triangulate``); ``tri``: one already made of P."""
+    tri = triangulate(P, min_points) if tri is None else tri
+    if tri is None:
         return None
     indptr, indices = tri.vertex_neighbor_vertices
     return [np.asarray(indices[indptr[i] : indptr[i + 1]], dtype=np.intp) for i in range(len(P))]

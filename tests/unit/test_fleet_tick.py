@@ -85,22 +85,39 @@ def test_each_robot_gets_what_coverage_tick_gives_it(changes: dict) -> None:
         assert tick.estimate.a_hat[i].min() >= params.beta - 1e-12
 
 
-def test_cells_are_shapelys_voronoi_diagram_clipped_to_the_region() -> None:
+def _grid(k: int) -> np.ndarray:
+    """k x k points on a square grid: every four around a square are cocircular."""
+    x = (np.arange(k) + 0.5) / k
+    return np.array([(a, b) for a in x for b in x])
+
+
+@pytest.mark.parametrize("case", ["2", "5", "60", "300", "grid", "grid-jitter"])
+def test_cells_are_shapelys_voronoi_diagram_clipped_to_the_region(case: str) -> None:
+    from adacov.runtime.coverage.fleet_voronoi import interior_cells
+    from adacov.runtime.coverage.geometry import triangulate
+
     params = _params()
     rng = np.random.default_rng(7)
-    for n in (2, 5, 60, 300):
-        P = rng.uniform(0, 1, (n, 2))
-        cells = FleetCellCache(params.region, params.basis, n).compute(P)
-        Q = shapely.Polygon(params.region.vertices)
-        diagram = shapely.voronoi_polygons(shapely.MultiPoint(P), extend_to=Q)
-        oracle = [shapely.intersection(g, Q) for g in shapely.get_parts(diagram)]
-        for i, cell in enumerate(cells.cells):
-            mine = shapely.Polygon(cell)
-            match = next(g for g in oracle if g.contains(shapely.Point(P[i])))
-            assert mine.symmetric_difference(match).area < 1e-12
-        assert sum(cells.area) == pytest.approx(1.0, abs=1e-12)  # a partition of Q
-        for i, nbrs in enumerate(cells.neighbours):  # neighbours are mutual
-            assert all(i in cells.neighbours[j] for j in nbrs.tolist())
+    if case.startswith("grid"):
+        P = _grid(7) + (rng.normal(0, 1e-13, (49, 2)) if case == "grid-jitter" else 0.0)
+    else:
+        P = rng.uniform(0, 1, (int(case), 2))
+    n = len(P)
+    tri = triangulate(P, min_points=3)
+    if n >= 60:  # most cells take the unclipped path (the cocircular grid: cells whose
+        # circumcentres coincide are clipped, whichever way qhull split the squares)
+        assert interior_cells(params.region, P, tri).ok.mean() > 0.5
+    cells = FleetCellCache(params.region, params.basis, n).compute(P)
+    Q = shapely.Polygon(params.region.vertices)
+    diagram = shapely.voronoi_polygons(shapely.MultiPoint(P), extend_to=Q)
+    oracle = [shapely.intersection(g, Q) for g in shapely.get_parts(diagram)]
+    for i, cell in enumerate(cells.cells):
+        mine = shapely.Polygon(cell)
+        match = next(g for g in oracle if g.contains(shapely.Point(P[i])))
+        assert mine.symmetric_difference(match).area < 1e-12
+    assert sum(cells.area) == pytest.approx(1.0, abs=1e-12)  # a partition of Q
+    for i, nbrs in enumerate(cells.neighbours):  # neighbours are mutual
+        assert all(i in cells.neighbours[j] for j in nbrs.tolist())
 
 
 def test_a_cell_keeps_its_cell_while_its_neighbourhood_does_not_move() -> None:

@@ -58,6 +58,20 @@ def test_acceleration_ramp_and_clamp() -> None:
         assert base.read().v_m_s == 0.0
 
 
+def test_a_ramp_then_cruise_within_one_tick_follows_the_closed_form() -> None:
+    """accel 50 m/s^2 reaches 2 m/s in 0.04 s of a 0.1 s tick; the rest of the tick is one
+    exact arc (a quiet base), so x = v^2 / 2a + v (dt - v / a), as with the 0.02 s steps."""
+    clock = Clock()
+    with LoopbackBase(clock=clock, v_max_m_s=2.0, accel_m_s2=50.0, decel_m_s2=50.0) as base:
+        base.drive(2.0, 0.0)
+        clock.run(0.1, base=base)
+        odo = base.read()
+        assert odo.v_m_s == 2.0
+        assert odo.x_m == pytest.approx(2.0**2 / 100.0 + 2.0 * (0.1 - 0.04), rel=1e-12)
+        assert base.true_pose[0] == pytest.approx(odo.x_m, rel=1e-12)
+        assert base.distance_m == pytest.approx(odo.x_m, rel=1e-12)
+
+
 def test_drift_separates_odometry_from_truth() -> None:
     clock = Clock()
     with LoopbackBase(clock=clock, drift_rad_m=0.1, **FAST) as base:
