@@ -99,11 +99,17 @@ def fleet_estimator_step(
         drift += np.einsum("nmc,nc->nm", g, velocity)
     inv_gamma = 1.0 / np.asarray(params.Gamma, dtype=np.float64)
     c = dt * (params.xi * lam - drift) + inv_gamma * A
-    a_new = _solve_all(params, Lambda, inv_gamma, c)
+    beta, upper = params.beta, params.a_max
+    inside = (A.min(axis=1) > beta) & (A.max(axis=1) < upper)
+    if params.projection != "active_set":
+        inside[:] = True
+    # a robot on a bound starts the active set from its bounds (estimator_step): no full solve
+    a_new = np.empty_like(c)
+    a_new[inside] = _solve_all(params, Lambda[inside], inv_gamma, c[inside])
     if params.projection == "clip":
         a_new = np.clip(a_new, params.beta, params.a_max)
     elif params.projection == "active_set":
-        _project(params, A, Lambda, c, a_new, inv_gamma)
+        _project(params, A, Lambda, c, a_new, inv_gamma, inside)
         # as estimator_step: an entry within round-off beyond a bound goes on the bound
         np.clip(a_new, params.beta, params.a_max, out=a_new)
     return FleetEstimate(a_new, Lambda, lam)
@@ -138,13 +144,15 @@ def _project(
     c: FloatArray,
     a_new: FloatArray,
     inv_gamma: FloatArray,
+    inside: npt.NDArray[np.bool_],
 ) -> None:
-    """(31) on the rows that need it, in place: estimator_step's active-set branches (a LAPACK
-    Cholesky solve per robot costs half a stacked LU; the system is built again here)."""
+    """(31) on the rows that need it, in place: estimator_step's active-set branches. Rows
+    ``inside`` (no entry on a bound before the step) hold their unconstrained solution."""
     beta, upper = params.beta, params.a_max
-    inside = (A.min(axis=1) > beta) & (A.max(axis=1) < upper)
     tol_x = 1e-12 * max(1.0, abs(beta), abs(upper) if math.isfinite(upper) else 0.0)
-    feasible = (a_new.min(axis=1) >= beta - tol_x) & (a_new.max(axis=1) <= upper + tol_x)
+    feasible = np.zeros(len(A), dtype=bool)
+    sol = a_new[inside]
+    feasible[inside] = (sol.min(axis=1) >= beta - tol_x) & (sol.max(axis=1) <= upper + tol_x)
     for i in np.flatnonzero(~(inside & feasible)).tolist():  # estimator._feasible, all rows
         S = _system(params, Lambda[i], inv_gamma)
         if inside[i]:

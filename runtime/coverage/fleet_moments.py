@@ -1,11 +1,11 @@
 """The basis moments ∫K and g = ∫K (q - p)^T of many cells in one pass (``quadrature.basis_moments``
 for every cell at once).
 
-Each cell gets basis_moments' own fan rule (apex, order from its size); cells of one order are
-stacked, their fans padded with empty triangles to the same count, and evaluated with one exp over
-the distinct mean coordinates and one stacked (2n, N) x (N, 2n) product per order. A cell's
-padding depends on its own vertex count only (PAD_TRIANGLES), so its moments do not depend on
-which other cells share its pass.
+Each cell gets basis_moments' own fan rule (apex: p when strictly inside, else the vertex mean;
+order from its reach); cells of one vertex count are stacked, their apex and order found in one
+pass, and the cells of one order evaluated with one pass of exponentials over the distinct mean
+coordinates and one stacked (2n, N) x (N, 2n) product. No cell is padded, so a cell's moments do
+not depend on which other cells share its pass.
 """
 
 from __future__ import annotations
@@ -17,15 +17,13 @@ import numpy.typing as npt
 
 from adacov.runtime.coverage.basis import GaussianBasis
 from adacov.runtime.coverage.quadrature import (
+    DEFAULT_ORDER,
+    MAX_ORDER,
     _duffy_matrix,
-    _order_for,
-    _vertex_mean_if_outside,
     basis_moments,
 )
 
 FloatArray = npt.NDArray[np.float64]
-#: fans are padded to a multiple of this many triangles (1: none, cells grouped by count)
-PAD_TRIANGLES = 1
 #: the recurrence of _gaussian_factors is used while |A| and |T| stay below this (in units of
 #: sqrt(2) sigma): every intermediate product then stays within e^(+-2 LIMIT^2) of 1
 RECURRENCE_LIMIT = 12.0
@@ -41,51 +39,51 @@ def many_moments(
         for i, cell in enumerate(cells):
             int_K[i], g[i] = basis_moments(cell, P[i], basis)
         return int_K, g
-    groups: dict[tuple[int, int], list[tuple[int, FloatArray]]] = {}
+    by_count: dict[int, list[int]] = {}
     for i, cell in enumerate(cells):
-        if len(cell) < 3:
-            continue  # an empty cell: zero moments
-        pts = cell.tolist()
-        px, py = float(P[i, 0]), float(P[i, 1])
-        mean = _vertex_mean_if_outside(pts, px, py)
-        ax, ay = (px, py) if mean is None else mean
-        order = _order_for(pts, ax, ay, basis.sigma2)
-        k_pad = -(-len(cell) // PAD_TRIANGLES) * PAD_TRIANGLES
-        groups.setdefault((order, k_pad), []).append((i, np.array([ax, ay])))
-    for (order, k_pad), members in groups.items():
-        rows = np.array([i for i, _ in members], dtype=np.intp)
-        apex = np.array([a for _, a in members])
-        cells_of = [cells[i] for i in rows]
-        int_K[rows], g[rows] = _stacked(order, k_pad, cells_of, apex, P[rows], basis)
+        if len(cell) >= 3:  # an empty cell: zero moments
+            by_count.setdefault(len(cell), []).append(i)
+    for members in by_count.values():
+        rows = np.array(members, dtype=np.intp)
+        V = np.stack([cells[i] for i in members])  # (c, k, 2)
+        apex, order = fan_rule(V, P[rows], basis.sigma2)
+        for o in np.unique(order).tolist():
+            sel = order == o
+            int_K[rows[sel]], g[rows[sel]] = _stacked(o, V[sel], apex[sel], P[rows[sel]], basis)
     return int_K, g
 
 
-def _fans(
-    cells: Sequence[FloatArray], apex: FloatArray, k_max: int
-) -> tuple[FloatArray, FloatArray]:
-    """Edges e1 (from the apex to vertex i) and e2 (to vertex i + 1), (c, k_max, 2); the
-    padding triangles have zero edges, so zero area and zero weight."""
-    e1, e2 = np.zeros((len(cells), k_max, 2)), np.zeros((len(cells), k_max, 2))
-    for j, cell in enumerate(cells):
-        k = len(cell)
-        e1[j, :k] = cell - apex[j]
-        e2[j, : k - 1] = e1[j, 1:k]
-        e2[j, k - 1] = e1[j, 0]
-    return e1, e2
+def fan_rule(
+    V: FloatArray, p: FloatArray, sigma2: float
+) -> tuple[FloatArray, npt.NDArray[np.intp]]:
+    """Apex (c, 2) and order (c,) of basis_moments' fan for cells V (c, k, 2) about p (c, 2):
+    quadrature._vertex_mean_if_outside and _order_for, on every cell at once."""
+    e1 = V - p[:, None, :]
+    nxt = np.roll(V, -1, axis=1)
+    e2 = nxt - p[:, None, :]
+    cross = e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0]
+    length = np.hypot(*(nxt - V).transpose(2, 0, 1))
+    tol = 1e-9 * np.sqrt(np.abs(cross).sum(axis=1))
+    inside = np.all(cross > tol[:, None] * length, axis=1)
+    apex = np.where(inside[:, None], p, V.mean(axis=1))
+    d = V - apex[:, None, :]
+    reach = np.sqrt(np.max(d[..., 0] ** 2 + d[..., 1] ** 2, axis=1) / sigma2)
+    extra = np.maximum(0, np.ceil(1.5 * (reach - 1.0))).astype(np.intp)
+    return apex, np.minimum(MAX_ORDER, DEFAULT_ORDER + extra)
 
 
 def _stacked(
     order: int,
-    k_pad: int,
-    cells: Sequence[FloatArray],
+    V: FloatArray,
     apex: FloatArray,
     P: FloatArray,
     basis: GaussianBasis,
 ) -> tuple[FloatArray, FloatArray]:
     """basis.cell_moments of cells of one order, stacked: (c, m), (c, m, 2)."""
     C, wref = _duffy_matrix(order)
-    e1, e2 = _fans(cells, apex, k_pad)
-    c = len(cells)
+    e1 = V - apex[:, None, :]  # the fan's edges from the apex to vertex i and to i + 1
+    e2 = np.roll(e1, -1, axis=1)
+    c = len(V)
     # offsets[j, axis, node]: node = (triangle, rule point), q - apex = c1 e1 + c2 e2
     off = e1[:, :, :, None] * C[0] + e2[:, :, :, None] * C[1]  # (c, k, 2, r)
     offsets = off.transpose(0, 2, 1, 3).reshape(c, 2, -1)

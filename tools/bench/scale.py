@@ -1,16 +1,14 @@
 """``adacov bench scale``: the simulator's cost per robot and tick against the fleet size n.
 
-A robot's work depends on its neighbours only (the simulator culls deliveries spatially from
-``sim.command.CULL_MIN_ROBOTS`` robots on, ``sim.culling``, in one process or two), so the CPU
-time per robot-tick should stay flat in n. Each size runs ``paper`` for a few simulated seconds,
-robots moving from their random starts (the expensive phase), without the multi-start Lloyd:
-once in one process (the CPU per robot-tick) and once split over two (what ``adacov sim``
-does by default on two cores, the real-time factor its targets are judged by).
+A robot's work depends on its neighbours only (the synchronous engine finds them in one Delaunay
+triangulation of the fleet and clips or builds each cell from them alone, ``sim.synchronous``),
+so the CPU time per robot-tick should stay flat in n. Each size runs ``paper`` for a few
+simulated seconds, robots moving from their random starts (the expensive phase), without the
+multi-start Lloyd: once in one process (the CPU per robot-tick) and once split over two (what
+``adacov sim`` does by default on two cores, the real-time factor its targets are judged by).
 
-Both are reported over the whole run and over the run after its first ``WARMUP_S``: on the
-first tick no cell is known yet, so every robot's state goes to every other one, and those
-states stay fresh (held in every peer table) for ``stale_after_s`` = 1 s, a start-up cost that
-grows with n and that a 150 s run pays once.
+Both are reported over the whole run and over the run after its first ``WARMUP_S`` (the first
+steps, while every robot still moves fast from its random start, cost the most).
 """
 
 from __future__ import annotations
@@ -68,6 +66,7 @@ def bench_size(n: int, duration_s: float, workers: int = 1) -> dict[str, Any]:
     out: dict[str, Any] = {
         "robots": n,
         "workers": workers,
+        "engine": summary["engine"],
         "cpu_us_per_robot_tick": 1e6 * summary["cpu_s"] / robot_ticks,
         "realtime_factor": summary["realtime_factor"],
         "realtime_factor_cpu": summary["duration_s"] / summary["cpu_s"],
