@@ -83,3 +83,16 @@ def test_held_fraction_counts_states_that_held_a_peer() -> None:
     row = table_row(states, ROBOTS, None, 100.0, 101.0)
     assert row["held_fraction"] == {"r1": 0.3, "r2": 0.0, "r3": 0.0}
     assert row["peer_changes"] == {"r1": 0, "r2": 0, "r3": 0}
+
+
+def test_the_lab_applies_the_sysctl_file_robots_ship() -> None:
+    """netlab's "new" variant is what configs/ ship: the settings of 90-adacov-tcp.conf, read
+    as sysctl.d reads it (comments skipped, "-" = ignore a failure, not part of the key)."""
+    from adacov.tools.bench.netlab_fleet import VARIANTS, sysctl_file
+
+    text = "# a comment\n; another\n\nnet.a.b = 1\n-net.c.d=1000  \n"
+    assert sysctl_file(text) == {"net.a.b": "1", "net.c.d": "1000"}
+    assert VARIANTS["new"].sysctl == {
+        "net.ipv4.tcp_thin_linear_timeouts": "1",
+        "net.ipv4.tcp_rto_max_ms": "1000",
+    }

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from adacov.runtime.config import shipped_config
 from adacov.runtime.zenoh_config import robot_zid, zid_order
 from adacov.tools.demo import fleet as df
 from adacov.tools.netlab.lab import NetLab
@@ -55,10 +56,26 @@ class Variant:
 #: Linux's thin-stream rule: the first 6 retransmission timeouts of a socket with < 4 packets in
 #: flight stay linear (no doubling), which is what a 10 Hz state stream is
 THIN = {"net.ipv4.tcp_thin_linear_timeouts": "1"}
+
+
+def sysctl_file(text: str) -> dict[str, str]:
+    """The settings of a sysctl.d file: ``key = value`` lines; comments, blank lines and the
+    leading "-" (ignore a failure) left out."""
+    out = {}
+    for line in text.splitlines():
+        line = line.strip()
+        if line and not line.startswith(("#", ";")) and "=" in line:
+            key, value = line.split("=", 1)
+            out[key.strip().lstrip("-")] = value.strip()
+    return out
+
+
+#: what configs/systemd/90-adacov-tcp.conf sets (thin-stream timeouts, RTO at most 1 s)
+SHIPPED_SYSCTL = sysctl_file(shipped_config("90-adacov-tcp.conf").read_text())
 #: what configs/ ship since issue 12: robot.json5 and router.json5, lease 10 s, the daemon's
 #: stale_after_s 5 s, every robot seeded with the router and the robots of lower zenoh id (each
-#: pair dialled once, by the greater id, as gossip dials), and the thin-stream sysctl of
-#: configs/systemd/90-adacov-tcp.conf (until 2026-12-16 "all": each pair dialled both ways)
+#: pair dialled once, by the greater id, as gossip dials; until 2026-12-16 "all": each pair
+#: dialled both ways), and the sysctl file configs/systemd/90-adacov-tcp.conf ("new" only)
 NEW: dict[str, Any] = {
     "shipped": True, "lease_ms": 10000, "stale_after_s": 5.0, "peer_hold_s": 15.0, "seeds": "zid"
 }  # fmt: skip
@@ -82,7 +99,10 @@ VARIANT_SETTINGS: dict[str, dict[str, Any]] = {
     "thin-lease10-stale2": {"sysctl": THIN, "lease_ms": 10000, "stale_after_s": 2.0},
     "lease10-stale5": {"lease_ms": 10000, "stale_after_s": 5.0},
     "thin-lease10-stale5": {"sysctl": THIN, "lease_ms": 10000, "stale_after_s": 5.0},
-    "new": {**NEW, "sysctl": THIN},
+    "new": {**NEW, "sysctl": SHIPPED_SYSCTL},
+    # the shipped config until 2026-12-16: the thin-stream sysctl only (RTO backoff uncapped);
+    # the variants below were measured with it and keep it
+    "new-thin": {**NEW, "sysctl": THIN},
     "new-tls": {**NEW, "proto": "tls", "sysctl": THIN},
     "new-stale3": {**NEW, "stale_after_s": 3.0},
     # zenoh's receiving runtime with 4 worker threads instead of its one: a link whose close
@@ -96,9 +116,6 @@ VARIANT_SETTINGS: dict[str, dict[str, Any]] = {
     # the new config with a 20 s lease: a link that TCP's backoff stalls for 10-20 s is not
     # closed (nor the peer's token dropped); a frozen robot's token lasts twice as long
     "new-lease20": {**NEW, "sysctl": THIN, "lease_ms": 20000},
-    # the new config with TCP's retransmission timeout capped at 1 s (Linux >= 6.15): a stall
-    # in the backoff ends at the first retransmission that gets through, at most 1 s apart
-    "new-rtomax1": {**NEW, "sysctl": {**THIN, "net.ipv4.tcp_rto_max_ms": "1000"}},
     # the new config without the hold of stale peers (daemon.peer_hold_s = stale_after_s)
     "new-nohold": {**NEW, "sysctl": THIN, "peer_hold_s": 5.0},
 }  # fmt: skip
@@ -208,6 +225,8 @@ class LabFleet:
     def sysctl(self) -> None:
         for side in SIDES:
             for key, value in self.v.sysctl.items():
+                if not Path("/proc/sys", *key.split(".")).exists():
+                    continue  # not in this kernel (tcp_rto_max_ms: Linux < 6.15), as "-" does
                 cmd = [*self.lab.prefix(side), "sysctl", "-q", "-w", f"{key}={value}"]
                 subprocess.run(cmd, check=True)
 
