@@ -42,7 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         choices=(1, 2),
         default=None,
-        help="processes to split the fleet over (default: 2 for 8+ robots on 2+ cores)",
+        help="processes to split the fleet over (default on 2+ cores: 2 from 50 robots on, "
+        "synchronous engine; from 8 on, sequential)",
     )
     parser.add_argument(
         "--engine",
@@ -72,12 +73,20 @@ def check_engine(scen: Scenario, engine: str) -> None:
         raise ConfigError(key, "the synchronous engine has no bus; use --engine sequential")
 
 
-def default_workers(scen: Scenario, seed: int) -> int:
-    """2 (one process per core) for fleets of 8 or more on a machine with 2 or more cores."""
+#: fleets from this size on are split over two processes by default, per engine: the
+#: synchronous split waits for the other process every step, which costs more than it saves
+#: below ~50 robots (n = 20, 60 s: 14-16x in one process, 11-14x in two; n = 100: 1.1-1.6x faster
+#: in two)
+SPLIT_MIN_ROBOTS = {"sequential": 8, "synchronous": 50}
+
+
+def default_workers(scen: Scenario, seed: int, engine: str = "sequential") -> int:
+    """2 (one process per core) for fleets of SPLIT_MIN_ROBOTS[engine] or more on a machine
+    with 2 or more cores."""
     import os
 
     n = len(scen.start_poses(seed))
-    return 2 if n >= 8 and (os.cpu_count() or 1) >= 2 else 1
+    return 2 if n >= SPLIT_MIN_ROBOTS[engine] and (os.cpu_count() or 1) >= 2 else 1
 
 
 def simulate(
@@ -104,14 +113,14 @@ def simulate(
     """
     from adacov.tools.sim.recorder import Recorder
 
-    workers = default_workers(scen, seed) if workers is None else workers
+    engine = default_engine(scen) if engine is None else engine
+    check_engine(scen, engine)
+    workers = default_workers(scen, seed, engine) if workers is None else workers
     if workers not in (1, 2):
         raise ValueError(f"workers must be 1 or 2, got {workers}")
     n = len(scen.start_poses(seed))
     if n < 2:
         workers = 1  # one robot cannot be split
-    engine = default_engine(scen) if engine is None else engine
-    check_engine(scen, engine)
     if engine == "synchronous":
         return simulate_synchronously(scen, seed, progress, workers)
     cull = culling if culling is not None else n >= CULL_MIN_ROBOTS
