@@ -105,7 +105,8 @@ def fleet_estimator_step(
         inside[:] = True
     # a robot on a bound starts the active set from its bounds (estimator_step): no full solve
     a_new = np.empty_like(c)
-    a_new[inside] = _solve_all(params, Lambda[inside], inv_gamma, c[inside])
+    rows = np.flatnonzero(inside)
+    a_new[rows] = _solve_all(params, Lambda, inv_gamma, c, rows)
     if params.projection == "clip":
         a_new = np.clip(a_new, params.beta, params.a_max)
     elif params.projection == "active_set":
@@ -116,17 +117,22 @@ def fleet_estimator_step(
 
 
 def _solve_all(
-    params: EstimatorGains, Lambda: FloatArray, inv_gamma: FloatArray, c: FloatArray
+    params: EstimatorGains,
+    Lambda: FloatArray,
+    inv_gamma: FloatArray,
+    c: FloatArray,
+    rows: npt.NDArray[np.intp],
 ) -> FloatArray:
-    """S_i a_i = c_i for every robot, S_i = Gamma^-1 + dt xi Lambda_i: the systems built in one
-    pass, each factored in its own buffer by LAPACK's Cholesky (LU when one is not SPD)."""
-    S = (params.dt * params.xi) * Lambda
+    """S_i a_i = c_i for the robots ``rows``, S_i = Gamma^-1 + dt xi Lambda_i: the systems built
+    in one pass, each factored in its own buffer by LAPACK's Cholesky (LU when one is not SPD)."""
+    picked = Lambda if len(rows) == len(Lambda) else Lambda[rows]  # a copy only when needed
+    S = np.multiply(picked, params.dt * params.xi)
     diag = np.arange(S.shape[1])
     S[:, diag, diag] += inv_gamma
-    out = np.empty_like(c)
-    for i in range(len(c)):
-        _, x, info = lapack.dposv(S[i].T, c[i], overwrite_a=1)  # S[i].T: Fortran, no copy
-        out[i] = x if info == 0 else np.linalg.solve(_system(params, Lambda[i], inv_gamma), c[i])
+    out = np.empty((len(rows), c.shape[1]))
+    for j, i in enumerate(rows.tolist()):
+        _, x, info = lapack.dposv(S[j].T, c[i], overwrite_a=1)  # S[j].T: Fortran, no copy
+        out[j] = x if info == 0 else np.linalg.solve(_system(params, Lambda[i], inv_gamma), c[i])
     return out
 
 
