@@ -30,7 +30,9 @@ class RingSlots(LatestPerKey):
     A sample is stamped with the time of the pass (a stamper pass or a drain) before the one
     that took it out of its ring: it arrived after that pass emptied the rings, so the stamp is
     at most one pass interval before its arrival and never after it (a stalled process judges
-    a state at least as old as it is). Counters as in LatestPerKey: ``oversize`` (larger than
+    a state at least as old as it is). The stamper takes only pinned keys' samples; the spare
+    ring (keys with no live token) is emptied by the drains, so a flood there costs the stamper
+    nothing. Counters as in LatestPerKey: ``oversize`` (larger than
     ``limit``, never copied out of zenoh), ``overflowed`` (unpinned keys beyond ``spare_keys``
     in one drain) and ``replaced`` (taken, then superseded before the drain); samples the rings
     themselves overwrote are not counted. ``stamp_every_s`` None: no thread, samples are taken
@@ -94,11 +96,12 @@ class RingSlots(LatestPerKey):
             self.collect()
 
     def collect(self) -> int:
-        """One pass: take what the rings hold, stamped; returns how many samples it took."""
+        """One stamper pass over the pinned keys' rings (a live peer's, one sample each: its cost
+        is bounded by the peers, whatever floods the other keys); returns how many it took."""
         with self._drain_lock:
-            return 0 if self._closed else self._collect()
+            return 0 if self._closed else self._collect(spare=False)
 
-    def _collect(self) -> int:
+    def _collect(self, *, spare: bool) -> int:
         t, self._since = self._since, self.clock()
         self.passes += 1
         taken = 0
@@ -106,14 +109,14 @@ class RingSlots(LatestPerKey):
             sample = sub.try_recv()
             if sample is not None:
                 taken += self._keep(key, sample, t)
-        return taken + self._collect_spare(t)
+        return taken + (self._collect_spare(t) if spare else 0)
 
     def drain(self) -> list[tuple[str, Any, float]]:
         with self._drain_lock:
             if self._closed:  # undeclared: nothing is held any more
                 return []
             self._sync()
-            self._collect()
+            self._collect(spare=True)
             out, self._held, self._held_spare = self._held, {}, set()
             return list(out.values())
 

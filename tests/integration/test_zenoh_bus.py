@@ -222,9 +222,10 @@ def test_latest_subscription_stamps_the_drain_before_the_arrival(
 def test_the_stamper_stamps_at_arrival_not_at_the_loops_drain(
     pair: tuple[ZenohBus, ZenohBus],
 ) -> None:
-    """The stamper thread takes a state out of zenoh's ring while the clock reads 10; the loop
-    drains it at 30, after its clock passed 20: its stamp is 10, the stamper pass before the one
-    that took it (all at 10), not the loop's drain time or the drain before (0)."""
+    """The stamper thread takes a live peer's state out of zenoh's ring while the clock reads
+    10; the loop drains it at 30, after its clock passed 20: its stamp is 10, the stamper pass
+    before the one that took it (all at 10), not the loop's drain time or the drain before (0).
+    A key without a live token waits in the spare ring for the drain."""
     a, b = pair
     now = [0.0]
     got: list[tuple[str, bytes, float]] = []
@@ -232,8 +233,10 @@ def test_the_stamper_stamps_at_arrival_not_at_the_loops_drain(
         "adacov/t/state/*", lambda k, p, t: got.append((k, p, t)), clock=lambda: now[0]
     )
     slots: Any = sub.slots
-    # until a knows b's subscriber (puts before that are not sent), on another key
-    assert poll(lambda: a.put("adacov/t/state/warm", b"w") or slots.held_count() > 0, 5.0)
+    slots.pin("adacov/t/state/a")  # a live peer's key: the stamper takes only those
+    # until a knows b's subscriber (puts before that are not sent), on another key; the drain
+    # also declares the pinned key's own ring
+    assert poll(lambda: a.put("adacov/t/state/warm", b"w") or b.dispatch() > 0, 5.0)
     b.dispatch()  # the drain at 0
     now[0] = 10.0
     passes = slots.passes
@@ -243,8 +246,11 @@ def test_the_stamper_stamps_at_arrival_not_at_the_loops_drain(
     now[0] = 20.0
     passes = slots.passes
     assert poll(lambda: slots.passes >= passes + 2, 5.0)  # the stamper went on at 20
+    a.put("adacov/t/state/other", b"o")  # not pinned: left in the spare ring by the stamper
+    assert poll(lambda: slots.passes >= passes + 4, 5.0)
+    assert "adacov/t/state/other" not in slots.held_keys()
     now[0] = 30.0
-    b.dispatch()
+    assert poll(lambda: b.dispatch() >= 0 and any(k.endswith("/other") for k, _, _ in got), 5.0)
     assert [(p, t) for k, p, t in got if k == "adacov/t/state/a"] == [(b"x", 10.0)]
 
 
