@@ -27,7 +27,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     for role in ("robot", "operator", "observer", "router"):
         p = sub.add_parser(role, help=f"a key and certificate for a {role}, signed by the CA")
         p.add_argument("name", help=f"the {role}'s id (the certificate's CN)")
-        p.add_argument("--out", "--dir", dest="out", type=Path, default=DEFAULT_DIR)
+        p.add_argument(
+            "--out",
+            "--dir",
+            dest="out",
+            type=Path,
+            default=DEFAULT_DIR,
+            help="the CA's folder: ca.pem, ca.key in, NAME.pem, NAME.key out (default certs/)",
+        )
         p.add_argument("--days", type=float, default=365.0, help="validity (default 365)")
         p.add_argument(
             "--force",
