@@ -18,6 +18,9 @@ Definition 1          ``geometry.voronoi_cell`` (half-plane clipping), ``voronoi
 (28)-(31)             ``estimator.estimator_step``; as printed: ``estimator.explicit_euler_step``
 Theorem 2             ``metrics.prediction_error`` (K(p_i)^T (a_hat_i - a) at the robots)
 one robot's step      ``tick.coverage_tick`` (docs/algorithm.md)
+the fleet's step      ``fleet.fleet_tick``: coverage_tick for every robot at once (the
+                      synchronous simulator; ``fleet_cells``, ``fleet_voronoi``,
+                      ``fleet_moments``, ``fleet_estimator``)
 ====================  =====================================================================
 """
 

@@ -20,6 +20,7 @@ from scipy.linalg import blas, lapack
 from adacov.runtime.coverage.estimator import (
     EstimatorGains,
     EstimatorState,
+    WindowEntry,
     estimator_step,
     project_active_set,
     window_ticks,
@@ -37,7 +38,7 @@ class FleetEstimate:
     a_hat: FloatArray
     Lambda: FloatArray
     lam: FloatArray
-    windows: tuple[tuple[object, ...], ...] = ()
+    windows: tuple[tuple[WindowEntry, ...], ...] = ()
 
     @classmethod
     def initial(cls, n: int, m: int, beta: float) -> FleetEstimate:
@@ -47,7 +48,7 @@ class FleetEstimate:
     def robot(self, i: int) -> EstimatorState:
         """Robot i's state as the per-robot estimator holds it."""
         window = self.windows[i] if self.windows else ()
-        return EstimatorState(self.a_hat[i], self.Lambda[i], self.lam[i], window)  # type: ignore[arg-type]
+        return EstimatorState(self.a_hat[i], self.Lambda[i], self.lam[i], window)
 
 
 def disagreement(
