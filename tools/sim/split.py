@@ -217,7 +217,8 @@ class _Sender:
         self.thread.join(timeout=10.0)
 
 
-def _expect(conn: Any, kind: str) -> Any:
+def expect_reply(conn: Any, kind: str) -> Any:
+    """The value of the worker's next ``(kind, value)`` message; its traceback raised here."""
     tag, value = conn.recv()
     if tag == "error":
         raise RuntimeError(f"simulation worker failed:\n{value}")
@@ -261,7 +262,7 @@ def simulate_split(
     try:
         if not here.poll(START_TIMEOUT_S):
             raise RuntimeError("simulation worker did not start")
-        _expect(here, "ready")
+        expect_reply(here, "ready")
         wall0, cpu0 = time.perf_counter(), time.process_time()
         rows = np.zeros((n, ROW_FIXED + scen.params.basis.m))
         theirs_at = np.array(shares(n)[1], dtype=np.intp)
@@ -270,14 +271,14 @@ def simulate_split(
             mine, my_rows, my_u = part.step(k, dt)  # the worker ticks step k meanwhile
             if k + 1 < ticks:  # on the sender's thread, while this one waits for the worker
                 sender.send((mine, my_u))
-            theirs, their_rows, their_u = _expect(here, "step")
+            theirs, their_rows, their_u = expect_reply(here, "step")
             part.deliver(theirs, their_u)
             rows[part.own] = my_rows
             rows[theirs_at] = their_rows
             rec.record_rows(k, rows)
             if progress is not None and (k % 10 == 9 or k == ticks - 1):
                 progress(k + 1, ticks)
-        rejected_there, cpu_there, misses_there = _expect(here, "done")
+        rejected_there, cpu_there, misses_there = expect_reply(here, "done")
         wall_s, cpu_s = time.perf_counter() - wall0, time.process_time() - cpu0 + cpu_there
     except EOFError as exc:
         raise RuntimeError(f"simulation worker exited (code {worker.exitcode})") from exc

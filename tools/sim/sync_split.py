@@ -20,6 +20,7 @@ import numpy as np
 
 from adacov.tools.sim.recorder import Recorder
 from adacov.tools.sim.scenario import Scenario
+from adacov.tools.sim.split import expect_reply
 from adacov.tools.sim.synchronous import SyncFleet, fleet_holders
 
 #: the leader's share of the robots: it also records (rows, metrics, H at 1 Hz)
@@ -63,15 +64,6 @@ def _worker(scen: Scenario, seed: int, ticks: int, conn: Any) -> None:
         conn.close()
 
 
-def _expect(conn: Any, kind: str) -> Any:
-    tag, value = conn.recv()
-    if tag == "error":
-        raise RuntimeError(f"simulation worker failed:\n{value}")
-    if tag != kind:
-        raise RuntimeError(f"simulation worker sent {tag!r}, expected {kind!r}")
-    return value
-
-
 def simulate_sync_split(
     scen: Scenario,
     seed: int,
@@ -92,11 +84,11 @@ def simulate_sync_split(
     try:
         if not here.poll(START_TIMEOUT_S):
             raise RuntimeError("simulation worker did not start")
-        _expect(here, "ready")
+        expect_reply(here, "ready")
         wall0, cpu0 = time.perf_counter(), time.process_time()
         for k in range(ticks):
             poses, phi = fleet.sense(k)
-            their_poses, their_a, their_rows = _expect(here, "step")
+            their_poses, their_a, their_rows = expect_reply(here, "step")
             here.send((fleet.own, poses, fleet.estimate.a_hat))
             if k > 0:  # step k - 1 is complete now
                 rows[theirs] = their_rows
@@ -108,7 +100,7 @@ def simulate_sync_split(
             tick = fleet.act(everyone, phi)
             fleet.a_all[fleet.own] = tick.estimate.a_hat
             rows[fleet.own] = fleet.rows(tick)
-        their_rows, cpu_there = _expect(here, "done")
+        their_rows, cpu_there = expect_reply(here, "done")
         rows[theirs] = their_rows
         rec.record_rows(ticks - 1, rows)
         _progress(progress, ticks, ticks)
