@@ -19,8 +19,10 @@ from adacov.runtime.coverage.basis import GaussianBasis
 from adacov.runtime.coverage.quadrature import (
     DEFAULT_ORDER,
     MAX_ORDER,
+    FixedDensityTerms,
     _duffy_matrix,
     basis_moments,
+    fixed_density_terms,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -51,6 +53,54 @@ def many_moments(
             sel = order == o
             int_K[rows[sel]], g[rows[sel]] = _stacked(o, V[sel], apex[sel], P[rows[sel]], basis)
     return int_K, g
+
+
+def many_fixed_density(
+    cells: Sequence[FloatArray], P: FloatArray, basis: GaussianBasis, a: npt.ArrayLike
+) -> FixedDensityTerms:
+    """``quadrature.fixed_density_terms`` of every cell at once: M, ∫ (q - p) phi and J under
+    phi = K^T a, each cell by polar_moment's rule (its fan, one order above basis_moments'),
+    cells of one vertex count and order stacked, phi from the separable factors of the grid."""
+    if not (basis._row_major and len(basis._ux) == len(basis._uy)):
+        return fixed_density_terms(list(cells), P, basis, a)
+    c = len(cells)
+    mass, rel, polar = np.zeros(c), np.zeros((c, 2)), np.zeros(c)
+    A = np.asarray(a, dtype=np.float64).reshape(len(basis._uy), len(basis._ux))
+    by_count: dict[int, list[int]] = {}
+    for i, cell in enumerate(cells):
+        if len(cell) >= 3:  # an empty cell: zero terms
+            by_count.setdefault(len(cell), []).append(i)
+    for members in by_count.values():
+        rows = np.array(members, dtype=np.intp)
+        V = np.stack([cells[i] for i in members])
+        apex, order = fan_rule(V, P[rows], basis.sigma2)
+        for o in np.unique(order).tolist():
+            sel = rows[order == o]
+            terms = _stacked_fixed(o + 1, V[order == o], apex[order == o], P[sel], basis, A)
+            mass[sel], rel[sel], polar[sel] = terms
+    return FixedDensityTerms(mass, rel, polar)
+
+
+def _stacked_fixed(
+    order: int, V: FloatArray, apex: FloatArray, P: FloatArray, basis: GaussianBasis, A: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """M (c,), ∫ (q - p) phi (c, 2) and J (c,) of cells of one order under phi = ey^T A ex."""
+    C, wref = _duffy_matrix(order)
+    e1 = V - apex[:, None, :]
+    e2 = np.roll(e1, -1, axis=1)
+    c = len(V)
+    off = e1[:, :, :, None] * C[0] + e2[:, :, :, None] * C[1]  # (c, k, 2, r)
+    offsets = off.transpose(0, 2, 1, 3).reshape(c, 2, -1)
+    two_area = e1[:, :, 0] * e2[:, :, 1] - e1[:, :, 1] * e2[:, :, 0]
+    w = (two_area[:, :, None] * wref).reshape(c, -1)
+    s = basis._scale
+    E = _gaussian_factors(s * (apex[:, :, None] - basis._u2[None]), s * offsets)  # (c, 2, n, N)
+    phi = np.einsum("crN,crN->cN", E[:, 1], A @ E[:, 0])  # sum_rc ey_r A_rc ex_c per node
+    wp = w * phi
+    d = offsets + (apex - P)[:, :, None]  # q - p, (c, 2, N)
+    rel = np.einsum("cN,caN->ca", wp, d)
+    polar = np.einsum("cN,cN->c", wp, d[:, 0] ** 2 + d[:, 1] ** 2)
+    return wp.sum(axis=1), rel, polar
 
 
 def fan_rule(

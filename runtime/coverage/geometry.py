@@ -84,6 +84,12 @@ class Region:
         xf, yf = float(x), float(y)
         return all(nx * xf + ny * yf - c >= -tol for nx, ny, c in self._halfplanes)
 
+    def contains_all(self, points: npt.ArrayLike) -> bool:
+        """True when every point (N, 2) is inside Q (its boundary included)."""
+        P = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        inside = P @ self._normals.T - self._offsets[None, :]
+        return bool(np.all(inside >= 0.0))
+
     def closest_point(self, p: npt.ArrayLike) -> FloatArray:
         """The point of Q nearest to p (p itself when inside)."""
         q = np.asarray(p, dtype=np.float64)

@@ -40,31 +40,40 @@ class VisitedError:
     """Theorem 2's K(p_i(tau))^T a_tilde_i over every tau with w(tau) > 0 since the last switch.
 
     Relative RMS per robot: sqrt( mean_tau (K(p_i(tau))^T a_tilde_i / phi(p_i(tau)))^2 ), kept as
-    the m x m sum P_i = sum_tau k k^T with k = K(p_i(tau)) / phi(p_i(tau)), so one sample costs
-    O(m^2) and the error of the current estimate is the quadratic form a_tilde^T P_i a_tilde.
+    the m x m sum P_i = sum_tau k k^T with k = K(p_i(tau)) / phi(p_i(tau)), so that the error of
+    the current estimate is the quadratic form a_tilde^T P_i a_tilde. The newest samples wait in
+    a buffer of ``batch`` rows and join P_i in one matrix product per ``batch`` samples (one
+    (n, m, m) pass per sample cost more than the rest of the post-run quantities together);
+    ``value`` counts them from the buffer meanwhile.
     """
 
-    def __init__(self, n: int, m: int) -> None:
+    def __init__(self, n: int, m: int, batch: int = 32) -> None:
         self.P = np.zeros((n, m, m))
         self.count = np.zeros(n)
+        self._buf = np.zeros((n, batch, m))  # k of the robots whose sample counts, else 0
+        self._fill = 0
 
     def reset(self) -> None:
         """At a switching time: w(tau) = 0 for every point visited before it."""
         self.P[:] = 0.0
         self.count[:] = 0.0
+        self._fill = 0
 
     def add(self, K: FloatArray, phi: FloatArray, visited: npt.ArrayLike | None = None) -> None:
         """One sample per robot: K (n, m) at the robots, phi (n,) the true density there;
         ``visited`` (n,) bool: which robots' samples count (default all)."""
         k = K / phi[:, None]
-        w = None if visited is None else np.asarray(visited, dtype=bool)
-        if w is None or w.all():  # the usual case: no (n, m, m) weighting pass, no gather
-            self.P += np.einsum("ni,nj->nij", k, k)
+        if visited is None:
+            self._buf[:, self._fill] = k
             self.count += 1.0
         else:
-            rows = np.flatnonzero(w)
-            self.P[rows] += np.einsum("ni,nj->nij", k[rows], k[rows])
-            self.count[rows] += 1.0
+            w = np.asarray(visited, dtype=bool)
+            self._buf[:, self._fill] = np.where(w[:, None], k, 0.0)
+            self.count += w
+        self._fill += 1
+        if self._fill == self._buf.shape[1]:
+            self.P += self._buf.transpose(0, 2, 1) @ self._buf
+            self._fill = 0
 
     def value(self, a_hats: npt.ArrayLike, a: npt.ArrayLike) -> FloatArray:
         """Per robot relative RMS prediction error over the visited points (NaN before any)."""
@@ -72,5 +81,8 @@ class VisitedError:
         # (P_i e_i) . e_i as a batched product: 4x faster than einsum's three-operand loop at
         # n = 500, the same sum in another order (agrees to ~1e-15 relative)
         quad = np.einsum("ni,ni->n", (self.P @ err[:, :, None])[:, :, 0], err)
+        if self._fill:
+            pending = (self._buf[:, : self._fill] @ err[:, :, None])[:, :, 0]  # (n, fill)
+            quad += np.einsum("nb,nb->n", pending, pending)
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(self.count > 0, np.sqrt(np.maximum(quad, 0.0) / self.count), np.nan)

@@ -1,7 +1,8 @@
 """Fleet-wide metrics of section IV, computed centrally (sim, demo, monitor), never onboard.
 
 rho_bar (26), consensus error c_a (27), coverage cost H (1) with f = |q - p|^2, the centralised
-Lloyd iteration to a centroidal Voronoi configuration, and the prediction error of Theorem 2.
+Lloyd iteration to a centroidal Voronoi configuration (Anderson-accelerated, never raising H),
+and the prediction error of Theorem 2.
 """
 
 from __future__ import annotations
@@ -12,8 +13,9 @@ import numpy as np
 import numpy.typing as npt
 
 from adacov.runtime.coverage.basis import GaussianBasis
+from adacov.runtime.coverage.fleet_moments import many_fixed_density
 from adacov.runtime.coverage.geometry import Region, voronoi_partition
-from adacov.runtime.coverage.quadrature import integrate_cell, polar_moment
+from adacov.runtime.coverage.quadrature import FixedDensityTerms
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -45,8 +47,7 @@ def cell_costs(
 ) -> FloatArray:
     """Each robot's term J_{V_i, p_i} of (1) (its share of H) under the density K^T a."""
     P = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    cells = voronoi_partition(region, P)
-    return np.array([polar_moment(c, p, basis, a) for c, p in zip(cells, P, strict=True)])
+    return _terms(region, P, basis, a).polar
 
 
 def centroids(
@@ -54,9 +55,17 @@ def centroids(
 ) -> FloatArray:
     """C_{V_i} of (2) for every robot under the density K^T a (an empty cell keeps p_i)."""
     P = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    cells = voronoi_partition(region, P)
-    out = [integrate_cell(c, p, basis, a).centroid for c, p in zip(cells, P, strict=True)]
-    return np.array(out).reshape(-1, 2)
+    return _terms(region, P, basis, a).centroids(P)
+
+
+def _terms(
+    region: Region, P: FloatArray, basis: GaussianBasis, a: npt.ArrayLike
+) -> FixedDensityTerms:
+    return many_fixed_density(voronoi_partition(region, P), P, basis, a)
+
+
+#: how many past steps the Anderson mixing of ``lloyd`` combines
+LLOYD_DEPTH = 5
 
 
 def lloyd(
@@ -66,19 +75,58 @@ def lloyd(
     a: npt.ArrayLike,
     tol: float = 1e-9,
     max_iter: int = 5000,
+    depth: int = LLOYD_DEPTH,
 ) -> FloatArray:
     """Centralised Lloyd iteration p <- C_{V}(p) with the true density until max step < tol.
 
     Its fixed points are the centroidal Voronoi tessellations that minimise (1) locally (3).
+    The plain step converges linearly, slowest along the gentle modes of H (a fleet creeping
+    along a plateau takes thousands of steps), so each step is Anderson-mixed (type II) over
+    the last ``depth`` steps, with an energy safeguard: a mixed point is kept only when it lies
+    in Q and its H is below the current one; otherwise the plain step C_V(p), which never
+    raises H, is taken and the history restarts. H therefore falls monotonically, as in the
+    plain iteration, to a fixed point of the same map. ``depth`` 0: the plain iteration.
+    ``max_iter`` counts the partitions evaluated.
     """
     P = np.array(positions, dtype=np.float64).reshape(-1, 2)
-    for _ in range(max_iter):
-        C = centroids(region, P, basis, a)
-        step = float(np.max(np.hypot(*(C - P).T))) if len(P) else 0.0
-        P = C
-        if step < tol:
+    if not len(P):
+        return P
+    terms = _terms(region, P, basis, a)
+    H, C = float(terms.polar.sum()), terms.centroids(P)
+    G_hist: list[FloatArray] = []  # the plain steps C_V(p) of the accepted iterates, flat
+    F_hist: list[FloatArray] = []  # their residuals C_V(p) - p
+    evaluations = 1
+    while evaluations < max_iter:
+        f = (C - P).ravel()
+        if float(np.max(np.hypot(*(C - P).T))) < tol:
             break
+        G_hist.append(C.ravel())
+        F_hist.append(f)
+        del G_hist[: -depth - 1], F_hist[: -depth - 1]
+        trial = _anderson(G_hist, F_hist) if depth > 0 and len(F_hist) > 1 else None
+        if trial is not None and region.contains_all(trial):
+            t_terms = _terms(region, trial, basis, a)
+            evaluations += 1
+            t_H = float(t_terms.polar.sum())
+            if t_H < H:
+                P, H, C = trial, t_H, t_terms.centroids(trial)
+                continue
+            G_hist, F_hist = G_hist[-1:], F_hist[-1:]  # restart from the plain step
+        P = C
+        terms = _terms(region, P, basis, a)
+        evaluations += 1
+        H, C = float(terms.polar.sum()), terms.centroids(P)
     return P
+
+
+def _anderson(G_hist: list[FloatArray], F_hist: list[FloatArray]) -> FloatArray | None:
+    """The type-II Anderson point G_k - dG gamma, gamma = argmin |f_k - dF gamma| (least
+    squares over the differences of the stored steps), as (n, 2); None if it is not finite."""
+    dF = np.diff(np.array(F_hist), axis=0).T
+    dG = np.diff(np.array(G_hist), axis=0).T
+    gamma = np.linalg.lstsq(dF, F_hist[-1], rcond=None)[0]
+    mixed = G_hist[-1] - dG @ gamma
+    return mixed.reshape(-1, 2) if np.isfinite(mixed).all() else None
 
 
 def prediction_error(

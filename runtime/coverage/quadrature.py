@@ -222,3 +222,53 @@ def polar_moment(
     x, y, w = quadrature_points(cell, apex, n)
     phi = basis.phi_xy(x, y, a)
     return float(np.sum(w * ((x - pa[0]) ** 2 + (y - pa[1]) ** 2) * phi))
+
+
+@dataclass(frozen=True)
+class FixedDensityTerms:
+    """Per cell under one known density phi = K^T a (the metrics' true density): M_i, the first
+    moment relative to p_i, ∫ (q - p_i) phi (n, 2), and J_{V_i, p_i} of (2)."""
+
+    mass: FloatArray  # (n,)
+    rel: FloatArray  # (n, 2)
+    polar: FloatArray  # (n,)
+
+    def centroids(self, P: FloatArray) -> FloatArray:
+        """C_i = p_i + rel_i / M_i; p_i where the cell has no mass."""
+        has = self.mass > 0
+        safe = np.where(has, self.mass, 1.0)
+        return np.where(has[:, None], P + self.rel / safe[:, None], P)
+
+
+def fixed_density_terms(
+    cells: list[FloatArray], P: FloatArray, basis: GaussianBasis, a: npt.ArrayLike
+) -> FixedDensityTerms:
+    """M, ∫ (q - p) phi and J of every cell under phi = K^T a in one evaluation of phi over all
+    the cells' nodes, each cell by ``polar_moment``'s rule (its fan, one order above
+    ``auto_order``); an empty cell (fewer than 3 vertices) gives zeros."""
+    n = len(cells)
+    xs: list[FloatArray] = []
+    ys: list[FloatArray] = []
+    ws: list[FloatArray] = []
+    owner: list[npt.NDArray[np.intp]] = []
+    for i, cell in enumerate(cells):
+        if len(cell) < 3:
+            continue
+        apex = fan_apex(cell, P[i])
+        x, y, w = quadrature_points(cell, apex, auto_order(cell, apex, basis.sigma2) + 1)
+        xs.append(x)
+        ys.append(y)
+        ws.append(w)
+        owner.append(np.full(len(x), i, dtype=np.intp))
+    if not xs:
+        return FixedDensityTerms(np.zeros(n), np.zeros((n, 2)), np.zeros(n))
+    x, y, w = np.concatenate(xs), np.concatenate(ys), np.concatenate(ws)
+    own = np.concatenate(owner)
+    wp = w * basis.phi_xy(x, y, a)
+    dx, dy = x - P[own, 0], y - P[own, 1]
+
+    def per_cell(values: FloatArray) -> FloatArray:
+        return np.bincount(own, values, n).astype(np.float64, copy=False)
+
+    rel = np.column_stack((per_cell(wp * dx), per_cell(wp * dy)))
+    return FixedDensityTerms(per_cell(wp), rel, per_cell(wp * (dx * dx + dy * dy)))

@@ -204,3 +204,13 @@ def test_non_finite_peer_is_ignored() -> None:
 def test_closed_ring_gets_a_hint() -> None:
     with pytest.raises(ConfigError, match="do not repeat the first point"):
         parse_region([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]])
+
+
+def test_contains_all_agrees_with_shapely() -> None:
+    region = parse_region([[0, 0], [2, 0], [2.5, 1.5], [0.5, 2]])
+    poly = Polygon(region.vertices)
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        pts = rng.uniform(-0.2, 2.7, (int(rng.integers(1, 4)), 2))
+        expected = all(poly.covers(shapely.Point(*p)) for p in pts)
+        assert region.contains_all(pts) == expected

@@ -28,20 +28,23 @@ def test_parts_match_the_formulas_of_17() -> None:
     )
 
 
-def test_visited_error_is_the_rms_over_the_points_since_the_reset() -> None:
+@pytest.mark.parametrize("batch", [32, 3])
+def test_visited_error_is_the_rms_over_the_points_since_the_reset(batch: int) -> None:
     rng = np.random.default_rng(3)
     basis = GaussianBasis(rng.uniform(0, 1, (5, 2)), 0.1)
     a = rng.uniform(0.5, 2.0, 5)
     a_hat = a + rng.normal(0, 0.3, (2, 5))
-    path = rng.uniform(0, 1, (7, 2, 2))  # 7 samples of 2 robots
-    v = lyapunov.VisitedError(2, 5)
-    v.add(basis.K_many(path[0]), basis.K_many(path[0]) @ a)
-    v.reset()  # a switch: the first sample no longer counts
-    for k in range(1, 7):
+    path = rng.uniform(0, 1, (11, 2, 2))  # 11 samples of 2 robots
+    v = lyapunov.VisitedError(2, 5, batch=batch)
+    for k in range(4):  # before a switch (and, with batch 3, one flush of the buffer)
+        v.add(basis.K_many(path[k]), basis.K_many(path[k]) @ a)
+    v.reset()  # a switch: the samples so far no longer count
+    for k in range(4, 11):
         v.add(basis.K_many(path[k]), basis.K_many(path[k]) @ a, [True, k % 2 == 0])
-    for i, ks in ((0, range(1, 7)), (1, (2, 4, 6))):
-        rel = [basis.K(path[k, i]) @ (a_hat[i] - a) / basis.phi(path[k, i], a) for k in ks]
-        assert v.value(a_hat, a)[i] == pytest.approx(np.sqrt(np.mean(np.square(rel))), rel=1e-9)
+        for i, ks in ((0, range(4, k + 1)), (1, range(4, k + 1, 2))):
+            rel = [basis.K(path[j, i]) @ (a_hat[i] - a) / basis.phi(path[j, i], a) for j in ks]
+            want = np.sqrt(np.mean(np.square(rel)))
+            assert v.value(a_hat, a)[i] == pytest.approx(want, rel=1e-9)
 
 
 def _run(tmp_path: Path, delta: float, duration_s: float):  # type: ignore[no-untyped-def]

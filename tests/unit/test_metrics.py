@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -79,3 +81,42 @@ def test_prediction_error() -> None:
     wrong = np.tile(a, (2, 1))
     wrong[1] *= 1.4
     assert prediction_error(P, wrong, a, PAPER_BASIS) == pytest.approx(0.2)
+
+
+def _creeping_start() -> tuple[np.ndarray, np.ndarray]:
+    """30 robots near a CVT of the paper's density at 40 s, each moved by ~1 cm: Lloyd's slow
+    modes dominate from here (the plain iteration takes hundreds of steps)."""
+    rng = np.random.default_rng(3)
+    a = 0.1 + rng.uniform(0.0, 3.0, PAPER_BASIS.m)
+    rough = lloyd(SQUARE, rng.uniform(0.1, 0.9, (30, 2)), PAPER_BASIS, a, tol=1e-4, depth=0)
+    return rough + 0.01 * rng.normal(size=rough.shape), a
+
+
+def test_accelerated_lloyd_reaches_the_plain_iterations_fixed_point() -> None:
+    start, a = _creeping_start()
+    plain = lloyd(SQUARE, start, PAPER_BASIS, a, tol=1e-10, depth=0)
+    fast = lloyd(SQUARE, start, PAPER_BASIS, a, tol=1e-10)
+    for P in (plain, fast):
+        assert np.max(np.abs(centroids(SQUARE, P, PAPER_BASIS, a) - P)) < 1e-8
+    h_plain = coverage_cost(SQUARE, plain, PAPER_BASIS, a)
+    assert coverage_cost(SQUARE, fast, PAPER_BASIS, a) == pytest.approx(h_plain, rel=1e-10)
+    assert np.max(np.abs(fast - plain)) < 1e-6  # the same local optimum, not another one
+
+
+def test_accelerated_lloyd_needs_fewer_partitions_and_never_raises_h() -> None:
+    start, a = _creeping_start()
+    budget = 60  # partitions: too few for the plain iteration from this start
+    plain = lloyd(SQUARE, start, PAPER_BASIS, a, tol=1e-10, max_iter=budget, depth=0)
+    fast = lloyd(SQUARE, start, PAPER_BASIS, a, tol=1e-10, max_iter=budget)
+
+    def residual(P: np.ndarray) -> float:
+        return float(np.max(np.hypot(*(centroids(SQUARE, P, PAPER_BASIS, a) - P).T)))
+
+    assert residual(fast) < 0.01 * residual(plain)
+    # a run cut after k partitions is the first k of a longer one: H along it never rises
+    costs = [
+        coverage_cost(SQUARE, lloyd(SQUARE, start, PAPER_BASIS, a, max_iter=k), PAPER_BASIS, a)
+        for k in range(1, 40, 3)
+    ]
+    assert all(later <= earlier + 1e-15 for earlier, later in itertools.pairwise(costs))
+    assert costs[-1] < costs[0]

@@ -209,3 +209,47 @@ def test_fan_offsets_are_the_fan_rule_nodes() -> None:
         assert np.allclose(apex[1] + off[1], y, atol=1e-15)
         assert np.allclose(w2, w, rtol=1e-14)
         assert w2.sum() == pytest.approx(Polygon(cell).area, rel=1e-13)
+
+
+def test_fixed_density_terms_of_a_partition_match_the_reference_and_shapely() -> None:
+    """M, the centroid and J of every cell of a 30-robot partition, all cells in one pass,
+    against the order-30 reference (itself checked against dblquad above) and, for a uniform
+    density, shapely's area and centroid; the per-cell fallback (a non-grid basis) agrees too."""
+    from adacov.runtime.coverage.fleet_moments import many_fixed_density
+    from adacov.runtime.coverage.quadrature import fixed_density_terms
+
+    rng = np.random.default_rng(5)
+    P = rng.uniform(0.02, 0.98, (30, 2))
+    cells = voronoi_partition(SQUARE, P)
+    a = paper_a(20.0)
+    terms = many_fixed_density(cells, P, PAPER_BASIS, a)
+    C = terms.centroids(P)
+    for i, (cell, p) in enumerate(zip(cells, P, strict=True)):
+        _, _, mass, centroid = _reference_integrals(cell, p, a)
+        assert terms.mass[i] == pytest.approx(mass, rel=1e-9)
+        assert np.hypot(*(C[i] - centroid)) < 1e-9
+        J = polygon_integral(
+            cell,
+            lambda x, y, p=p: PAPER_BASIS.phi_xy(x, y, a) * ((x - p[0]) ** 2 + (y - p[1]) ** 2),
+            30,
+        )
+        assert terms.polar[i] == pytest.approx(float(J), rel=1e-9)
+    flat = GaussianBasis([[0.5, 0.5]], 1e14)  # not a grid: the per-cell path; phi = 2 to 1e-15
+    uniform = many_fixed_density(cells, P, flat, [2.0])
+    shapes = [Polygon(c) for c in cells]
+    assert np.allclose(uniform.mass, [2.0 * s.area for s in shapes], rtol=1e-12)
+    assert np.allclose(uniform.centroids(P), [s.centroid.coords[0] for s in shapes], atol=1e-12)
+    per_cell = fixed_density_terms(cells, P, PAPER_BASIS, a)
+    assert np.allclose(per_cell.polar, terms.polar, rtol=1e-12)
+    assert np.allclose(per_cell.rel, terms.rel, rtol=1e-10, atol=1e-15)
+
+
+def test_fixed_density_terms_of_an_empty_cell_are_zero_and_keep_p() -> None:
+    from adacov.runtime.coverage.fleet_moments import many_fixed_density
+
+    P = np.array([[0.2, 0.3], [0.6, 0.6]])
+    cells = [np.zeros((0, 2)), voronoi_cell(SQUARE, P[1], {})[0]]
+    terms = many_fixed_density(cells, P, PAPER_BASIS, paper_a())
+    assert terms.mass[0] == 0.0 and terms.polar[0] == 0.0
+    assert np.array_equal(terms.centroids(P)[0], P[0])
+    assert terms.mass[1] > 0
