@@ -232,20 +232,28 @@ def measure(n: int, window_s: float, workdir: Path, secure: bool = False) -> dic
                     first.setdefault(m.robot, t - t_cmd)
             out["estop_ms_max"] = 1000 * max(first.values()) if stopped and first else float("nan")
         finally:
-            out["sigterm_exit_s_max"] = _stop_timed(procs, ids)
+            out["sigterm_exit_s_max"], failed = _stop_timed(procs, ids)
+            out["sigterm_unclean"] = float(len(failed))
+            for r, code in failed.items():  # the exit and the end of its log, for the reader
+                tail = "\n    ".join(procs.log_text(r).splitlines()[-8:])
+                print(f"{r}: exit {code} after SIGTERM; its log ends:\n    {tail}", file=sys.stderr)
     return out
 
 
-def _stop_timed(procs: Any, ids: list[str]) -> float:
-    """SIGTERM to one daemon at a time; the worst time from the signal to its exit."""
-    worst = 0.0
+def _stop_timed(procs: Any, ids: list[str]) -> tuple[float, dict[str, int | None]]:
+    """SIGTERM to one daemon at a time: the worst time from the signal to a clean exit (inf if
+    any exit was not clean), and the daemons that exited otherwise (code; None: not within
+    10 s)."""
+    worst, failed = 0.0, {}
     for r in ids:
         t0 = time.monotonic()
         procs.signal(r, signal.SIGTERM)
         code = procs.wait(r, 10.0)
+        if code != 0:
+            failed[r] = code
         worst = max(worst, time.monotonic() - t0 if code == 0 else float("inf"))
     procs.stop_all(timeout_s=1.0)
-    return worst
+    return worst, failed
 
 
 #: the table: (label, key of measure()'s result, unit, target)
@@ -267,6 +275,7 @@ ROWS = (
     ("RSS per daemon (max)", "rss_mb_max", "MB", "<= 120"),
     ("estop to stopped state (worst)", "estop_ms_max", "ms", "<= 200"),
     ("SIGTERM to exit (worst)", "sigterm_exit_s_max", "s", "<= 1"),
+    ("daemons not exiting 0 within 10 s of SIGTERM", "sigterm_unclean", "", "0"),
     ("machine load average during the run", "load_avg_1min", "", ""),
     ("stall p99 of a 1 ms sleeper", "machine_stall_p99_ms", "ms", ""),
     ("stall max of a 1 ms sleeper", "machine_stall_max_ms", "ms", ""),
