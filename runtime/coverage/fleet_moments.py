@@ -10,7 +10,7 @@ not depend on which other cells share its pass.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -41,18 +41,40 @@ def many_moments(
         for i, cell in enumerate(cells):
             int_K[i], g[i] = basis_moments(cell, P[i], basis)
         return int_K, g
+    for rows, o, V, apex in _fan_groups(cells, P, basis.sigma2):
+        int_K[rows], g[rows] = _stacked(o, V, apex, P[rows], basis)
+    return int_K, g
+
+
+def _fan_groups(
+    cells: Sequence[FloatArray], P: FloatArray, sigma2: float
+) -> Iterator[tuple[npt.NDArray[np.intp], int, FloatArray, FloatArray]]:
+    """The non-empty cells in groups of one vertex count and one fan order: (their indices,
+    the order, their vertices (c, k, 2), their apexes (c, 2)); an empty cell is in none."""
     by_count: dict[int, list[int]] = {}
     for i, cell in enumerate(cells):
-        if len(cell) >= 3:  # an empty cell: zero moments
+        if len(cell) >= 3:
             by_count.setdefault(len(cell), []).append(i)
     for members in by_count.values():
         rows = np.array(members, dtype=np.intp)
         V = np.stack([cells[i] for i in members])  # (c, k, 2)
-        apex, order = fan_rule(V, P[rows], basis.sigma2)
+        apex, order = fan_rule(V, P[rows], sigma2)
         for o in np.unique(order).tolist():
             sel = order == o
-            int_K[rows[sel]], g[rows[sel]] = _stacked(o, V[sel], apex[sel], P[rows[sel]], basis)
-    return int_K, g
+            yield rows[sel], int(o), V[sel], apex[sel]
+
+
+def _fan_nodes(order: int, V: FloatArray, apex: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The fan rule's nodes as offsets from the apex (c, 2, N) and weights (c, N) of cells V
+    (c, k, 2) of one order: node = (triangle, rule point), q - apex = c1 e1 + c2 e2."""
+    C, wref = _duffy_matrix(order)
+    e1 = V - apex[:, None, :]  # the fan's edges from the apex to vertex i and to i + 1
+    e2 = np.roll(e1, -1, axis=1)
+    c = len(V)
+    off = e1[:, :, :, None] * C[0] + e2[:, :, :, None] * C[1]  # (c, k, 2, r)
+    offsets = off.transpose(0, 2, 1, 3).reshape(c, 2, -1)
+    two_area = e1[:, :, 0] * e2[:, :, 1] - e1[:, :, 1] * e2[:, :, 0]
+    return offsets, (two_area[:, :, None] * wref).reshape(c, -1)
 
 
 def many_fixed_density(
@@ -66,18 +88,8 @@ def many_fixed_density(
     c = len(cells)
     mass, rel, polar = np.zeros(c), np.zeros((c, 2)), np.zeros(c)
     A = np.asarray(a, dtype=np.float64).reshape(len(basis._uy), len(basis._ux))
-    by_count: dict[int, list[int]] = {}
-    for i, cell in enumerate(cells):
-        if len(cell) >= 3:  # an empty cell: zero terms
-            by_count.setdefault(len(cell), []).append(i)
-    for members in by_count.values():
-        rows = np.array(members, dtype=np.intp)
-        V = np.stack([cells[i] for i in members])
-        apex, order = fan_rule(V, P[rows], basis.sigma2)
-        for o in np.unique(order).tolist():
-            sel = rows[order == o]
-            terms = _stacked_fixed(o + 1, V[order == o], apex[order == o], P[sel], basis, A)
-            mass[sel], rel[sel], polar[sel] = terms
+    for rows, o, V, apex in _fan_groups(cells, P, basis.sigma2):
+        mass[rows], rel[rows], polar[rows] = _stacked_fixed(o + 1, V, apex, P[rows], basis, A)
     return FixedDensityTerms(mass, rel, polar)
 
 
@@ -85,14 +97,7 @@ def _stacked_fixed(
     order: int, V: FloatArray, apex: FloatArray, P: FloatArray, basis: GaussianBasis, A: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """M (c,), ∫ (q - p) phi (c, 2) and J (c,) of cells of one order under phi = ey^T A ex."""
-    C, wref = _duffy_matrix(order)
-    e1 = V - apex[:, None, :]
-    e2 = np.roll(e1, -1, axis=1)
-    c = len(V)
-    off = e1[:, :, :, None] * C[0] + e2[:, :, :, None] * C[1]  # (c, k, 2, r)
-    offsets = off.transpose(0, 2, 1, 3).reshape(c, 2, -1)
-    two_area = e1[:, :, 0] * e2[:, :, 1] - e1[:, :, 1] * e2[:, :, 0]
-    w = (two_area[:, :, None] * wref).reshape(c, -1)
+    offsets, w = _fan_nodes(order, V, apex)
     s = basis._scale
     E = _gaussian_factors(s * (apex[:, :, None] - basis._u2[None]), s * offsets)  # (c, 2, n, N)
     phi = np.einsum("crN,crN->cN", E[:, 1], A @ E[:, 0])  # sum_rc ey_r A_rc ex_c per node
@@ -130,16 +135,8 @@ def _stacked(
     basis: GaussianBasis,
 ) -> tuple[FloatArray, FloatArray]:
     """basis.cell_moments of cells of one order, stacked: (c, m), (c, m, 2)."""
-    C, wref = _duffy_matrix(order)
-    e1 = V - apex[:, None, :]  # the fan's edges from the apex to vertex i and to i + 1
-    e2 = np.roll(e1, -1, axis=1)
-    c = len(V)
-    # offsets[j, axis, node]: node = (triangle, rule point), q - apex = c1 e1 + c2 e2
-    off = e1[:, :, :, None] * C[0] + e2[:, :, :, None] * C[1]  # (c, k, 2, r)
-    offsets = off.transpose(0, 2, 1, 3).reshape(c, 2, -1)
-    two_area = e1[:, :, 0] * e2[:, :, 1] - e1[:, :, 1] * e2[:, :, 0]
-    w = (two_area[:, :, None] * wref).reshape(c, -1)
-    n = len(basis._ux)
+    offsets, w = _fan_nodes(order, V, apex)
+    c, n = len(V), len(basis._ux)
     s = basis._scale
     E = _gaussian_factors(s * (apex[:, :, None] - basis._u2[None]), s * offsets)
     d = offsets + (apex - P)[:, :, None]  # q - p, (c, 2, N)
