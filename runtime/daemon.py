@@ -166,10 +166,15 @@ class Daemon:
         return self.guard, self.supervisor
 
     def _main(self) -> int:
+        from adacov.runtime.signals import StopSignals
+
+        with StopSignals(self._on_stop_signal):
+            return self._run_installed()
+
+    def _run_installed(self) -> int:
         from adacov.drivers.base import DriverError
         from adacov.runtime.bus_security import certificates_ok
 
-        self._install_signals()
         if not certificates_ok(self.cfg.bus, self.cfg.robot_id):
             return EXIT_HARDWARE
         base, light = self.build_drivers()
@@ -303,16 +308,14 @@ class Daemon:
 
     # -- threads other than the loop ---------------------------------------------------------
 
-    def _install_signals(self) -> None:
-        def on_signal(signum: int, frame: object) -> None:
-            # only flags here: the loop wakes from its sleep, stops the base and shuts down
-            self.stop_requested.set()
-            self.stop_time = self.stop_time or time.monotonic()
-            if self.guard is not None:
-                self.guard.latch()
-
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
+    def _on_stop_signal(self, signum: int) -> None:
+        """SIGTERM/SIGINT, on the signal thread (runtime/signals.py: never in the handler,
+        where setting an event the loop waits on can deadlock): the interlock latches, the loop
+        wakes from its sleep, stops the base and shuts down."""
+        self.stop_time = self.stop_time or time.monotonic()
+        if self.guard is not None:
+            self.guard.latch()
+        self.stop_requested.set()
 
     def _on_command(self, key: str, payload: bytes, sender: str | None = None) -> None:
         """Zenoh callback: validate, queue; an estop also latches the interlock at once.

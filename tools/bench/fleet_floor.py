@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from adacov.runtime.signals import StopSignals
 from adacov.tools.bench.fleet import measure_window, rss_mb
 
 
@@ -38,7 +39,7 @@ def talker(config: str, robot: str) -> int:
     os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
     cfg = load_daemon_config(config, robot)
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    StopSignals(lambda _: stop.set(), (signal.SIGTERM,)).install()  # runtime/signals.py
     bus = ZenohBus(cfg.bus)
     bus.open()
     latest = _subscribe(bus, cfg.fleet)

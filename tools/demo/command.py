@@ -12,11 +12,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import threading
 import time
 from pathlib import Path
 from typing import Any
+
+from adacov.runtime.signals import StopSignals
 
 #: time compression of the lab scenario (documented in the module docstring and the README)
 DEMO_V_MAX_M_S = 0.8
@@ -60,8 +61,7 @@ def run(args: argparse.Namespace) -> int:
     switch_at = args.duration / 2 if args.switch_at is None else args.switch_at
     out = args.out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
     stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    StopSignals(lambda _: stop.set()).install()  # for the process's life (runtime/signals.py)
     procs = Processes(out / "logs")
     try:
         return _run(args, out, switch_at, procs, stop)

@@ -9,10 +9,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 import threading
 from typing import Any
+
+from adacov.runtime.signals import StopSignals
 
 DEFAULT_NAME = "netlab"
 
@@ -64,8 +65,7 @@ def _up(args: argparse.Namespace) -> int:
         return 3
     sides = [s for s in args.sides.split(",") if s]
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    StopSignals(lambda _: stop.set()).install()  # for the process's life (runtime/signals.py)
     backend = "tc netem available, relay used" if netem_available() else "no netem: relay"
     with NetLab(args.name, sides, seed=args.seed) as lab:
         for s in sides:

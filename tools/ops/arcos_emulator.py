@@ -10,13 +10,13 @@ import argparse
 import json
 import math
 import os
-import signal
 import sys
 import threading
 import time
 from pathlib import Path
-from types import FrameType
 from typing import Any
+
+from adacov.runtime.signals import StopSignals
 
 
 def _host_port(text: str) -> tuple[str, int]:
@@ -135,11 +135,7 @@ def run(args: argparse.Namespace) -> int:
     # handlers first: a client may signal us as soon as the path or URL is printed
     done = threading.Event()
 
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        done.set()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    StopSignals(lambda _: done.set()).install()  # for the process's life (runtime/signals.py)
     server: PtyServer | TcpServer
     try:
         server = PtyServer(**kwargs) if args.pty else TcpServer(*args.tcp, **kwargs)

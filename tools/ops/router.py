@@ -9,11 +9,12 @@ enforces the same access control as every daemon (it relays, so it must filter w
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 from pathlib import Path
 from typing import Any
+
+from adacov.runtime.signals import StopSignals
 
 DEFAULT_LISTEN = "127.0.0.1:7447"
 
@@ -67,11 +68,7 @@ def run(args: argparse.Namespace) -> int:
 
     stop = threading.Event()
 
-    def on_signal(signum: int, frame: object) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    StopSignals(lambda _: stop.set()).install()  # for the process's life (runtime/signals.py)
     from adacov.runtime.zenoh_config import configured_endpoints, warn_if_insecure, zenoh_error_text
     from adacov.tools.ops.bus import check_tool_certificates
 
