@@ -86,3 +86,39 @@ def test_a_signal_storm_on_an_event_the_main_thread_waits_on_never_deadlocks() -
     proc.wait(60)
     out = last[0] if last else ""
     assert proc.returncode == 0 and out.startswith("done"), out
+
+
+#: a signal that arrives while the main thread holds the event's lock, as Event.wait does just
+#: before and after its timed wait: the call must still set the event once the lock is free
+_IN_THE_WINDOW = """
+import os, signal, sys, threading, time
+{setup}
+with ev._cond:  # the lock Event.wait holds around its timed wait (CPython's Event)
+    os.kill(os.getpid(), signal.SIGUSR2)
+    time.sleep(0.05)  # the Python-level handler runs here, on this thread, inside the lock
+print("set" if ev.wait(10) else "not set", flush=True)
+"""
+_OLD = "ev = threading.Event()\nsignal.signal(signal.SIGUSR2, lambda *_: ev.set())"
+_NEW = (
+    "from adacov.runtime.signals import StopSignals\nev = threading.Event()\n"
+    "StopSignals(lambda s: ev.set(), (signal.SIGUSR2,)).install()"
+)
+
+
+def _in_the_window(setup: str) -> str | None:
+    """The child's output, or None if it hung (killed after 15 s)."""
+    code = _IN_THE_WINDOW.format(setup=setup)
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, timeout=15
+        )
+    except subprocess.TimeoutExpired:
+        return None
+    return done.stdout.strip()
+
+
+def test_a_signal_inside_the_events_lock_sets_the_event() -> None:
+    assert _in_the_window(_NEW, 60.0) == "set"
+    # the handler pattern it replaces hangs here for good (the daemon's SIGTERM hang, made
+    # deterministic), so a few seconds tell
+    assert _in_the_window(_OLD, 3.0) is None
