@@ -105,12 +105,12 @@ _NEW = (
 )
 
 
-def _in_the_window(setup: str) -> str | None:
-    """The child's output, or None if it hung (killed after 15 s)."""
+def _in_the_window(setup: str, hang_s: float) -> str | None:
+    """The child's output, or None if it hung (killed after ``hang_s``)."""
     code = _IN_THE_WINDOW.format(setup=setup)
     try:
         done = subprocess.run(
-            [sys.executable, "-c", code], capture_output=True, text=True, timeout=15
+            [sys.executable, "-c", code], capture_output=True, text=True, timeout=hang_s
         )
     except subprocess.TimeoutExpired:
         return None
