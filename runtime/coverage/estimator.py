@@ -202,9 +202,14 @@ def _held_solve(
     return x
 
 
-def _feasible(x: FloatArray, beta: float, upper: float) -> bool:
+def feasible_rows(X: FloatArray, beta: float, upper: float) -> npt.NDArray[np.bool_]:
+    """Which rows of X (r, m) lie in [beta, upper], up to round-off (1e-12 of the bounds)."""
     tol_x = 1e-12 * max(1.0, abs(beta), abs(upper) if math.isfinite(upper) else 0.0)
-    return float(x.min()) >= beta - tol_x and float(x.max()) <= upper + tol_x
+    return (X.min(axis=1) >= beta - tol_x) & (X.max(axis=1) <= upper + tol_x)  # type: ignore[no-any-return]
+
+
+def _feasible(x: FloatArray, beta: float, upper: float) -> bool:
+    return bool(feasible_rows(x.reshape(1, -1), beta, upper)[0])
 
 
 def project_active_set(

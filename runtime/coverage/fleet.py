@@ -18,6 +18,7 @@ import numpy.typing as npt
 from adacov.runtime.coverage.fleet_cells import FleetCellCache, FleetCells
 from adacov.runtime.coverage.fleet_estimator import FleetEstimate, fleet_estimator_step
 from adacov.runtime.coverage.params import CoverageParams
+from adacov.runtime.coverage.quadrature import centroids_from
 from adacov.runtime.coverage.steering import Steering, steer
 
 FloatArray = npt.NDArray[np.float64]
@@ -59,8 +60,7 @@ def fleet_tick(
     mass = np.einsum("nm,nm->n", A, cells.int_K)
     rel = np.einsum("nm,nmc->nc", A, cells.g)  # ∫ (q - p) phi, relative to p
     has_mass = mass > 0
-    safe = np.where(has_mass, mass, 1.0)
-    centroid = np.where(has_mass[:, None], P[rows] + rel / safe[:, None], P[rows])
+    centroid = centroids_from(mass, rel, P[rows])
     steering = [
         _steer(params, mine[j], centroid[j], bool(has_mass[j]), cells.area[j], parked[j], t)
         for j, t in enumerate(theta_prev.tolist())

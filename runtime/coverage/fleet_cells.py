@@ -9,21 +9,14 @@ A robot whose own and candidates' positions did not change keeps its cell and mo
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from adacov.runtime.coverage.basis import GaussianBasis
 from adacov.runtime.coverage.fleet_moments import many_moments
-from adacov.runtime.coverage.fleet_voronoi import InteriorCells, interior_cells
-from adacov.runtime.coverage.geometry import (
-    Region,
-    delaunay_neighbours,
-    polygon_area,
-    triangulate,
-    voronoi_cell_xy,
-)
+from adacov.runtime.coverage.fleet_voronoi import InteriorCells, bounded_cells, interior_cells
+from adacov.runtime.coverage.geometry import Region, candidates, polygon_area, triangulate
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -38,16 +31,6 @@ class FleetCells:
     int_K: FloatArray
     g: FloatArray
     area: FloatArray
-
-
-def candidates(P: FloatArray, tri: Any | None = None) -> list[IntArray]:
-    """Each robot's Delaunay neighbours (from ``tri``, a triangulation of P, when given);
-    every other robot when there is no triangulation."""
-    near = delaunay_neighbours(P, min_points=3, tri=tri)
-    if near is not None:
-        return near
-    everyone = np.arange(len(P), dtype=np.intp)
-    return [np.delete(everyone, i) for i in range(len(P))]
 
 
 class FleetCellCache:
@@ -79,8 +62,7 @@ class FleetCellCache:
         if missed:
             robots = rows[missed]
             interior = None if tri is None else interior_cells(self.region, P, tri)
-            near_missed = [near[i] for i in robots.tolist()]
-            self._update(P, missed, robots, near_missed, keys, interior)
+            self._update(P, missed, robots, near, keys, interior)
         c, m = len(rows), self.basis.m
         int_K, g, area = np.empty((c, m)), np.empty((c, m, 2)), np.empty(c)
         cells, neighbours = [], []
@@ -99,18 +81,9 @@ class FleetCellCache:
         keys: list[bytes],
         interior: InteriorCells | None,
     ) -> None:
-        """The cells of ``robots`` (held in ``slots``): an interior cell as it is, the others
-        clipped by their candidates; then their moments in one pass."""
-        found: list[tuple[FloatArray, IntArray]] = []
-        for i, idx in zip(robots.tolist(), near, strict=True):
-            if interior is not None and interior.ok[i]:
-                cell, nbrs = interior.cells[i], interior.neighbours[i]
-                assert cell is not None and nbrs is not None  # ok: both were found
-                found.append((cell, nbrs))
-                continue
-            labels = [str(j) for j in idx.tolist()]
-            cell, names = voronoi_cell_xy(self.region, P[i, 0], P[i, 1], labels, P[idx])
-            found.append((cell, np.array([int(s) for s in names], dtype=np.intp)))
+        """The cells of ``robots`` (held in ``slots``; ``near``: every robot's candidates) by
+        ``fleet_voronoi.bounded_cells``, then their moments in one pass."""
+        found = bounded_cells(self.region, P, robots.tolist(), near, interior)
         int_K, g = many_moments([cell for cell, _ in found], P[robots], self.basis)
         for j, (slot, (cell, nbrs)) in enumerate(zip(slots, found, strict=True)):
             held = (cell, nbrs, int_K[j], g[j])

@@ -22,6 +22,7 @@ from adacov.runtime.coverage.estimator import (
     EstimatorState,
     WindowEntry,
     estimator_step,
+    feasible_rows,
     project_active_set,
     window_ticks,
 )
@@ -156,11 +157,9 @@ def _project(
     """(31) on the rows that need it, in place: estimator_step's active-set branches. Rows
     ``inside`` (no entry on a bound before the step) hold their unconstrained solution."""
     beta, upper = params.beta, params.a_max
-    tol_x = 1e-12 * max(1.0, abs(beta), abs(upper) if math.isfinite(upper) else 0.0)
     feasible = np.zeros(len(A), dtype=bool)
-    sol = a_new[inside]
-    feasible[inside] = (sol.min(axis=1) >= beta - tol_x) & (sol.max(axis=1) <= upper + tol_x)
-    for i in np.flatnonzero(~(inside & feasible)).tolist():  # estimator._feasible, all rows
+    feasible[inside] = feasible_rows(a_new[inside], beta, upper)
+    for i in np.flatnonzero(~(inside & feasible)).tolist():
         S = _system(params, Lambda[i], inv_gamma)
         if inside[i]:
             a_new[i] = project_active_set(S, c[i], beta, upper=upper)

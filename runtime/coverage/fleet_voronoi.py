@@ -9,13 +9,14 @@ with a degenerate, e.g. cocircular, neighbourhood) are left to half-plane clippi
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from adacov.runtime.coverage.geometry import REL_TOL, Region
+from adacov.runtime.coverage.geometry import REL_TOL, Region, voronoi_cell_xy
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -75,3 +76,25 @@ def interior_cells(region: Region, P: FloatArray, tri: Any) -> InteriorCells:
     cells: list[FloatArray | None] = [v if ok[i] else None for i, v in enumerate(verts)]
     neighbours: list[IntArray | None] = [nb if ok[i] else None for i, nb in enumerate(nbrs)]
     return InteriorCells(ok, cells, neighbours)
+
+
+def bounded_cells(
+    region: Region,
+    P: FloatArray,
+    robots: Iterable[int],
+    near: list[IntArray],
+    interior: InteriorCells | None,
+) -> list[tuple[FloatArray, IntArray]]:
+    """V_i and its Voronoi neighbours N_i (indices into P) of each of ``robots``: an interior
+    cell as ``interior_cells`` found it, any other clipped by its candidates ``near[i]``."""
+    found: list[tuple[FloatArray, IntArray]] = []
+    for i in robots:
+        if interior is not None and interior.ok[i]:
+            cell, nbrs = interior.cells[i], interior.neighbours[i]
+            assert cell is not None and nbrs is not None  # ok: both were found
+            found.append((cell, nbrs))
+            continue
+        idx = near[i]
+        clipped, names = voronoi_cell_xy(region, P[i, 0], P[i, 1], [str(j) for j in idx], P[idx])
+        found.append((clipped, np.array([int(s) for s in names], dtype=np.intp)))
+    return found

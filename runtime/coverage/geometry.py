@@ -219,21 +219,23 @@ def voronoi_partition(region: Region, positions: npt.ArrayLike) -> list[FloatArr
     other point is redundant), so the partition costs O(n log n); degenerate inputs (repeated or
     collinear points, small n) clip by every other point.
     """
-    from adacov.runtime.coverage.fleet_voronoi import interior_cells
+    from adacov.runtime.coverage.fleet_voronoi import bounded_cells, interior_cells
 
     P = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     tri = triangulate(P)
-    candidates = delaunay_neighbours(P, tri=tri) if tri is not None else None
-    interior = interior_cells(region, P, tri) if tri is not None else None
-    cells = []
-    for i, (px, py) in enumerate(P.tolist()):
-        if interior is not None and interior.ok[i]:
-            cells.append(cast(FloatArray, interior.cells[i]))
-            continue
-        others = np.delete(np.arange(len(P)), i) if candidates is None else candidates[i]
-        labels = [str(j) for j in others.tolist()]
-        cells.append(voronoi_cell_xy(region, px, py, labels, P[others])[0])
-    return cells
+    interior = None if tri is None else interior_cells(region, P, tri)
+    found = bounded_cells(region, P, range(len(P)), candidates(P, tri), interior)
+    return [cell for cell, _ in found]
+
+
+def candidates(P: FloatArray, tri: Any | None) -> list[npt.NDArray[np.intp]]:
+    """The points each point's cell is clipped by: its Delaunay neighbours in ``tri`` (a
+    triangulation of P, ``triangulate``), or every other point when there is none."""
+    near = None if tri is None else delaunay_neighbours(P, tri=tri)
+    if near is not None:
+        return near
+    everyone = np.arange(len(P), dtype=np.intp)
+    return [np.delete(everyone, i) for i in range(len(P))]
 
 
 def triangulate(P: FloatArray, min_points: int = DELAUNAY_MIN_POINTS) -> Any | None:

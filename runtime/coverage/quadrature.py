@@ -217,11 +217,20 @@ def polar_moment(
     pa = np.asarray(p, dtype=np.float64)[:2]
     if len(cell) < 3:
         return 0.0
-    apex = fan_apex(cell, pa)
-    n = auto_order(cell, apex, basis.sigma2) + 1 if order is None else order
-    x, y, w = quadrature_points(cell, apex, n)
+    x, y, w = _polar_nodes(cell, pa, basis.sigma2, order)
     phi = basis.phi_xy(x, y, a)
     return float(np.sum(w * ((x - pa[0]) ** 2 + (y - pa[1]) ** 2) * phi))
+
+
+def _polar_nodes(
+    cell: FloatArray, p: FloatArray, sigma2: float, order: int | None = None
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """polar_moment's rule for a non-empty cell: its fan about ``fan_apex``, one order above
+    ``auto_order`` (``order`` None) or ``order``."""
+    apex = fan_apex(cell, p)
+    return quadrature_points(
+        cell, apex, auto_order(cell, apex, sigma2) + 1 if order is None else order
+    )
 
 
 @dataclass(frozen=True)
@@ -234,10 +243,16 @@ class FixedDensityTerms:
     polar: FloatArray  # (n,)
 
     def centroids(self, P: FloatArray) -> FloatArray:
-        """C_i = p_i + rel_i / M_i; p_i where the cell has no mass."""
-        has = self.mass > 0
-        safe = np.where(has, self.mass, 1.0)
-        return np.where(has[:, None], P + self.rel / safe[:, None], P)
+        """C_i of every cell about its p_i (``centroids_from``)."""
+        return centroids_from(self.mass, self.rel, P)
+
+
+def centroids_from(mass: FloatArray, rel: FloatArray, P: FloatArray) -> FloatArray:
+    """C_i = p_i + rel_i / M_i from the masses (n,) and the first moments relative to p_i
+    (n, 2) (relative, so C loses no digits); p_i where the cell has no mass."""
+    has = mass > 0
+    safe = np.where(has, mass, 1.0)
+    return np.where(has[:, None], P + rel / safe[:, None], P)
 
 
 def fixed_density_terms(
@@ -254,8 +269,7 @@ def fixed_density_terms(
     for i, cell in enumerate(cells):
         if len(cell) < 3:
             continue
-        apex = fan_apex(cell, P[i])
-        x, y, w = quadrature_points(cell, apex, auto_order(cell, apex, basis.sigma2) + 1)
+        x, y, w = _polar_nodes(cell, P[i], basis.sigma2)
         xs.append(x)
         ys.append(y)
         ws.append(w)
